@@ -1,0 +1,214 @@
+"""Forward kinematics by the seed's forward recursion, with quaternions (seed slide 3).
+
+``T_world_n = T_world_parent(n) · T_parent(n)_n(q_(n))``, composed as (quaternion, position)
+pairs: ``quat_w_n = quat_w_p ⊗ quat_p_n``, ``p_w_n = p_w_p + quat_w_p ⊗ p_p_n``. The recursion runs
+over the tree's depth levels, every body of one level at once, and over the batch axis.
+Quaternions are (x, y, z, w); spatial vectors angular first (CONVENTIONS.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .batch import batched
+from .model import Model
+from .spatial import (matrix_to_quat, quat_exp, quat_from_axis_angle, quat_log, quat_multiply,
+                      quat_rotate, quat_to_matrix)
+
+
+def joint_placements(model: Model, q: np.ndarray):
+    """Pose of every body in its parent body's frame: ``(quat_p_b (B, n, 4), p_p_b (B, n, 3))``.
+
+    ``T_parent_body = T_parent_joint · T_joint(q)``: a rotation about the axis (revolute), a
+    translation along it (prismatic) or the free joint's (p, quaternion) taken from q directly.
+    """
+    B, n = q.shape[0], model.n_bodies
+    quat_j = np.zeros((B, n, 4))
+    quat_j[..., 3] = 1.0
+    p_j = np.zeros((B, n, 3))
+    q_index = np.array([j.q_index for j in model.joints], dtype=int)
+    for jtype in ("revolute", "prismatic", "floating"):
+        idx = model.bodies_of_type(jtype)
+        if idx.size == 0:
+            continue
+        if jtype == "revolute":
+            quat_j[:, idx] = quat_from_axis_angle(model.axes[idx], q[:, q_index[idx]])
+        elif jtype == "prismatic":
+            p_j[:, idx] = q[:, q_index[idx], None] * model.axes[idx]
+        else:
+            cols = q_index[idx][:, None] + np.arange(7)
+            p_j[:, idx] = q[:, cols[:, :3]]
+            quat = q[:, cols[:, 3:]]
+            quat_j[:, idx] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat_tree = matrix_to_quat(model.T_parent_joint[:, :3, :3])
+    p_tree = model.T_parent_joint[:, :3, 3]
+    return quat_multiply(quat_tree, quat_j), p_tree + quat_rotate(quat_tree, p_j)
+
+
+def body_poses(model: Model, q: np.ndarray):
+    """World pose of every body, ``(quat_w_b (B, n, 4), p_w_b (B, n, 3))``, by the forward recursion."""
+    quat_pb, p_pb = joint_placements(model, q)
+    quat_wb, p_wb = quat_pb.copy(), p_pb.copy()
+    for level in model.levels[1:]:
+        parent = model.parents[level]
+        quat_wb[:, level] = quat_multiply(quat_wb[:, parent], quat_pb[:, level])
+        p_wb[:, level] = p_wb[:, parent] + quat_rotate(quat_wb[:, parent], p_pb[:, level])
+    return quat_wb, p_wb
+
+
+def body_frames(model: Model, q: np.ndarray):
+    """World rotation matrices and origins of every body: ``(R (B, n, 3, 3), p (B, n, 3))``."""
+    quat_wb, p_wb = body_poses(model, q)
+    return quat_to_matrix(quat_wb), p_wb
+
+
+def _homogeneous(R, p):
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = R, p, 1.0
+    return T
+
+
+@batched
+def link_poses(model: Model, q: np.ndarray) -> dict[str, np.ndarray]:
+    """``{link: 4×4 world pose}`` for every URDF link (fused ones too): ``T_w_link = T_w_body T_body_link``."""
+    R, p = body_frames(model, q)
+    B = q.shape[0]
+    world = np.broadcast_to(np.eye(4), (B, 4, 4))
+    T_wb = _homogeneous(R, p)
+    return {name: (T_wb[:, body] if body >= 0 else world) @ T_bl for name, (body, T_bl) in model.links.items()}
+
+
+def motion_subspace_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The seed's ``s_i`` of every velocity coordinate, in world coordinates: ``(B, nv, 6)``.
+
+    ``s = X_world_body S``: the angular part rotates, ``ω_w = R S_ω``, and the linear part is the
+    velocity of the point at the world origin, ``v_O = R S_v + p × ω_w`` (seed slide 4).
+    """
+    Rb, pb = R[:, model.col_body], p[:, model.col_body]
+    w = (Rb @ model.S_cols[:, :3, None])[..., 0]
+    v = (Rb @ model.S_cols[:, 3:, None])[..., 0] + np.cross(pb, w)
+    return np.concatenate([w, v], axis=-1)
+
+
+def _shift_to_point(s: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Motion vectors ``[ω; v_O]`` at the world origin -> ``[ω; v_P]`` at the point P (world axes)."""
+    return np.concatenate([s[..., :3], s[..., 3:] - np.cross(point[..., None, :], s[..., :3])], axis=-1)
+
+
+@batched
+def jacobian(model: Model, q: np.ndarray, link: str, frame: str = "world") -> np.ndarray:
+    """Frame Jacobian of a link (6 × nv, rows ``[ω; v]`` of the link origin; CONVENTIONS.md).
+
+    ``J = Σ_{c moves the link} s_c``, shifted from the world origin to the link origin; ``frame``
+    "world" keeps world axes (Pinocchio's LOCAL_WORLD_ALIGNED), "local" rotates into the link axes.
+    """
+    if frame not in ("world", "local"):
+        raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
+    body, T_bl = model.links[link]
+    R, p = body_frames(model, q)
+    B = q.shape[0]
+    if body < 0:
+        return np.zeros((B, 6, model.nv))
+    R_wl = R[:, body] @ T_bl[:3, :3]
+    p_wl = p[:, body] + (R[:, body] @ T_bl[:3, 3])
+    s = motion_subspace_world(model, R, p) * model.col_ancestor[body][None, :, None]
+    J = np.swapaxes(_shift_to_point(s, p_wl), -1, -2)
+    if frame == "local":
+        Rt = np.swapaxes(R_wl, -1, -2)
+        J = np.concatenate([Rt @ J[:, :3], Rt @ J[:, 3:]], axis=1)
+    return J
+
+
+def body_com_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Centre of mass of every body in world, ``(B, n, 3)``."""
+    from .spatial import inertia_parts
+
+    _, com, _ = inertia_parts(model.body_inertia)
+    return (R @ com[..., None])[..., 0] + p
+
+
+@batched
+def center_of_mass(model: Model, q: np.ndarray) -> np.ndarray:
+    """Whole-robot centre of mass in world, ``Σ m_i c_i / Σ m_i`` over the moving bodies."""
+    R, p = body_frames(model, q)
+    m = model.body_inertia[:, 5, 5]
+    return np.einsum("i,bij->bj", m, body_com_world(model, R, p)) / max(m.sum(), 1e-300)
+
+
+# ------------------------------------------------------------------ configurations on the manifold
+
+
+def _floating_columns(model: Model):
+    return [(j.q_index, j.v_index) for j in model.joints if j.type == "floating"]
+
+
+def _scalar_maps(model: Model):
+    """q and v indices of the one-coordinate joints (for them q̇ = v)."""
+    qi = [j.q_index for j in model.joints if j.type != "floating"]
+    vi = [j.v_index for j in model.joints if j.type != "floating"]
+    return np.array(qi, dtype=int), np.array(vi, dtype=int)
+
+
+@batched
+def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``q ⊕ v``: move q along the velocity v for unit time.
+
+    One-coordinate joints add; a free joint moves its position by ``R v_lin`` and its orientation
+    by ``quat ⊗ exp(ω)`` (both body-frame velocities, held constant in the body frame to first
+    order: the same tangent as the convention's v, which is what finite differences need).
+    """
+    out = q.copy()
+    qi, vi = _scalar_maps(model)
+    out[:, qi] += v[:, vi]
+    for q0, v0 in _floating_columns(model):
+        quat = q[:, q0 + 3:q0 + 7]
+        out[:, q0:q0 + 3] += quat_rotate(quat, v[:, v0:v0 + 3])
+        new = quat_multiply(quat, quat_exp(v[:, v0 + 3:v0 + 6]))
+        out[:, q0 + 3:q0 + 7] = new / np.linalg.norm(new, axis=-1, keepdims=True)
+    return out
+
+
+@batched
+def difference(model: Model, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """``q1 ⊖ q0``: the v with ``integrate(q0, v) == q1`` (inverse of :func:`integrate`)."""
+    out = np.zeros((q0.shape[0], model.nv))
+    qi, vi = _scalar_maps(model)
+    out[:, vi] = q1[:, qi] - q0[:, qi]
+    for qs, vs in _floating_columns(model):
+        quat0, quat1 = q0[:, qs + 3:qs + 7], q1[:, qs + 3:qs + 7]
+        inv0 = quat0 * np.array([-1.0, -1.0, -1.0, 1.0])
+        out[:, vs:vs + 3] = quat_rotate(inv0, q1[:, qs:qs + 3] - q0[:, qs:qs + 3])
+        out[:, vs + 3:vs + 6] = quat_log(quat_multiply(inv0, quat1))
+    return out
+
+
+def neutral_configuration(model: Model) -> np.ndarray:
+    """q with every joint at 0 and the base at the world origin, identity orientation."""
+    q = np.zeros(model.nq)
+    for q0, _ in _floating_columns(model):
+        q[q0 + 6] = 1.0
+    return q
+
+
+def random_configuration(model: Model, rng: np.random.Generator, batch: int | None = None) -> np.ndarray:
+    """A valid random q: joints uniform within finite limits (else in [-π, π] or [-1, 1] m), a free
+    base at a random point of the unit cube with a uniformly random unit quaternion."""
+    B = 1 if batch is None else batch
+    q = np.zeros((B, model.nq))
+    for j in model.joints:
+        if j.type == "floating":
+            q[:, j.q_index:j.q_index + 3] = rng.uniform(-1, 1, (B, 3))
+            quat = rng.normal(size=(B, 4))
+            q[:, j.q_index + 3:j.q_index + 7] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+        else:
+            span = np.pi if j.type == "revolute" else 1.0
+            lo, hi = max(j.lower, -span), min(j.upper, span)
+            if not lo < hi:
+                lo, hi = j.lower, j.upper
+            q[:, j.q_index] = rng.uniform(lo, hi, B)
+    return q[0] if batch is None else q
+
+
+def random_velocity(model: Model, rng: np.random.Generator, batch: int | None = None, scale=1.0) -> np.ndarray:
+    """A random v (or q̈, or τ): standard normal entries times ``scale``."""
+    return scale * rng.normal(size=(model.nv,) if batch is None else (batch, model.nv))

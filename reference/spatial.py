@@ -1,0 +1,169 @@
+"""Spatial vector algebra (seed slide 4; Featherstone, *Rigid Body Dynamics Algorithms*, ch. 2).
+
+Conventions, stated once:
+- spatial motion vectors are ``[ω; v]`` and force vectors ``[n; f]``: **angular part first**;
+- ``X_b_a`` (a "motion transform") maps motion vectors from frame ``a`` coordinates to frame ``b``
+  coordinates; force vectors transform with ``X_b_a^{-T}``, and ``X_b_a^T`` maps forces from ``b``
+  back to ``a`` (the step the backward passes take);
+- a pose ``(R, p)`` of frame ``b`` in frame ``a`` means ``x_a = R x_b + p``;
+- quaternions are ``(x, y, z, w)``, scalar last (the project's free-flyer convention).
+
+Every function works on a leading batch axis: ``r`` of shape ``(..., 3)`` gives ``(..., 3, 3)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(r: np.ndarray) -> np.ndarray:
+    """The cross-product matrix r~ of the seed: ``skew(r) @ v == np.cross(r, v)``."""
+    r = np.asarray(r, dtype=float)
+    out = np.zeros(r.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -r[..., 2], r[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = r[..., 2], -r[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -r[..., 1], r[..., 0]
+    return out
+
+
+def motion_cross(m: np.ndarray) -> np.ndarray:
+    """``crm(m)``: the 6×6 matrix of ``m ×`` acting on motion vectors, ``[[ω~, 0], [v~, ω~]]``."""
+    w, v = skew(m[..., :3]), skew(m[..., 3:])
+    out = np.zeros(m.shape[:-1] + (6, 6))
+    out[..., :3, :3] = w
+    out[..., 3:, :3] = v
+    out[..., 3:, 3:] = w
+    return out
+
+
+def force_cross(m: np.ndarray) -> np.ndarray:
+    """``crf(m) = -crm(m)^T``: the 6×6 matrix of ``m ×*`` acting on force vectors."""
+    return -np.swapaxes(motion_cross(m), -1, -2)
+
+
+def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``X_b_a`` for the pose ``(R, p)`` of frame b in frame a (Featherstone's ``plux(Rᵀ, p)``).
+
+    ``X_b_a = [[Rᵀ, 0], [-Rᵀ p~, Rᵀ]]``: moves the reference point from a's origin to b's origin
+    (``v_b = v_a + ω × (o_a - o_b)``, the seed's velocity shift) and rotates into b's axes.
+    """
+    Rt = np.swapaxes(R, -1, -2)
+    out = np.zeros(np.broadcast_shapes(R.shape[:-2], p.shape[:-1]) + (6, 6))
+    out[..., :3, :3] = Rt
+    out[..., 3:, 3:] = Rt
+    out[..., 3:, :3] = -Rt @ skew(p)
+    return out
+
+
+def spatial_inertia(mass, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
+    """The seed's spatial inertia about a frame origin O, in that frame's axes.
+
+    ``Î_O = [[I_O, m c~], [m c~ᵀ, m 1]]`` with ``I_O = I_C - m c~ c~`` (parallel-axis theorem),
+    ``c`` the centre of mass and ``I_C`` the rotational inertia about it, both in O's axes.
+    """
+    c = skew(com)
+    m = np.asarray(mass, dtype=float)[..., None, None]
+    out = np.zeros(np.broadcast_shapes(np.shape(com)[:-1], np.shape(inertia_com)[:-2]) + (6, 6))
+    out[..., :3, :3] = inertia_com - m * (c @ c)
+    out[..., :3, 3:] = m * c
+    out[..., 3:, :3] = m * np.swapaxes(c, -1, -2)
+    out[..., 3:, 3:] = m * np.eye(3)
+    return out
+
+
+def inertia_parts(I_O: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Invert :func:`spatial_inertia`: ``(mass, com, inertia about the com)`` of a 6×6 ``Î_O``."""
+    mass = I_O[..., 5, 5]
+    mc = np.stack([I_O[..., 2, 4], I_O[..., 0, 5], I_O[..., 1, 3]], axis=-1)
+    com = mc / np.where(mass > 0, mass, 1.0)[..., None]
+    c = skew(com)
+    return mass, com, I_O[..., :3, :3] + mass[..., None, None] * c @ c
+
+
+# ---------------------------------------------------------------- rotations and quaternions (x, y, z, w)
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula ``R = 1 + sin θ a~ + (1 - cos θ) a~²`` for a unit axis ``a``."""
+    a = skew(axis)
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * a + (1.0 - c) * (a @ a)
+
+
+def quat_multiply(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Hamilton product ``q1 ⊗ q2`` (rotation q2 first, then q1), quaternions (x, y, z, w)."""
+    v1, w1 = q1[..., :3], q1[..., 3:]
+    v2, w2 = q2[..., :3], q2[..., 3:]
+    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    w = w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True)
+    return np.concatenate([v, w], axis=-1)
+
+
+def quat_rotate(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rotate the vector ``r`` by the unit quaternion ``q``: ``r + 2w (u × r) + 2 u × (u × r)``."""
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * np.cross(u, r)
+    return r + w * t + np.cross(u, t)
+
+
+def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Unit quaternion of a rotation by ``angle`` about the unit ``axis``."""
+    half = 0.5 * np.asarray(angle)[..., None]
+    return np.concatenate([np.sin(half) * axis, np.cos(half)], axis=-1)
+
+
+def quat_exp(w: np.ndarray) -> np.ndarray:
+    """Unit quaternion of the rotation vector ``w`` (angle ``|w|`` about ``w/|w|``)."""
+    angle = np.linalg.norm(w, axis=-1)
+    half = 0.5 * angle
+    # sin(|w|/2)/|w| with its Taylor series near zero
+    k = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0), 0.5 - angle**2 / 48.0)
+    return np.concatenate([k[..., None] * w, np.cos(half)[..., None]], axis=-1)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of the unit quaternion ``q`` (the shorter of ``q`` and ``-q``)."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k[..., None] * q[..., :3]
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the unit quaternion ``q`` (x, y, z, w)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix, w ≥ 0 (Shepperd's method, stable branch)."""
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R, axis1=-2, axis2=-1)
+    d = np.stack([R[..., 0, 0], R[..., 1, 1], R[..., 2, 2], tr], axis=-1)
+    k = np.argmax(d, axis=-1)
+    q = np.empty(R.shape[:-2] + (4,))
+    # branch k is 4·q_k·(x, y, z, w), with 4·q_k² = 1 + 2 d_k - tr the largest of the four squares
+    s = 1.0 + 2.0 * np.take_along_axis(d, k[..., None], -1)[..., 0] - tr
+    x_, y_, z_ = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    xy, xz, yz = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    branches = [
+        np.stack([s, xy, xz, x_], -1),
+        np.stack([xy, s, yz, y_], -1),
+        np.stack([xz, yz, s, z_], -1),
+        np.stack([x_, y_, z_, s], -1),
+    ]
+    for i, b in enumerate(branches):
+        q = np.where((k == i)[..., None], b, q)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:] < 0, -q, q)
