@@ -1,0 +1,47 @@
+"""Engine adapters behind one interface (:class:`~harness.engines.base.Engine`), in the project's
+convention. ``load(name, urdf_path, floating_base=False, mode="aligned")`` builds one."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+
+from .base import MODES, Engine, EngineError, Unsupported
+
+# name -> (module, class, the engine's Python package)
+ENGINES = {
+    "reference": ("reference", "ReferenceEngine", "numpy"),
+    "pinocchio": ("pinocchio", "PinocchioEngine", "pinocchio"),
+    "mujoco": ("mujoco", "MujocoEngine", "mujoco"),
+    "pybullet": ("pybullet", "PybulletEngine", "pybullet"),
+    "dart": ("dart", "DartEngine", "dartpy"),
+}
+
+
+def engine_class(name: str) -> type[Engine]:
+    if name not in ENGINES:
+        raise ValueError(f"unknown engine {name!r}; valid names: {', '.join(ENGINES)}")
+    module, cls, _ = ENGINES[name]
+    return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+
+
+def available() -> dict[str, str | None]:
+    """``{engine: version}`` for every engine; None where its Python package is not installed."""
+    out = {}
+    for name, (_, _, package) in ENGINES.items():
+        if importlib.util.find_spec(package) is None:
+            out[name] = None
+            continue
+        try:
+            out[name] = engine_class(name).version()
+        except Exception:  # an installed but broken engine: report it as missing
+            out[name] = None
+    return out
+
+
+def load(name: str, urdf_path, floating_base: bool = False, mode: str = "aligned", robot: str | None = None) -> Engine:
+    """An engine adapter for one URDF; q, v, τ in and out in the project's convention."""
+    return engine_class(name)(urdf_path, floating_base=floating_base, mode=mode, robot=robot)
+
+
+__all__ = ["ENGINES", "MODES", "Engine", "EngineError", "Unsupported", "available", "engine_class", "load"]

@@ -1,0 +1,126 @@
+"""Pinocchio adapter.
+
+Quirks converted here (see ENGINE-NOTES): joint order is Pinocchio's own depth-first order
+(different from the URDF's on HyQ, Talos, branching trees), so coordinates are mapped by joint
+name; a continuous joint has nq = 2, (cos θ, sin θ); ``crba`` fills only the upper triangle;
+Jacobians and spatial vectors are linear-first. The free flyer already matches the convention
+(p, quaternion xyzw; v = [v, ω] in the base frame). ``mimic`` is not applied (the default).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..urdf_prep import prepare_urdf
+from .base import Engine
+
+import pinocchio as pin  # noqa: E402  (the adapter imports only its own engine)
+
+
+class PinocchioEngine(Engine):
+    name = "pinocchio"
+
+    @staticmethod
+    def version() -> str:
+        return pin.__version__
+
+    def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
+        super().__init__(urdf_path, floating_base, mode, robot)
+        path = prepare_urdf(urdf_path) if mode == "aligned" else prepare_urdf(
+            urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        try:
+            if floating_base:
+                self.pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            else:
+                self.pm = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser's text
+            raise self.error(f"cannot load: {' '.join(str(exc).split())}") from exc
+        self.pd = self.pm.createData()
+        self._map_joints()
+
+    def _map_joints(self):
+        self.v_perm = np.zeros(self.nv, dtype=int)  # project column c -> Pinocchio v index
+        self.q_map = []  # (project q index, Pinocchio q index, kind)
+        for j in self.model.joints:
+            jid = 1 if j.type == "floating" else self.pm.getJointId(j.name)
+            if jid >= self.pm.njoints:
+                raise self.error(f"joint {j.name!r} is missing from Pinocchio's model")
+            pj = self.pm.joints[jid]
+            self.v_perm[j.v_index:j.v_index + j.nv] = np.arange(pj.idx_v, pj.idx_v + pj.nv)
+            kind = "free" if j.type == "floating" else ("cos_sin" if pj.nq == 2 else "scalar")
+            self.q_map.append((j.q_index, pj.idx_q, kind))
+        if self.pm.nv != self.nv:
+            raise self.error(f"Pinocchio has nv = {self.pm.nv}, the URDF {self.nv}")
+
+    # -- conversions at the boundary
+    def _q(self, q):
+        q = np.asarray(q, float)
+        pq = np.zeros(self.pm.nq)
+        for qi, pi, kind in self.q_map:
+            if kind == "free":
+                pq[pi:pi + 3] = q[qi:qi + 3]
+                pq[pi + 3:pi + 7] = q[qi + 3:qi + 7] / np.linalg.norm(q[qi + 3:qi + 7])
+            elif kind == "cos_sin":
+                pq[pi], pq[pi + 1] = np.cos(q[qi]), np.sin(q[qi])
+            else:
+                pq[pi] = q[qi]
+        return pq
+
+    def _v(self, v):
+        pv = np.zeros(self.pm.nv)
+        pv[self.v_perm] = v
+        return pv
+
+    def _tau(self, pt):
+        return np.asarray(pt)[self.v_perm]
+
+    # -- quantities
+    def mass_matrix(self, q):
+        M = pin.crba(self.pm, self.pd, self._q(q))
+        M = np.triu(M) + np.triu(M, 1).T
+        return M[np.ix_(self.v_perm, self.v_perm)]
+
+    def bias(self, q, v):
+        return self._tau(pin.nonLinearEffects(self.pm, self.pd, self._q(q), self._v(v)))
+
+    def gravity(self, q):
+        return self._tau(pin.computeGeneralizedGravity(self.pm, self.pd, self._q(q)))
+
+    def inverse_dynamics(self, q, v, a):
+        return self._tau(pin.rnea(self.pm, self.pd, self._q(q), self._v(v), self._v(a)))
+
+    def forward_dynamics(self, q, v, tau):
+        return self._tau(pin.aba(self.pm, self.pd, self._q(q), self._v(v), self._v(tau)))
+
+    def link_poses(self, q):
+        pin.framesForwardKinematics(self.pm, self.pd, self._q(q))
+        return {name: self.pd.oMf[self._frame(name)].homogeneous.copy() for name in self.link_names}
+
+    def _frame(self, link):
+        fid = self.pm.getFrameId(link, pin.BODY)
+        if fid >= self.pm.nframes:
+            raise self.error(f"link {link!r} has no Pinocchio BODY frame")
+        return fid
+
+    def jacobian(self, q, link, frame="world"):
+        ref = {"world": pin.LOCAL_WORLD_ALIGNED, "local": pin.LOCAL}[frame]
+        J = pin.computeFrameJacobian(self.pm, self.pd, self._q(q), self._frame(link), ref)
+        return np.vstack([J[3:], J[:3]])[:, self.v_perm]  # linear-first -> angular-first
+
+    def kinetic_energy(self, q, v):
+        return float(pin.computeKineticEnergy(self.pm, self.pd, self._q(q), self._v(v)))
+
+    def potential_energy(self, q):
+        return float(pin.computePotentialEnergy(self.pm, self.pd, self._q(q)))
+
+    def center_of_mass(self, q):
+        return np.array(pin.centerOfMass(self.pm, self.pd, self._q(q)))
+
+    def body_parameters(self):
+        out = {}
+        for j in self.model.joints:
+            jid = 1 if j.type == "floating" else self.pm.getJointId(j.name)
+            inertia = self.pm.inertias[jid]
+            out[j.child_link] = {"mass": float(inertia.mass), "com": np.array(inertia.lever),
+                                 "inertia": np.array(inertia.inertia)}
+        return out

@@ -1,0 +1,53 @@
+"""The project's own reference (``reference/``) behind the engine interface: no conversion needed."""
+
+from __future__ import annotations
+
+import reference as rd
+
+from .base import Engine
+
+class ReferenceEngine(Engine):
+    name = "reference"
+
+    @staticmethod
+    def version() -> str:
+        from importlib.metadata import version
+
+        return version("rbd-harness")
+
+    def mass_matrix(self, q):
+        return rd.crba(self.model, q)
+
+    def bias(self, q, v):
+        return rd.bias(self.model, q, v)
+
+    def gravity(self, q):
+        return rd.gravity(self.model, q)
+
+    def inverse_dynamics(self, q, v, a):
+        return rd.rnea(self.model, q, v, a)
+
+    def forward_dynamics(self, q, v, tau):
+        return rd.forward_dynamics(self.model, q, v, tau)
+
+    def link_poses(self, q):
+        return rd.link_poses(self.model, q)
+
+    def jacobian(self, q, link, frame="world"):
+        return rd.jacobian(self.model, q, link, frame=frame)
+
+    def kinetic_energy(self, q, v):
+        return float(rd.kinetic_energy(self.model, q, v))
+
+    def potential_energy(self, q):
+        return float(rd.potential_energy(self.model, q))
+
+    def center_of_mass(self, q):
+        return rd.center_of_mass(self.model, q)
+
+    def body_parameters(self):
+        from reference.spatial import inertia_parts
+
+        mass, com, inertia = inertia_parts(self.model.body_inertia)
+        return {name: {"mass": float(mass[i]), "com": com[i], "inertia": inertia[i]}
+                for i, name in enumerate(self.model.body_names)}
