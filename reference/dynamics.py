@@ -65,7 +65,8 @@ def _crba(model: Model, s, D) -> np.ndarray:
     F = _apply(D_comp[:, model.col_body], s)  # D^comp_body(d) s_d
     K = s @ np.swapaxes(F, -1, -2)  # K[c, d] = s_cᵀ D^comp_body(d) s_d
     # (2) keep the entry computed with the deeper body's composite inertia, mirror it, 0 off the tree
-    return np.where(model.col_support, K, np.where(model.col_support.T, np.swapaxes(K, -1, -2), 0.0))
+    M = np.where(model.col_support, K, np.where(model.col_support.T, np.swapaxes(K, -1, -2), 0.0))
+    return 0.5 * (M + np.swapaxes(M, -1, -2))  # exact symmetry inside a multi-dof joint's block
 
 
 @batched

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from lxml import etree
 
 from .spatial import spatial_inertia
 
@@ -168,6 +169,10 @@ def _read_robot(path: Path):
 
     if not path.is_file():
         raise URDFError(path, "<robot>", "cannot read: no such file")
+    try:  # yourdfpy recovers from broken XML silently: check well-formedness first
+        etree.parse(str(path), etree.XMLParser(recover=False))
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise URDFError(path, "<robot>", f"not well-formed XML: {exc}") from exc
     try:
         with redirect_stdout(io.StringIO()):  # yourdfpy prints parser fallbacks
             urdf = yourdfpy.URDF.load(
@@ -323,10 +328,24 @@ def load_urdf(path, floating_base: bool = False) -> Model:
 
     visit(root)
 
+    subtree_mass = np.array([sum(inertias[k][5, 5] for k in range(len(joints)) if i in _path(joints, k))
+                             for i in range(len(joints))])
+    for i in np.flatnonzero(subtree_mass <= 0):
+        warnings.warn(f"{path}: joint {joints[i].name!r}: moves no mass, so M(q) is singular",
+                      URDFWarning, stacklevel=2)
     mimic = [Mimic(j.name, j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
              for j in robot.joints if j.mimic is not None]
     body_inertia = np.array(inertias) if inertias else np.zeros((0, 6, 6))
     return Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
+
+
+def _path(joints, k) -> list[int]:
+    """Bodies from the root to body k."""
+    out = []
+    while k >= 0:
+        out.append(k)
+        k = joints[k].parent
+    return out
 
 
 def _transform_inertia(T_body_link: np.ndarray, I_link: np.ndarray) -> np.ndarray:

@@ -1,0 +1,250 @@
+"""DART adapter (dartpy).
+
+Quirks converted here (see ENGINE-NOTES): ``DartLoader`` gives every URDF a floating root joint
+unless its options say FIXED, and returns None on failure (its reason only goes to stderr, captured
+here); a link without ``<inertial>`` gets 1 kg and unit inertia (aligned mode writes explicit zeros,
+which DART accepts with a warning per link); DoFs are mapped by joint name; the free joint's
+coordinates are [rotation vector, p] and its velocities [ω, v of the base origin] in *world* axes, so
+v_dart = T(q) v with T orthogonal, and τ = Tᵀ τ_dart, M = Tᵀ M_dart T, a_dart = T a + Ṫ v; fixed
+joints become WeldJoints whose body nodes DART keeps apart (fused here for ``body_parameters``);
+``computePotentialEnergy`` and ``getCOM`` count the bodies welded to the world (left out here).
+Jacobians and spatial vectors are already angular-first.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import sys
+import tempfile
+from contextlib import contextmanager
+
+import numpy as np
+from lxml import etree
+
+import reference as rd
+
+from ..urdf_prep import prepare_urdf
+from .base import Engine, free_flyer_split
+
+import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
+
+JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floating": "FreeJoint"}
+
+
+@contextmanager
+def captured_output(lines: list[str]):
+    """Collect what native code writes to stdout and stderr (DART's and urdfdom's messages) into
+    ``lines``, one message a line, colour codes removed."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as sink:
+        saved = [os.dup(fd) for fd in (1, 2)]
+        for fd in (1, 2):
+            os.dup2(sink.fileno(), fd)
+        try:
+            yield
+        finally:
+            libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
+            for fd, copy in zip((1, 2), saved):
+                os.dup2(copy, fd)
+                os.close(copy)
+            sink.seek(0)
+            text = re.sub(r"\x1b\[[0-9;]*m", "", sink.read().decode(errors="replace"))
+            lines += [" ".join(line.split()) for line in text.splitlines() if line.strip()]
+
+
+class DartEngine(Engine):
+    name = "dart"
+
+    @staticmethod
+    def version() -> str:
+        return dart.__version__
+
+    def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
+        super().__init__(urdf_path, floating_base, mode, robot)
+        path = prepare_urdf(urdf_path, explicit_massless=True) if mode == "aligned" else prepare_urdf(
+            urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        self.sk = self._parse(path)
+        self.sk.setGravity(rd.GRAVITY)
+        if mode == "aligned":
+            self._make_rigid()
+        self._map_joints()
+        self.nodes = {name: self._node(name) for name in self.link_names}
+        self.bodies = [n for n in self.nodes.values() if isinstance(n, dart.dynamics.BodyNode)]
+        # bodies welded to the world have no dependent DoFs: the convention's P and com leave them out
+        self.moving = [n for n in self.bodies if n.getNumDependentDofs() > 0]
+        if mode == "as_loaded":
+            self._note_as_loaded(path)
+
+    def _parse(self, path):
+        loader = dart.utils.DartLoader()
+        root = dart.utils.DartLoaderRootJointType.FLOATING if self.floating_base else \
+            dart.utils.DartLoaderRootJointType.FIXED
+        loader.setOptions(dart.utils.DartLoaderOptions(defaultRootJointType=root))
+        messages: list[str] = []
+        with captured_output(messages):
+            sk = loader.parseSkeleton(str(path))
+        if sk is None:  # DartLoader does not raise: the reason is in what urdfdom and DART printed
+            errors = [m.removeprefix("Error:").strip() for m in messages if m.startswith("Error:")]
+            reason = (errors or messages or ["DartLoader returned no skeleton"])[0]
+            raise self.error(f"cannot load: {reason} ({self.urdf_path})")
+        zero_mass = [m for m in messages if "zero mass" in m]
+        if zero_mass:
+            self.notes.append(f"DART warns that {len(zero_mass)} link(s) have zero mass (accepted, computed exactly)")
+        return sk
+
+    def _make_rigid(self):
+        """Pure rigid body: no damping, springs or friction; every DoF driven by its force."""
+        for joint in self.sk.getJoints():
+            joint.setActuatorType(dart.dynamics.ActuatorType.FORCE)
+            for i in range(joint.getNumDofs()):
+                joint.setDampingCoefficient(i, 0.0)
+                joint.setSpringStiffness(i, 0.0)
+                joint.setCoulombFriction(i, 0.0)
+
+    def _note_as_loaded(self, path):
+        """What DartLoader's defaults change: default inertias, joint dynamics, mimic actuators."""
+        if not self.floating_base:
+            self.notes.append("root joint set to FIXED (DartLoader's default root joint is FLOATING)")
+        robot = etree.parse(str(path)).getroot()
+        defaulted = [link.get("name") for link in robot.iter("link")
+                     if link.find("inertial") is None and self.sk.getBodyNode(link.get("name")) is not None]
+        self._note(defaulted, "link(s) without <inertial> get DART's default 1 kg and unit inertia")
+        dofs = [dof for dof in self.sk.getDofs() if dof.getDampingCoefficient() or dof.getSpringStiffness()]
+        self._note([dof.getName() for dof in dofs],
+                   "DoF(s) keep the URDF's damping or spring: forward dynamics includes its force")
+        mimic = [j.getName() for j in self.sk.getJoints()
+                 if j.getNumDofs() and j.getActuatorType() == dart.dynamics.ActuatorType.MIMIC]
+        self._note(mimic, "joint(s) have a MIMIC actuator: forward dynamics ignores the force applied to "
+                          "them (and does not enforce the coupling)")
+
+    def _note(self, names, what):
+        if names:
+            self.notes.append(f"{len(names)} {what}: {', '.join(names)}")
+
+    def _map_joints(self):
+        if self.sk.getNumDofs() != self.nv:
+            raise self.error(f"DART has {self.sk.getNumDofs()} DoFs, the URDF {self.nv}")
+        self.T_const = np.zeros((self.nv, self.nv))  # v_dart = T v; the scalar joints' part is a permutation
+        self.q_scalar, self.d_scalar = [], []  # project q index, DART DoF index of one-coordinate joints
+        self.free = None  # (project q index, project v index, DART DoF index) of the free joint
+        for j in self.model.joints:
+            joint = self.sk.getRootJoint() if j.type == "floating" else self.sk.getJoint(j.name)
+            if joint is None or joint.getType() != JOINT_TYPES[j.type]:
+                found = "nothing" if joint is None else joint.getType()
+                raise self.error(f"joint {j.name!r} ({j.type}) is {found} in DART's skeleton")
+            k = joint.getIndexInSkeleton(0)
+            if j.type == "floating":
+                self.free = (j.q_index, j.v_index, k)
+            else:
+                self.q_scalar.append(j.q_index)
+                self.d_scalar.append(k)
+                self.T_const[k, j.v_index] = 1.0
+
+    def _node(self, link):
+        node = self.sk.getBodyNode(link)
+        if node is None and link == "world" == self.model.root_link:
+            return dart.dynamics.Frame.World()  # DartLoader makes a root link named "world" the world
+        if node is None:
+            raise self.error(f"link {link!r} has no DART body node")
+        return node
+
+    # -- conversions at the boundary
+    def _set(self, q, v=None):
+        """Set DART's state from the convention's; returns ``(T, Ṫ v)`` with v_dart = T(q) v."""
+        q = np.asarray(q, float)
+        v = np.zeros(self.nv) if v is None else np.asarray(v, float)
+        q_dart, T, dTv = np.zeros(self.nv), self.T_const.copy(), np.zeros(self.nv)
+        q_dart[self.d_scalar] = q[self.q_scalar]
+        if self.free is not None:
+            i, c, k = self.free
+            p, quat, v_lin, w = free_flyer_split(q[i:i + 7], v[c:c + 6])
+            x, y, z, s = quat
+            R = dart.math.Quaternion([s, x, y, z]).to_rotation_matrix()
+            q_dart[k:k + 6] = dart.dynamics.FreeJoint.convertToPositions(dart.math.Isometry3(R, p))
+            T[k:k + 3, c + 3:c + 6] = R  # ω_world = R ω_base
+            T[k + 3:k + 6, c:c + 3] = R  # v_world = R v_base
+            dTv[k + 3:k + 6] = R @ np.cross(w, v_lin)  # d/dt (R v_base) - R v̇_base; d/dt (R ω) = R ω̇
+        self.sk.setPositions(q_dart)
+        self.sk.setVelocities(T @ v)
+        return T, dTv
+
+    # -- quantities (T is orthogonal: T⁻ᵀ = T)
+    def mass_matrix(self, q):
+        T, _ = self._set(q)
+        return T.T @ self.sk.getMassMatrix() @ T
+
+    def bias(self, q, v):
+        T, dTv = self._set(q, v)
+        b = self.sk.getCoriolisAndGravityForces()
+        if self.free is not None:  # T moves with the base: M Ṫv joins the bias
+            b = b + self.sk.getMassMatrix() @ dTv
+        return T.T @ b
+
+    def gravity(self, q):
+        T, _ = self._set(q)
+        return T.T @ self.sk.getGravityForces()
+
+    def inverse_dynamics(self, q, v, a):
+        T, dTv = self._set(q, v)
+        self.sk.setAccelerations(T @ np.asarray(a, float) + dTv)
+        self.sk.computeInverseDynamics(False, False, False)  # no external, damping or spring forces
+        return T.T @ self.sk.getForces()
+
+    def forward_dynamics(self, q, v, tau):
+        T, dTv = self._set(q, v)
+        self.sk.setForces(T @ np.asarray(tau, float))
+        self.sk.computeForwardDynamics()
+        return T.T @ (self.sk.getAccelerations() - dTv)
+
+    def link_poses(self, q):
+        self._set(q)
+        return {name: node.getWorldTransform().matrix() for name, node in self.nodes.items()}
+
+    def jacobian(self, q, link, frame="world"):
+        T, _ = self._set(q)
+        node = self.nodes[link] if link in self.nodes else self._node(link)
+        if not isinstance(node, dart.dynamics.BodyNode):  # the world frame does not move
+            return np.zeros((6, self.nv))
+        J = {"world": self.sk.getWorldJacobian, "local": self.sk.getJacobian}[frame](node)
+        return J @ T
+
+    def kinetic_energy(self, q, v):
+        self._set(q, v)
+        return float(self.sk.computeKineticEnergy())
+
+    def potential_energy(self, q):
+        self._set(q)
+        return float(sum(n.computePotentialEnergy(rd.GRAVITY) for n in self.moving))
+
+    def center_of_mass(self, q):
+        self._set(q)
+        m = np.array([n.getMass() for n in self.moving])
+        return m @ np.array([n.getCOM() for n in self.moving]) / max(m.sum(), 1e-300)
+
+    def body_parameters(self):
+        return {name: self._fused(self.nodes[name]) for name in self.model.body_names}
+
+    def _fused(self, body):
+        """Mass, com and inertia about the com (body axes) of ``body`` and the nodes welded to it."""
+        parts = [n for n in self.bodies if self._body_of(n) is body]
+        masses = np.array([n.getMass() for n in parts])
+        poses = [n.getTransform(body).matrix() for n in parts]
+        coms = np.array([X[:3, :3] @ n.getLocalCOM() + X[:3, 3] for n, X in zip(parts, poses)])
+        mass = masses.sum()
+        com = masses @ coms / mass if mass > 0 else np.zeros(3)
+        inertia = np.zeros((3, 3))
+        for m, X, c, n in zip(masses, poses, coms, parts):
+            d = c - com  # parallel axis theorem, about the fused com
+            inertia += X[:3, :3] @ n.getInertia().getMoment() @ X[:3, :3].T + m * (d @ d * np.eye(3) - np.outer(d, d))
+        return {"mass": float(mass), "com": com, "inertia": inertia}
+
+    @staticmethod
+    def _body_of(node):
+        """The node at the start of the chain of WeldJoints that ends in ``node``."""
+        while node.getParentJoint().getNumDofs() == 0 and node.getParentBodyNode() is not None:
+            node = node.getParentBodyNode()
+        return node

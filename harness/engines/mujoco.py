@@ -1,0 +1,336 @@
+"""MuJoCo adapter (URDF through ``MjSpec.from_file``).
+
+Quirks converted here (see ENGINE-NOTES): joint and dof order is MuJoCo's body order, so
+coordinates are mapped by joint name; the importer creates no free joint (one is added to the root
+body); a free joint's qpos quaternion is (w, x, y, z) and its qvel is [linear velocity in world,
+angular velocity in the body frame], i.e. ``v_mj = T(q) v`` with ``T = diag(R, I)``, so
+``M = Tᵀ M_mj T``, ``τ = Tᵀ τ_mj`` and ``a_mj = T a + Ṫ v`` (``Ṫ v = R (ω × v_lin)``); Jacobians
+come as separate jacp/jacr blocks; ``mj_energyPos`` counts bodies welded to the world (the
+convention does not). In aligned mode the importer's ``fusestatic`` is turned off (every URDF link
+stays a body), inertia never comes from geometry, joint damping/armature/friction/stiffness are
+zeroed and constraints (limits, contacts) disabled. MuJoCo refuses singular or non-physical link
+inertias even where the links welded together form a valid body (HyQ's 1e-6 placeholders); then each
+body's links' inertias are summed onto its first link, which leaves the dynamics unchanged (a note
+says so). A moving body without mass or inertia is refused by MuJoCo; that is reported, not fixed.
+``<mimic>`` is ignored by MuJoCo.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..urdf_prep import prepare_urdf
+from .base import Engine
+
+import mujoco  # noqa: E402  (the adapter imports only its own engine)
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split())
+
+
+def _rotation(quat_wxyz) -> np.ndarray:
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, float))
+    return R.reshape(3, 3)
+
+
+def _combine(parts):
+    """``(mass, com, inertia about com)`` in one frame of rigidly joined parts given as
+    ``(T_frame_part, mass, com in part frame, inertia about com in part axes)``."""
+    moved = [(m, T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T) for T, m, c, I in parts]
+    mass = sum(m for m, _, _ in moved)
+    com = sum(m * c for m, c, _ in moved) / mass if mass > 0 else np.zeros(3)
+    inertia = sum(I + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com))
+                  for m, c, I in moved)
+    return float(mass), com, np.asarray(inertia, float)
+
+
+def _spec_inertia(body):
+    """A spec body's ``(mass, com, inertia about com in body axes)`` as the importer wrote it."""
+    full = np.asarray(body.fullinertia)
+    if np.isnan(full[0]):
+        I = np.diag(body.inertia)
+    else:
+        ixx, iyy, izz, ixy, ixz, iyz = full
+        I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    R = _rotation(body.iquat)
+    return body.mass, np.array(body.ipos), R @ I @ R.T
+
+
+def _set_spec_inertia(body, mass, com, I):
+    body.explicitinertial = True
+    body.mass, body.ipos, body.iquat = mass, com, [1.0, 0.0, 0.0, 0.0]
+    body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]] if mass > 0 else [np.nan] * 6
+    body.inertia = np.zeros(3)
+
+
+class MujocoEngine(Engine):
+    name = "mujoco"
+
+    @staticmethod
+    def version() -> str:
+        return mujoco.__version__
+
+    def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
+        super().__init__(urdf_path, floating_base, mode, robot)
+        self.mm = self._compile(self._spec())
+        self.md = mujoco.MjData(self.mm)
+        self._map_joints()
+        self._map_links()
+        if mode == "as_loaded":
+            self._note_as_loaded()
+        self._M = np.zeros((self.mm.nv, self.mm.nv))
+        self._res = np.zeros(self.mm.nv)
+
+    # -- building the model
+    def _spec(self):
+        aligned = self.mode == "aligned"
+        path = prepare_urdf(self.urdf_path) if aligned else prepare_urdf(
+            self.urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        try:
+            spec = mujoco.MjSpec.from_file(str(path))
+        except Exception as exc:  # MuJoCo raises ValueError with the parser's text
+            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+        if self.floating_base:
+            root = spec.body(self.model.root_link)
+            if root is None or root == spec.worldbody:
+                raise self.error(f"cannot load: the root link {self.model.root_link!r} is MuJoCo's world body")
+            root.add_freejoint()
+        if aligned:
+            spec.compiler.fusestatic = False
+            spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+            spec.option.gravity = self.model.gravity
+            spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+            for joint in spec.joints:
+                joint.damping = joint.stiffness = np.zeros_like(joint.damping)
+                joint.armature = joint.frictionloss = 0.0
+        return spec
+
+    def _compile(self, spec):
+        try:
+            return spec.compile()
+        except Exception as exc:
+            if self.mode != "aligned":
+                raise self.error(f"cannot load: {_one_line(exc)}") from exc
+            refused = _one_line(exc)
+        self._fuse_link_inertias(spec)
+        try:
+            model = spec.compile()
+        except Exception as exc:
+            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+        self.notes.append(f"MuJoCo refused the link inertias as written ({refused}); each body's links' "
+                          "inertias were summed onto its first link (the reference's fused body: "
+                          "dynamics unchanged, links welded to the world made massless)")
+        return model
+
+    def _fuse_link_inertias(self, spec):
+        """Give each body's first link the total inertia of the links welded into it, the others none."""
+        groups: dict[int, list] = {}
+        for link, (body, T_body_link) in self.model.links.items():
+            if spec.body(link) != spec.worldbody:
+                groups.setdefault(body, []).append((link, T_body_link))
+        for body, links in groups.items():
+            total = _combine([(T, *_spec_inertia(spec.body(link))) for link, T in links])
+            for link, _ in links:
+                _set_spec_inertia(spec.body(link), 0.0, np.zeros(3), np.zeros((3, 3)))
+            if body >= 0:
+                _set_spec_inertia(spec.body(self.model.body_names[body]), *total)
+
+    def _map_joints(self):
+        m = self.mm
+        self.v_perm = np.zeros(self.nv, dtype=int)  # project column c -> MuJoCo dof index
+        q_src, q_dst = [], []  # qpos[q_dst] = q[q_src]
+        for j in self.model.joints:
+            if j.type == "floating":
+                body = m.body(self.model.root_link).id
+                jid = m.body_jntadr[body]
+                order = [0, 1, 2, 6, 3, 4, 5]  # (p, x, y, z, w) -> (p, w, x, y, z)
+            else:
+                jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)
+                order = [0]
+            if jid < 0:
+                raise self.error(f"joint {j.name!r} is missing from MuJoCo's model")
+            self.v_perm[j.v_index:j.v_index + j.nv] = m.jnt_dofadr[jid] + np.arange(j.nv)
+            q_src += [j.q_index + k for k in order]
+            q_dst += list(m.jnt_qposadr[jid] + np.arange(j.nq))
+        self.q_src, self.q_dst = np.array(q_src, dtype=int), np.array(q_dst, dtype=int)
+        if m.nv != self.nv:
+            raise self.error(f"MuJoCo has nv = {m.nv}, the URDF {self.nv}")
+        self._quat = slice(self.q_dst[3], self.q_dst[3] + 4) if self.floating_base else None
+
+    def _map_links(self):
+        """link -> (MuJoCo body, T_body_link): the link's own body, or (fusestatic on) the body it was
+        fused into, composed with the URDF's fixed transform."""
+        m = self.mm
+        self.link_body = {}
+        for link, (body, T_body_link) in self.model.links.items():
+            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)
+            if bid >= 0:
+                self.link_body[link] = (bid, np.eye(4))
+            else:
+                head = 0 if body < 0 else mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, self.model.body_names[body])
+                self.link_body[link] = (head, T_body_link)
+        moving = m.body_weldid != 0
+        # bodies welded to the world: their (constant) share of mj_energyPos is not the convention's
+        mujoco.mj_kinematics(m, self.md)
+        self._static_energy = -float(m.body_mass[~moving] @ self.md.xipos[~moving] @ m.opt.gravity)
+        self._moving_roots = np.flatnonzero(moving & ~moving[m.body_parentid])
+
+    def _note_as_loaded(self):
+        m = self.mm
+        fused = sum(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link) < 0 for link in self.link_names)
+        if fused:
+            self.notes.append(f"fusestatic (the importer's default) merged {fused} links into their parent "
+                              "bodies; their poses are the parent's composed with the URDF's fixed transform")
+        for what, values in (("damping", m.dof_damping), ("friction loss", m.dof_frictionloss),
+                             ("armature", m.dof_armature)):
+            if np.any(values):
+                self.notes.append(f"{what} from the URDF on {np.count_nonzero(values)} dofs (in forward "
+                                  "dynamics, not in the bias)")
+        if self.model.mimic:
+            self.notes.append(f"MuJoCo ignores the {len(self.model.mimic)} <mimic> couplings")
+
+    # -- conversions at the boundary (T = diag(R, I): a rotation, so T⁻ᵀ = T)
+    def _to_mj(self, x, R):
+        """Project motion -> MuJoCo dofs (``T x``); also a project force -> MuJoCo's (``T⁻ᵀ τ``)."""
+        x = np.array(x, float)
+        if R is not None:
+            x[:3] = R @ x[:3]
+        out = np.zeros(self.mm.nv)
+        out[self.v_perm] = x
+        return out
+
+    def _from_mj(self, y, R):
+        """MuJoCo generalized force -> project's (``Tᵀ y``); also MuJoCo motion -> project's (``T⁻¹ y``)."""
+        x = np.array(y, float)[self.v_perm]
+        if R is not None:
+            x[:3] = R.T @ x[:3]
+        return x
+
+    def _shift(self, v):
+        """``s`` with ``Ṫ v = T s``: ``[ω × v_lin, 0, ...]`` (zero for a fixed base)."""
+        s = np.zeros(self.nv)
+        if self.floating_base:
+            v = np.asarray(v, float)
+            s[:3] = np.cross(v[3:6], v[:3])
+        return s
+
+    def _set(self, q, v=None):
+        """Write qpos (and qvel = T v) and return the base rotation R (None for a fixed base)."""
+        d = self.md
+        d.qpos[self.q_dst] = np.asarray(q, float)[self.q_src]
+        R = None
+        if self._quat is not None:
+            d.qpos[self._quat] /= np.linalg.norm(d.qpos[self._quat])
+            R = _rotation(d.qpos[self._quat])
+        d.qvel[:] = 0.0 if v is None else self._to_mj(v, R)
+        return R
+
+    def _positions(self, q):
+        R = self._set(q)
+        mujoco.mj_kinematics(self.mm, self.md)
+        mujoco.mj_comPos(self.mm, self.md)
+        return R
+
+    def _rne(self, q, v, a):
+        """``Tᵀ (M_mj (T a + Ṫ v) + b_mj)``: MuJoCo's recursive Newton-Euler in project coordinates."""
+        m, d = self.mm, self.md
+        R = self._set(q, v)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        d.qacc[:] = self._to_mj(np.asarray(a, float) + self._shift(v), R)
+        mujoco.mj_rne(m, d, 1, self._res)
+        return self._from_mj(self._res, R)
+
+    # -- quantities
+    def mass_matrix(self, q):
+        R = self._positions(q)
+        mujoco.mj_crb(self.mm, self.md)
+        mujoco.mj_fullM(self.mm, self.md, self._M)
+        M = self._M[np.ix_(self.v_perm, self.v_perm)]
+        if R is not None:
+            M[:, :3] = M[:, :3] @ R
+            M[:3, :] = R.T @ M[:3, :]
+        return M
+
+    def bias(self, q, v):
+        return self._rne(q, v, np.zeros(self.nv))
+
+    def gravity(self, q):
+        return self._rne(q, np.zeros(self.nv), np.zeros(self.nv))
+
+    def inverse_dynamics(self, q, v, a):
+        return self._rne(q, v, a)
+
+    def forward_dynamics(self, q, v, tau):
+        R = self._set(q, v)
+        self.md.qfrc_applied[:] = self._to_mj(tau, R)
+        mujoco.mj_forward(self.mm, self.md)
+        self.md.qfrc_applied[:] = 0.0
+        return self._from_mj(self.md.qacc, R) - self._shift(v)
+
+    def _link_pose(self, link):
+        bid, T_body_link = self.link_body[link]
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.md.xmat[bid].reshape(3, 3), self.md.xpos[bid]
+        return T @ T_body_link
+
+    def link_poses(self, q):
+        self._positions(q)
+        return {link: self._link_pose(link) for link in self.link_names}
+
+    def jacobian(self, q, link, frame="world"):
+        if frame not in ("world", "local"):
+            raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
+        if link not in self.link_body:
+            raise self.error(f"no link {link!r}")
+        R = self._positions(q)
+        T = self._link_pose(link)
+        jacp, jacr = np.zeros((3, self.mm.nv)), np.zeros((3, self.mm.nv))
+        mujoco.mj_jac(self.mm, self.md, jacp, jacr, T[:3, 3], self.link_body[link][0])
+        J = np.vstack([jacr, jacp])[:, self.v_perm]  # angular first, project columns
+        if R is not None:
+            J[:, :3] = J[:, :3] @ R
+        if frame == "local":
+            J = np.vstack([T[:3, :3].T @ J[:3], T[:3, :3].T @ J[3:]])
+        return J
+
+    def kinetic_energy(self, q, v):
+        self._set(q, v)
+        mujoco.mj_kinematics(self.mm, self.md)
+        mujoco.mj_comPos(self.mm, self.md)
+        mujoco.mj_crb(self.mm, self.md)
+        mujoco.mj_energyVel(self.mm, self.md)
+        return float(self.md.energy[1])
+
+    def potential_energy(self, q):
+        self._positions(q)
+        mujoco.mj_energyPos(self.mm, self.md)
+        return float(self.md.energy[0]) - self._static_energy
+
+    def center_of_mass(self, q):
+        self._positions(q)
+        mass = self.mm.body_subtreemass[self._moving_roots]
+        return mass @ self.md.subtree_com[self._moving_roots] / mass.sum()
+
+    def body_parameters(self):
+        m = self.mm
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        T_world = {}  # MuJoCo body -> world pose at qpos0
+        for bid in range(m.nbody):
+            T_world[bid] = np.eye(4)
+            T_world[bid][:3, :3], T_world[bid][:3, 3] = d.xmat[bid].reshape(3, 3), d.xpos[bid]
+        out = {}
+        for i, head in enumerate(self.model.body_names):
+            T_head_world = np.linalg.inv(T_world[self.link_body[head][0]])
+            bodies = {self.link_body[link][0] for link, (body, _) in self.model.links.items()
+                      if body == i and not self.link_body[link][1].any(where=~np.eye(4, dtype=bool))}
+            parts = [(T_head_world @ T_world[b], m.body_mass[b], m.body_ipos[b],
+                      _rotation(m.body_iquat[b]) @ np.diag(m.body_inertia[b]) @ _rotation(m.body_iquat[b]).T)
+                     for b in sorted(bodies)]
+            mass, com, inertia = _combine(parts)
+            out[head] = {"mass": mass, "com": com, "inertia": inertia}
+        return out

@@ -1,0 +1,167 @@
+"""Identities every correct rigid-body algorithm satisfies, on catalog robots and seeded random
+trees; each formulation of the reference against the others (seed slides 7-16)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import reference as rd
+from reference import explicit, lagrangian
+from reference.spatial import matrix_to_quat, quat_log
+
+from .conftest import catalog_model, random_tree_model
+
+ROBOTS = ["double_pendulum", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
+TREES = [0, 1, 2, 3, 4, 5]
+EXACT = 1e-10  # two exact formulations of the same O(1)-scaled numbers: rounding only
+# central differences with step h = 1e-5: truncation ~h²‖∂³‖ ≈ 1e-10, rounding ~ε‖f‖/h ≈ 1e-11;
+# on deep trees with light links the third derivatives are large, hence the margin
+FD = 1e-6
+
+
+@pytest.fixture(scope="module", params=ROBOTS + [f"tree{s}" for s in TREES])
+def model(request, tmp_path_factory):
+    name = request.param
+    if name.startswith("tree"):
+        return random_tree_model(int(name[4:]), tmp_path_factory.mktemp("trees"))
+    return catalog_model(name)
+
+
+def states(model, rng, n=3):
+    for _ in range(n):
+        yield rd.random_configuration(model, rng), rng.normal(size=model.nv), rng.normal(size=model.nv)
+
+
+def rel(a, b):
+    return np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max())
+
+
+def test_mass_matrix_symmetric_positive_definite(model, rng):
+    for q, _, _ in states(model, rng):
+        M = rd.crba(model, q)
+        np.testing.assert_array_equal(M, M.T)
+        assert np.linalg.eigvalsh(M).min() > 0, "M(q) must be positive definite"
+
+
+def test_explicit_form_equals_crba_and_rnea(model, rng):
+    for q, v, _ in states(model, rng):
+        assert rel(explicit.mass_matrix_explicit(model, q), rd.crba(model, q)) < EXACT
+        assert rel(explicit.bias_explicit(model, q, v), rd.bias(model, q, v)) < EXACT
+
+
+def test_kinetic_energy_is_half_vMv(model, rng):
+    for q, v, _ in states(model, rng):
+        assert rd.kinetic_energy(model, q, v) == pytest.approx(0.5 * v @ rd.crba(model, q) @ v, rel=EXACT, abs=EXACT)
+
+
+def test_inverse_of_forward_dynamics(model, rng):
+    for q, v, tau in states(model, rng):
+        a = rd.forward_dynamics(model, q, v, tau)
+        assert rel(rd.rnea(model, q, v, a), tau) < EXACT
+
+
+def test_christoffel_bias_and_potential_gradient(model, rng):
+    for q, v, _ in states(model, rng, 2):
+        c = rd.coriolis(model, q, v)
+        assert rel(lagrangian.coriolis_from_christoffel(model, q, v), c) < FD
+        P_scale = max(1.0, abs(rd.potential_energy(model, q)))
+        err = np.abs(lagrangian.gravity_from_potential(model, q) - rd.gravity(model, q)).max()
+        assert err < FD * P_scale
+
+
+def test_mdot_minus_2c_is_skew(model, rng):
+    for q, v, _ in states(model, rng, 2):
+        N = lagrangian.mass_matrix_rate(model, q, v) - 2 * lagrangian.coriolis_matrix(model, q, v)
+        assert np.abs(N + N.T).max() < FD * max(1.0, np.abs(N).max())
+
+
+def test_hamilton_equations(model, rng):
+    for q, v, tau in states(model, rng, 2):
+        M = rd.crba(model, q)
+        qd, pd = lagrangian.hamilton_equations(model, q, M @ v, tau)
+        assert rel(qd, v) < EXACT
+        # ṗ = d/dt (M_ξ ξ̇) in the chart = Ṁ_ξ v + M (a - Ṫv) (fixed base: Ṁv + Ma)
+        a = rd.forward_dynamics(model, q, v, tau)
+        expected = lagrangian.mass_matrix_rate(model, q, v) @ v + M @ (a - lagrangian._chart_drift(model, v))
+        assert rel(pd, expected) < FD
+
+
+def rk4_step(model, q, v, tau, dt):
+    def f(q, v):
+        return v, rd.forward_dynamics(model, q, v, tau)
+
+    k1 = f(q, v)
+    k2 = f(rd.integrate(model, q, 0.5 * dt * k1[0]), v + 0.5 * dt * k1[1])
+    k3 = f(rd.integrate(model, q, 0.5 * dt * k2[0]), v + 0.5 * dt * k2[1])
+    k4 = f(rd.integrate(model, q, dt * k3[0]), v + dt * k3[1])
+    dq = (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]) / 6
+    return rd.integrate(model, q, dt * dq), v + dt * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]) / 6
+
+
+def test_power_balance(model, rng):
+    """dH/dt = q̇ᵀτ (slide 13): energy change over 0.05 s equals the work of a constant τ."""
+    q, v, tau = next(states(model, rng, 1))
+    v *= 0.3
+    dt, steps = 1e-3, 50
+    H0 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
+    work = 0.0
+    for _ in range(steps):
+        p0 = v @ tau
+        q, v = rk4_step(model, q, v, tau, dt)
+        work += 0.5 * dt * (p0 + v @ tau)  # trapezoid: O(dt²) of the power's curvature
+    H1 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
+    assert abs((H1 - H0) - work) < 1e-3 * max(1.0, abs(work), abs(H0))
+
+
+def test_batch_equals_single(model, rng):
+    B = 4
+    q = rd.random_configuration(model, rng, B)
+    v, a = rng.normal(size=(2, B, model.nv))
+    for i in range(B):
+        np.testing.assert_allclose(rd.crba(model, q)[i], rd.crba(model, q[i]), atol=1e-12)
+        np.testing.assert_allclose(rd.rnea(model, q, v, a)[i], rd.rnea(model, q[i], v[i], a[i]), atol=1e-12)
+        np.testing.assert_allclose(rd.forward_dynamics(model, q, v, a)[i], rd.forward_dynamics(model, q[i], v[i], a[i]),
+                                   atol=1e-9)
+    poses = rd.link_poses(model, q)
+    assert all(P.shape == (B, 4, 4) for P in poses.values())
+
+
+def test_jacobians_against_finite_differences_on_the_manifold(model, rng):
+    """Column c of J is d/dh of the link pose along q ⊕ h e_c: position difference for the linear
+    rows, log(R(+h) R(-h)ᵀ) for the angular rows (world axes); local = rotated into link axes."""
+    q = rd.random_configuration(model, rng)
+    h = 1e-6
+    E = np.eye(model.nv) * h
+    qp = rd.integrate(model, np.broadcast_to(q, (model.nv, model.nq)), E)
+    qm = rd.integrate(model, np.broadcast_to(q, (model.nv, model.nq)), -E)
+    Pp, Pm, P0 = rd.link_poses(model, qp), rd.link_poses(model, qm), rd.link_poses(model, q)
+    for link in model.link_names[:: max(1, len(model.link_names) // 6)]:
+        dp = (Pp[link][:, :3, 3] - Pm[link][:, :3, 3]) / (2 * h)
+        dR = Pp[link][:, :3, :3] @ np.swapaxes(Pm[link][:, :3, :3], -1, -2)
+        dw = quat_log(matrix_to_quat(dR)) / (2 * h)
+        J = rd.jacobian(model, q, link)
+        assert np.abs(J[:3] - dw.T).max() < 1e-6
+        assert np.abs(J[3:] - dp.T).max() < 1e-6
+        R = P0[link][:3, :3]
+        Jl = rd.jacobian(model, q, link, frame="local")
+        np.testing.assert_allclose(Jl, np.vstack([R.T @ J[:3], R.T @ J[3:]]), atol=1e-12)
+
+
+def test_quaternion_sign_is_irrelevant(rng):
+    model = catalog_model("solo12")
+    q = rd.random_configuration(model, rng)
+    q_neg = q.copy()
+    q_neg[3:7] *= -1
+    np.testing.assert_allclose(rd.crba(model, q_neg), rd.crba(model, q), atol=1e-12)
+    P, Pn = rd.link_poses(model, q), rd.link_poses(model, q_neg)
+    assert max(np.abs(P[k] - Pn[k]).max() for k in P) < 1e-12
+    # and the quaternion is unit in every sample
+    qs = rd.random_configuration(model, rng, 100)
+    np.testing.assert_allclose(np.linalg.norm(qs[:, 3:7], axis=1), 1, atol=1e-12)
+
+
+def test_integrate_difference_roundtrip(model, rng):
+    q0 = rd.random_configuration(model, rng)
+    dv = 0.3 * rng.normal(size=model.nv)
+    np.testing.assert_allclose(rd.difference(model, q0, rd.integrate(model, q0, dv)), dv, atol=1e-10)

@@ -1,0 +1,134 @@
+"""The URDF reader: conventions (joint order, fusion, massless links, mimic) and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import reference as rd
+from models import synthetic
+from models.catalog import DEFAULT_ROBOTS, catalog
+
+from .conftest import random_tree_model
+
+LINK = '<link name="{}"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+
+
+def urdf(tmp_path, body, name="bad.urdf"):
+    path = tmp_path / name
+    path.write_text(f'<?xml version="1.0"?><robot name="r">{body}</robot>')
+    return path
+
+
+def joint(name, parent, child, jtype="revolute", axis="0 0 1"):
+    return (f'<joint name="{name}" type="{jtype}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<axis xyz="{axis}"/></joint>')
+
+
+BAD = {
+    "cycle": (LINK.format("a") + LINK.format("b") + joint("j1", "a", "b") + joint("j2", "b", "a"),
+              "no root link: the joints form a cycle"),
+    "two parents": (LINK.format("a") + LINK.format("b") + LINK.format("c") + joint("j1", "a", "c") + joint("j2", "b", "c"),
+                    "already the child of joint 'j1'"),
+    "two roots": (LINK.format("a") + LINK.format("b"), "2 root links"),
+    "missing child": (LINK.format("a") + joint("j1", "a", "ghost"), "joint 'j1': child link 'ghost' is not defined"),
+    "missing parent": (LINK.format("a") + joint("j1", "ghost", "a"), "joint 'j1': parent link 'ghost' is not defined"),
+    "unknown type": (LINK.format("a") + LINK.format("b") + joint("j1", "a", "b", "hinge"), "joint 'j1': unknown joint type 'hinge'"),
+    "zero axis": (LINK.format("a") + LINK.format("b") + joint("j1", "a", "b", axis="0 0 0"), "joint 'j1' <axis>: axis [0.0, 0.0, 0.0] has zero length"),
+    "nan axis": (LINK.format("a") + LINK.format("b") + joint("j1", "a", "b", axis="0 nan 1"), "joint 'j1' <axis>: axis is not finite"),
+    "negative mass": ('<link name="a"><inertial><mass value="-2"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>',
+                      "link 'a' <inertial>: negative mass -2.0"),
+    "indefinite inertia": ('<link name="a"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="-1" iyz="0" izz="1"/></inertial></link>',
+                           "link 'a' <inertial>: inertia is not positive semi-definite"),
+    "nan mass": ('<link name="a"><inertial><mass value="nan"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>',
+                 "link 'a' <inertial>: mass is not finite"),
+}
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_urdf_raises_one_error_naming_file_element_reason(tmp_path, case):
+    body, message = BAD[case]
+    path = urdf(tmp_path, body)
+    with pytest.raises(rd.URDFError) as err:
+        rd.load_urdf(path)
+    assert str(path) in str(err.value) and message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(rd.URDFError, match="cannot read: no such file"):
+        rd.load_urdf(tmp_path / "nope.urdf")
+    path = tmp_path / "broken.urdf"
+    path.write_text('<robot name="r"><link name="a"')
+    with pytest.raises(rd.URDFError, match=r"broken\.urdf: <robot>: not well-formed XML"):
+        rd.load_urdf(path)
+
+
+def test_triangle_inequality_is_a_warning_not_a_fix(tmp_path):
+    path = urdf(tmp_path, '<link name="a"/><link name="b"><inertial><mass value="1"/>'
+                '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="3"/></inertial></link>' + joint("j", "a", "b"))
+    with pytest.warns(rd.URDFWarning, match="triangle inequality"):
+        model = rd.load_urdf(path)
+    assert rd.crba(model, np.zeros(1))[0, 0] == pytest.approx(3.0)  # kept as written
+
+
+def test_massless_link_and_singular_joint(tmp_path):
+    path = urdf(tmp_path, '<link name="a"/><link name="b"/>' + joint("j", "a", "b"))
+    with pytest.warns(rd.URDFWarning, match="moves no mass"):
+        model = rd.load_urdf(path)
+    assert model.mass == 0.0  # no <inertial>: massless, as the URDF specification says
+
+
+def test_joint_order_is_depth_first_in_document_order(tmp_path):
+    # root has children x (first in the file) and y; x has child x2: order x, x2, y
+    body = "".join(LINK.format(n) for n in ("r", "x", "y", "x2")) + joint("jx", "r", "x") + joint("jy", "r", "y") \
+        + joint("jx2", "x", "x2")
+    model = rd.load_urdf(urdf(tmp_path, body, "order.urdf"))
+    assert model.joint_names == ["jx", "jx2", "jy"]
+
+
+def test_fixed_joints_fuse_but_links_stay_addressable(tmp_path):
+    body = LINK.format("a") + LINK.format("b") + LINK.format("c") + joint("j", "a", "b") \
+        + '<joint name="weld" type="fixed"><parent link="b"/><child link="c"/><origin xyz="1 0 0"/></joint>'
+    model = rd.load_urdf(urdf(tmp_path, body, "fuse.urdf"))
+    assert model.n_bodies == 1 and set(model.link_names) == {"a", "b", "c"}
+    assert model.mass == 2.0  # b and c fused; a is welded to the world
+    pose = rd.link_poses(model, np.array([np.pi / 2]))["c"]
+    np.testing.assert_allclose(pose[:3, 3], [0, 1, 0], atol=1e-15)
+
+
+def test_continuous_joint_has_one_coordinate_and_floating_base_layout(tmp_path):
+    model = random_tree_model(7, tmp_path, floating_base=True)
+    assert model.nq == model.nv + 1 and model.joints[0].type == "floating"
+    assert model.joints[0].q_index == 0 and model.joints[0].v_index == 0
+    # v[:3] is the base origin's velocity in the base frame: with the base rotated 90° about z,
+    # v = e_x moves the origin along world +y
+    q = rd.neutral_configuration(model)
+    q[3:7] = [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    v = np.zeros(model.nv)
+    v[0] = 1.0
+    q1 = rd.integrate(model, q, 1e-3 * v)
+    np.testing.assert_allclose((q1[:3] - q[:3]) / 1e-3, [0, 1, 0], atol=1e-12)
+
+
+def test_mimic_joints_are_exposed_and_independent():
+    from models.catalog import get
+
+    model = rd.load_urdf(get("panda").path)
+    assert [(m.joint, m.mimicked) for m in model.mimic] == [("panda_finger_joint2", "panda_finger_joint1")]
+    assert model.nv == 9  # both fingers keep their coordinate
+
+
+def test_catalog_lists_every_urdf_with_unique_names():
+    robots = catalog()
+    assert len(robots) == len({r.path for r in robots.values()}) >= 60
+    assert set(DEFAULT_ROBOTS) <= set(robots)
+    assert not robots["panda"].floating_base and robots["solo12"].floating_base
+
+
+def test_random_trees_have_every_joint_type(tmp_path):
+    types = set()
+    for seed in range(6):
+        text = synthetic.random_tree_urdf(np.random.default_rng(seed), 10)
+        types |= {t for t in ("revolute", "continuous", "prismatic", "fixed") if f'type="{t}"' in text}
+    assert types == {"revolute", "continuous", "prismatic", "fixed"}
