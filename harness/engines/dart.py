@@ -1,11 +1,13 @@
 """DART adapter (dartpy).
 
 Quirks converted here (see ENGINE-NOTES): ``DartLoader`` gives every URDF a floating root joint
-unless its options say FIXED, and returns None on failure (its reason only goes to stderr, captured
-here); a link without ``<inertial>`` gets 1 kg and unit inertia (aligned mode writes explicit zeros,
-which DART accepts with a warning per link); DoFs are mapped by joint name; the free joint's
-coordinates are [rotation vector, p] and its velocities [ω, v of the base origin] in *world* axes, so
-v_dart = T(q) v with T orthogonal, and τ = Tᵀ τ_dart, M = Tᵀ M_dart T, a_dart = T a + Ṫ v; fixed
+unless its options say FIXED, makes a root link named ``world`` the world frame, and returns None on
+failure (the reason only goes to stdout/stderr: captured here); a link without ``<inertial>`` gets
+1 kg and unit inertia (aligned mode writes explicit zeros, which DART accepts with a warning);
+damping and springs enter ``computeForwardDynamics`` and a MIMIC actuator drops the applied force
+(zeroed, FORCE in aligned mode); DoFs are mapped by joint name; the free joint's coordinates are
+[rotation vector, p] and its velocities [ω, v of the base origin] in *world* axes, so
+v_dart = T(q) v with T orthogonal, τ = Tᵀ τ_dart, M = Tᵀ M_dart T and a_dart = T a + Ṫ v; fixed
 joints become WeldJoints whose body nodes DART keeps apart (fused here for ``body_parameters``);
 ``computePotentialEnergy`` and ``getCOM`` count the bodies welded to the world (left out here).
 Jacobians and spatial vectors are already angular-first.
@@ -23,14 +25,17 @@ from contextlib import contextmanager
 import numpy as np
 from lxml import etree
 
-import reference as rd
-
 from ..urdf_prep import prepare_urdf
 from .base import Engine, free_flyer_split
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
 JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floating": "FreeJoint"}
+
+
+def cross(a, b):
+    """``a × b`` of two 3-vectors (``np.cross`` costs ~15 µs a call)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 @contextmanager
@@ -68,7 +73,7 @@ class DartEngine(Engine):
         path = prepare_urdf(urdf_path, explicit_massless=True) if mode == "aligned" else prepare_urdf(
             urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
         self.sk = self._parse(path)
-        self.sk.setGravity(rd.GRAVITY)
+        self.sk.setGravity(self.model.gravity)
         if mode == "aligned":
             self._make_rigid()
         self._map_joints()
@@ -93,17 +98,17 @@ class DartEngine(Engine):
             raise self.error(f"cannot load: {reason} ({self.urdf_path})")
         zero_mass = [m for m in messages if "zero mass" in m]
         if zero_mass:
-            self.notes.append(f"DART warns that {len(zero_mass)} link(s) have zero mass (accepted, computed exactly)")
+            self.notes.append(f"DART warns that {len(zero_mass)} link(s) have zero mass (accepted)")
         return sk
 
     def _make_rigid(self):
         """Pure rigid body: no damping, springs or friction; every DoF driven by its force."""
         for joint in self.sk.getJoints():
             joint.setActuatorType(dart.dynamics.ActuatorType.FORCE)
-            for i in range(joint.getNumDofs()):
-                joint.setDampingCoefficient(i, 0.0)
-                joint.setSpringStiffness(i, 0.0)
-                joint.setCoulombFriction(i, 0.0)
+        for dof in self.sk.getDofs():
+            dof.setDampingCoefficient(0.0)
+            dof.setSpringStiffness(0.0)
+            dof.setCoulombFriction(0.0)
 
     def _note_as_loaded(self, path):
         """What DartLoader's defaults change: default inertias, joint dynamics, mimic actuators."""
@@ -126,16 +131,17 @@ class DartEngine(Engine):
             self.notes.append(f"{len(names)} {what}: {', '.join(names)}")
 
     def _map_joints(self):
-        if self.sk.getNumDofs() != self.nv:
-            raise self.error(f"DART has {self.sk.getNumDofs()} DoFs, the URDF {self.nv}")
         self.T_const = np.zeros((self.nv, self.nv))  # v_dart = T v; the scalar joints' part is a permutation
+        self.dTv_fixed = np.zeros(self.nv)  # Ṫv without a free joint (read only)
         self.q_scalar, self.d_scalar = [], []  # project q index, DART DoF index of one-coordinate joints
         self.free = None  # (project q index, project v index, DART DoF index) of the free joint
         for j in self.model.joints:
             joint = self.sk.getRootJoint() if j.type == "floating" else self.sk.getJoint(j.name)
             if joint is None or joint.getType() != JOINT_TYPES[j.type]:
                 found = "nothing" if joint is None else joint.getType()
-                raise self.error(f"joint {j.name!r} ({j.type}) is {found} in DART's skeleton")
+                why = " (DartLoader makes a root link named 'world' the world)" if j.type == "floating" \
+                    and self.model.root_link == "world" else ""
+                raise self.error(f"joint {j.name!r} ({j.type}) is {found} in DART's skeleton{why}")
             k = joint.getIndexInSkeleton(0)
             if j.type == "floating":
                 self.free = (j.q_index, j.v_index, k)
@@ -143,6 +149,8 @@ class DartEngine(Engine):
                 self.q_scalar.append(j.q_index)
                 self.d_scalar.append(k)
                 self.T_const[k, j.v_index] = 1.0
+        if self.sk.getNumDofs() != self.nv:
+            raise self.error(f"DART has {self.sk.getNumDofs()} DoFs, the URDF {self.nv}")
 
     def _node(self, link):
         node = self.sk.getBodyNode(link)
@@ -157,17 +165,18 @@ class DartEngine(Engine):
         """Set DART's state from the convention's; returns ``(T, Ṫ v)`` with v_dart = T(q) v."""
         q = np.asarray(q, float)
         v = np.zeros(self.nv) if v is None else np.asarray(v, float)
-        q_dart, T, dTv = np.zeros(self.nv), self.T_const.copy(), np.zeros(self.nv)
+        q_dart, T, dTv = np.empty(self.nv), self.T_const, self.dTv_fixed
         q_dart[self.d_scalar] = q[self.q_scalar]
         if self.free is not None:
             i, c, k = self.free
-            p, quat, v_lin, w = free_flyer_split(q[i:i + 7], v[c:c + 6])
-            x, y, z, s = quat
-            R = dart.math.Quaternion([s, x, y, z]).to_rotation_matrix()
+            p, (x, y, z, w), v_base, omega = free_flyer_split(q[i:i + 7], v[c:c + 6])
+            R = dart.math.Quaternion(w, x, y, z).to_rotation_matrix()
             q_dart[k:k + 6] = dart.dynamics.FreeJoint.convertToPositions(dart.math.Isometry3(R, p))
+            T, dTv = T.copy(), np.zeros(self.nv)
             T[k:k + 3, c + 3:c + 6] = R  # ω_world = R ω_base
             T[k + 3:k + 6, c:c + 3] = R  # v_world = R v_base
-            dTv[k + 3:k + 6] = R @ np.cross(w, v_lin)  # d/dt (R v_base) - R v̇_base; d/dt (R ω) = R ω̇
+            # Ṫv: d/dt (R v_base) = R v̇_base + R (ω × v_base); d/dt (R ω) = R ω̇ as ω × ω = 0
+            dTv[k + 3:k + 6] = R @ cross(omega, v_base)
         self.sk.setPositions(q_dart)
         self.sk.setVelocities(T @ v)
         return T, dTv
@@ -206,7 +215,7 @@ class DartEngine(Engine):
 
     def jacobian(self, q, link, frame="world"):
         T, _ = self._set(q)
-        node = self.nodes[link] if link in self.nodes else self._node(link)
+        node = self.nodes.get(link) or self._node(link)
         if not isinstance(node, dart.dynamics.BodyNode):  # the world frame does not move
             return np.zeros((6, self.nv))
         J = {"world": self.sk.getWorldJacobian, "local": self.sk.getJacobian}[frame](node)
@@ -218,7 +227,7 @@ class DartEngine(Engine):
 
     def potential_energy(self, q):
         self._set(q)
-        return float(sum(n.computePotentialEnergy(rd.GRAVITY) for n in self.moving))
+        return float(sum(n.computePotentialEnergy(self.model.gravity) for n in self.moving))
 
     def center_of_mass(self, q):
         self._set(q)
@@ -230,7 +239,7 @@ class DartEngine(Engine):
 
     def _fused(self, body):
         """Mass, com and inertia about the com (body axes) of ``body`` and the nodes welded to it."""
-        parts = [n for n in self.bodies if self._body_of(n) is body]
+        parts = [n for n in self.bodies if self._body_of(n).getName() == body.getName()]
         masses = np.array([n.getMass() for n in parts])
         poses = [n.getTransform(body).matrix() for n in parts]
         coms = np.array([X[:3, :3] @ n.getLocalCOM() + X[:3, 3] for n, X in zip(parts, poses)])

@@ -1,0 +1,157 @@
+"""Run robots × engines × modes, each in its own worker process, and compare the results.
+
+Results are cached per task under ``cache_dir`` (keyed by everything that changes them), so an
+interrupted run resumes where it stopped and a crashed or hung engine costs only its own row.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from harness.diagnose import diagnose
+from harness.quantities import QUANTITIES, errors
+
+ENGINE_ORDER = ["reference", "pinocchio", "mujoco", "pybullet", "dart"]
+
+
+@dataclass
+class RunConfig:
+    robots: list  # models.catalog.Robot-like: .name, .path, .floating_base, .source
+    engines: list[str]
+    modes: list[str] = field(default_factory=lambda: ["aligned"])
+    quantities: list[str] = field(default_factory=lambda: list(QUANTITIES))
+    samples: int = 100
+    seed: int = 0
+    timing: bool = True
+    timeout: float = 300.0
+    jobs: int = 1
+    cache_dir: Path = Path("reports/runs")
+    resume: bool = True
+
+
+def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
+    return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
+            "engine": engine, "mode": mode, "samples": cfg.samples, "seed": cfg.seed,
+            "quantities": cfg.quantities, "timing": cfg.timing and mode == "aligned"}
+
+
+def _stem(cfg: RunConfig, task: dict) -> Path:
+    try:
+        urdf = Path(task["urdf"]).read_bytes()
+    except OSError:
+        urdf = b""
+    src = [Path(__file__).parent, Path(__file__).parent.parent / "reference"]
+    code = "".join(sorted(p.read_text() for d in src for p in d.rglob("*.py")))
+    key = hashlib.sha1(json.dumps(task, sort_keys=True).encode() + urdf + code.encode()).hexdigest()[:12]
+    return Path(cfg.cache_dir) / f"{task['robot']}__{task['engine']}__{task['mode']}__{key}"
+
+
+def _finish(stem: Path, proc: subprocess.Popen | None, reason: str | None) -> dict:
+    """The task's report, or a report carrying why there is none."""
+    js = Path(f"{stem}.json")
+    if reason is None and js.is_file():
+        report = json.loads(js.read_text())
+        npz = Path(f"{stem}.npz")
+        report["arrays"] = dict(np.load(npz)) if npz.is_file() else {}
+        return report
+    if reason is None:
+        err = (proc.stderr.read() if proc and proc.stderr else b"").decode(errors="replace").strip().splitlines()
+        code = proc.returncode if proc else None
+        signal = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        reason = f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
+    return {"fatal": reason, "arrays": {}}
+
+
+def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
+    """Run every task (``jobs`` at a time), in the order robots × engines × modes."""
+    Path(cfg.cache_dir).mkdir(parents=True, exist_ok=True)
+    todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
+    results: dict[int, dict] = {}
+    pending = list(enumerate(todo))
+    running: dict[int, tuple] = {}
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    done = 0
+    while pending or running:
+        while pending and len(running) < max(1, cfg.jobs):
+            i, task = pending.pop(0)
+            stem = _stem(cfg, task)
+            if cfg.resume and Path(f"{stem}.json").is_file():
+                results[i] = _finish(stem, None, None) | {"task": task, "resumed": True}
+                done += 1
+                _report(progress, done, len(todo), task, results[i], 0.0)
+                continue
+            Path(f"{stem}.task.json").write_text(json.dumps(task))
+            proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+            running[i] = (proc, stem, task, time.monotonic())
+        time.sleep(0.02)
+        for i, (proc, stem, task, t0) in list(running.items()):
+            elapsed = time.monotonic() - t0
+            if proc.poll() is None and elapsed < cfg.timeout:
+                continue
+            reason = None
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+                reason = f"timed out after {cfg.timeout:.0f} s (the engine hung or is too slow)"
+            elif proc.returncode != 0 or not Path(f"{stem}.json").is_file():
+                reason = _finish(stem, proc, None)["fatal"]
+            results[i] = _finish(stem, proc, reason) | {"task": task}
+            del running[i]
+            done += 1
+            _report(progress, done, len(todo), task, results[i], elapsed)
+    return [results[i] for i in range(len(todo))]
+
+
+def _report(progress, done, total, task, result, seconds):
+    if progress is None:
+        return
+    status = result.get("fatal") or result.get("load_error")
+    failed = [q for q, s in result.get("quantities", {}).items() if s["status"] == "error"]
+    text = "ok" if not status and not failed else (status or f"errors in {', '.join(failed)}")
+    resumed = " (cached)" if result.get("resumed") else f" {seconds:.1f} s"
+    progress(f"[{done}/{total}] {task['robot']} × {task['engine']} ({task['mode']}){resumed}: {text[:160]}")
+
+
+def engine_status(result: dict) -> str | None:
+    """Why an engine produced nothing for a robot (None when it loaded)."""
+    return result.get("fatal") or result.get("load_error")
+
+
+def compare(results: list[dict]) -> list[dict]:
+    """One row per robot × mode × quantity × engine pair that both computed it."""
+    by_key: dict[tuple, dict] = {}
+    for r in results:
+        if not engine_status(r):
+            by_key[(r["task"]["robot"], r["task"]["mode"], r["task"]["engine"])] = r
+    rows = []
+    robots_modes = sorted({(k[0], k[1]) for k in by_key}, key=lambda k: k)
+    for robot, mode in robots_modes:
+        present = [e for e in ENGINE_ORDER if (robot, mode, e) in by_key]
+        ref = by_key.get((robot, mode, "reference"))
+        for qname in QUANTITIES:
+            for a, b in itertools.combinations(present, 2):
+                A, B = by_key[(robot, mode, a)]["arrays"], by_key[(robot, mode, b)]["arrays"]
+                if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
+                    continue
+                abs_err, rel_err = errors(qname, A[qname], B[qname])
+                quantity = QUANTITIES[qname]
+                worst = float(rel_err.max())
+                row = {"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
+                       "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
+                       "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
+                       "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))}
+                if not row["passed"] and ref is not None:
+                    row["causes"] = diagnose(ref, by_key[(robot, mode, a)]) + diagnose(ref, by_key[(robot, mode, b)])
+                rows.append(row)
+    return rows

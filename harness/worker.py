@@ -1,0 +1,144 @@
+"""One robot × engine × mode, evaluated in its own process (``python -m harness.worker TASK.json``).
+
+An engine that crashes (a segfault in C++) or hangs takes only this process down: the runner
+records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes ``<stem>.npz``
+(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, timings,
+versions, notes, imported body parameters); the JSON is written last, so its presence
+means the task completed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import traceback
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import reference as rd
+from harness import engines
+from harness.quantities import QUANTITIES, evaluate, leaf_links
+from harness.timing import loop_overhead, time_per_call
+
+TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
+BATCH = 1024
+
+
+def sample_states(model, n: int, seed: int) -> list[dict]:
+    """The run's states, identical for every engine: q valid on the manifold, v and q̈ standard
+    normal, and τ = ID(q, v, q̈) of the reference, so forward dynamics should give q̈ back."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = rd.random_configuration(model, rng)
+        v, a = rng.normal(size=(2, model.nv))
+        out.append({"q": q, "v": v, "a": a, "tau": rd.rnea(model, q, v, a)})
+    return out
+
+
+def one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, engines.EngineError) else f"{type(exc).__name__}: {text}"
+
+
+def _timed_call(engine, name: str, link: str):
+    if name == "link_poses":
+        return lambda s: engine.link_poses(s["q"])
+    if name == "jacobian":
+        return lambda s: engine.jacobian(s["q"], link, "world")
+    return lambda s: evaluate(engine, name, s, [link])
+
+
+def _time_engine(engine, states: list[dict], links: list[str]) -> dict:
+    args = [(s,) for s in states[:8]]
+    out = {"_loop_overhead": loop_overhead(args)}
+    for name in TIMED:
+        fn = _timed_call(engine, name, links[0])
+        try:
+            fn(states[0])
+        except Exception as exc:  # noqa: BLE001 - unsupported or failing: no timing, with the reason
+            out[name] = {"error": one_line(exc)}
+            continue
+        out[name] = time_per_call(fn, args)
+    return out
+
+
+def _time_reference_batch(model, states: list[dict]) -> dict:
+    """The reference's time per state when a batch of 1024 states is passed at once."""
+    reps = -(-BATCH // len(states))
+    q = np.array([s["q"] for s in states] * reps)[:BATCH]
+    v = np.array([s["v"] for s in states] * reps)[:BATCH]
+    calls = {"mass_matrix": lambda: rd.crba(model, q), "inverse_dynamics": lambda: rd.rnea(model, q, v, v),
+             "forward_dynamics": lambda: rd.forward_dynamics(model, q, v, v)}
+    out = {}
+    for name, fn in calls.items():
+        t = time_per_call(lambda _: fn(), [(None,)], block_seconds=0.05, blocks=5)
+        out[name] = {k: (val / BATCH if k in ("median", "q1", "q3", "min") else val) for k, val in t.items()}
+    return out
+
+
+def run_task(task: dict) -> tuple[dict, dict]:
+    """``(arrays, report)`` for one task (see the module docstring)."""
+    report = {"task": task, "quantities": {}, "notes": [], "timings": {}}
+    arrays: dict[str, np.ndarray] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(task["urdf"], task["floating_base"])
+    states = sample_states(model, task["samples"], task["seed"])
+    links = leaf_links(model)
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            engine = engines.load(task["engine"], task["urdf"], task["floating_base"], task["mode"], task["robot"])
+    except Exception as exc:  # noqa: BLE001 - any failure to load is the row's result
+        report["load_error"] = one_line(exc)
+        return arrays, report
+    report["load_seconds"] = time.perf_counter() - t0
+    report["version"] = engine.version()
+    report["leaf_links"] = links
+    for name in task["quantities"]:
+        try:
+            arrays[name] = np.array([evaluate(engine, name, s, links) for s in states])
+            if not np.all(np.isfinite(arrays[name])):
+                raise FloatingPointError("the engine returned NaN or infinite values")
+            report["quantities"][name] = {"status": "ok"}
+        except engines.Unsupported as exc:
+            arrays.pop(name, None)
+            report["quantities"][name] = {"status": "unsupported", "reason": exc.reason}
+        except Exception as exc:  # noqa: BLE001 - recorded with its reason, other quantities go on
+            arrays.pop(name, None)
+            report["quantities"][name] = {"status": "error", "reason": one_line(exc)}
+    try:
+        report["body_parameters"] = {
+            body: {k: np.asarray(v).tolist() for k, v in p.items()} for body, p in engine.body_parameters().items()}
+    except Exception as exc:  # noqa: BLE001
+        report["body_parameters_error"] = one_line(exc)
+    report["notes"] = list(engine.notes)
+    if task.get("timing"):
+        report["timings"] = _time_engine(engine, states, links)
+        if task["engine"] == "reference":
+            report["timings_batch"] = _time_reference_batch(model, states)
+    return arrays, report
+
+
+def main(argv=None) -> int:
+    task_path = Path((argv or sys.argv[1:])[0])
+    task = json.loads(task_path.read_text())
+    stem = str(task_path).removesuffix(".task.json")
+    try:
+        arrays, report = run_task(task)
+    except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
+        arrays, report = {}, {"task": task, "fatal": one_line(exc), "traceback": traceback.format_exc()}
+    np.savez_compressed(f"{stem}.npz", **arrays)
+    tmp = Path(f"{stem}.json.tmp")
+    tmp.write_text(json.dumps(report))
+    tmp.replace(f"{stem}.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
