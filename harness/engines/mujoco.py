@@ -35,6 +35,12 @@ def _rotation(quat_wxyz) -> np.ndarray:
     return R.reshape(3, 3)
 
 
+def _body_pose(d, bid) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = d.xmat[bid].reshape(3, 3), d.xpos[bid]
+    return T
+
+
 def _combine(parts):
     """``(mass, com, inertia about com)`` in one frame of rigidly joined parts given as
     ``(T_frame_part, mass, com in part frame, inertia about com in part axes)``."""
@@ -81,6 +87,7 @@ class MujocoEngine(Engine):
         if mode == "as_loaded":
             self._note_as_loaded()
         self._M = np.zeros((self.mm.nv, self.mm.nv))
+        self._M_perm = np.ix_(self.v_perm, self.v_perm)
         self._res = np.zeros(self.mm.nv)
 
     # -- building the model
@@ -163,13 +170,14 @@ class MujocoEngine(Engine):
         """link -> (MuJoCo body, T_body_link): the link's own body, or (fusestatic on) the body it was
         fused into, composed with the URDF's fixed transform."""
         m = self.mm
+        ids = {link: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link) for link in self.link_names}
+        self.own_body = {link: bid for link, bid in ids.items() if bid >= 0}
         self.link_body = {}
         for link, (body, T_body_link) in self.model.links.items():
-            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)
-            if bid >= 0:
-                self.link_body[link] = (bid, np.eye(4))
+            if link in self.own_body:
+                self.link_body[link] = (self.own_body[link], np.eye(4))
             else:
-                head = 0 if body < 0 else mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, self.model.body_names[body])
+                head = 0 if body < 0 else self.own_body[self.model.body_names[body]]
                 self.link_body[link] = (head, T_body_link)
         moving = m.body_weldid != 0
         # bodies welded to the world: their (constant) share of mj_energyPos is not the convention's
@@ -179,9 +187,9 @@ class MujocoEngine(Engine):
 
     def _note_as_loaded(self):
         m = self.mm
-        fused = sum(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link) < 0 for link in self.link_names)
+        fused = len(self.link_names) - len(self.own_body)
         if fused:
-            self.notes.append(f"fusestatic (the importer's default) merged {fused} links into their parent "
+            self.notes.append(f"fusestatic (the importer's default) merged {fused} link(s) into their parent "
                               "bodies; their poses are the parent's composed with the URDF's fixed transform")
         for what, values in (("damping", m.dof_damping), ("friction loss", m.dof_frictionloss),
                              ("armature", m.dof_armature)):
@@ -212,8 +220,8 @@ class MujocoEngine(Engine):
         """``s`` with ``Ṫ v = T s``: ``[ω × v_lin, 0, ...]`` (zero for a fixed base)."""
         s = np.zeros(self.nv)
         if self.floating_base:
-            v = np.asarray(v, float)
-            s[:3] = np.cross(v[3:6], v[:3])
+            v = np.ascontiguousarray(v, float)
+            mujoco.mju_cross(s[:3], v[3:6], v[:3])  # (np.cross costs 15 µs)
         return s
 
     def _set(self, q, v=None):
@@ -249,7 +257,7 @@ class MujocoEngine(Engine):
         R = self._positions(q)
         mujoco.mj_crb(self.mm, self.md)
         mujoco.mj_fullM(self.mm, self.md, self._M)
-        M = self._M[np.ix_(self.v_perm, self.v_perm)]
+        M = self._M[self._M_perm]
         if R is not None:
             M[:, :3] = M[:, :3] @ R
             M[:3, :] = R.T @ M[:3, :]
@@ -273,9 +281,7 @@ class MujocoEngine(Engine):
 
     def _link_pose(self, link):
         bid, T_body_link = self.link_body[link]
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = self.md.xmat[bid].reshape(3, 3), self.md.xpos[bid]
-        return T @ T_body_link
+        return _body_pose(self.md, bid) @ T_body_link
 
     def link_poses(self, q):
         self._positions(q)
@@ -319,18 +325,16 @@ class MujocoEngine(Engine):
         m = self.mm
         d = mujoco.MjData(m)
         mujoco.mj_kinematics(m, d)
-        T_world = {}  # MuJoCo body -> world pose at qpos0
-        for bid in range(m.nbody):
-            T_world[bid] = np.eye(4)
-            T_world[bid][:3, :3], T_world[bid][:3, 3] = d.xmat[bid].reshape(3, 3), d.xpos[bid]
         out = {}
         for i, head in enumerate(self.model.body_names):
-            T_head_world = np.linalg.inv(T_world[self.link_body[head][0]])
-            bodies = {self.link_body[link][0] for link, (body, _) in self.model.links.items()
-                      if body == i and not self.link_body[link][1].any(where=~np.eye(4, dtype=bool))}
-            parts = [(T_head_world @ T_world[b], m.body_mass[b], m.body_ipos[b],
-                      _rotation(m.body_iquat[b]) @ np.diag(m.body_inertia[b]) @ _rotation(m.body_iquat[b]).T)
-                     for b in sorted(bodies)]
+            T_head_world = np.linalg.inv(_body_pose(d, self.own_body[head]))
+            parts = []
+            for link, (body, _) in self.model.links.items():
+                if body == i and link in self.own_body:
+                    b = self.own_body[link]
+                    R = _rotation(m.body_iquat[b])
+                    parts.append((T_head_world @ _body_pose(d, b), m.body_mass[b], m.body_ipos[b],
+                                  R @ np.diag(m.body_inertia[b]) @ R.T))
             mass, com, inertia = _combine(parts)
             out[head] = {"mass": mass, "com": com, "inertia": inertia}
         return out
