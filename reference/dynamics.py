@@ -2,19 +2,24 @@
 
 All spatial quantities are in **world coordinates** (the seed's common frame), so the recursions
 are sums over the tree: with ``s_c`` the motion subspace of velocity coordinate c (world, angular
-first), ``D_i`` the spatial inertia of body i (world, about the world origin),
+first) and ``D_i`` the spatial inertia of body i (world axes, about the world origin),
 
-- velocities:   ``ẋ_i = ẋ_parent(i) + s_i q̇_i``             =  Σ_{c ∈ ancestors(i)} s_c q̇_c
-- accelerations: ``ẍ_i = ẍ_parent(i) + ṡ_i q̇_i + s_i q̈_i``   (``ṡ_c = ẋ_body(c) × s_c``)
+- velocities:    ``ẋ_i = ẋ_parent(i) + s_i q̇_i``            =  Σ_{c ∈ ancestors(i)} s_c q̇_c
+- accelerations: ``ẍ_i = ẍ_parent(i) + ṡ_i q̇_i + s_i q̈_i``  (``ṡ_c = ẋ_body(c) × s_c``)
 - forces:        ``f_i = D_i ẍ_i + ẋ_i ×* D_i ẋ_i + Σ_{children} f_j``,  ``τ_c = s_cᵀ f_body(c)``
 - composite inertia: ``D_i^comp = D_i + Σ_{children} D_j^comp``,
   ``M_cd = s_cᵀ D^comp_body(d) s_d`` when body(d) is a descendant of body(c) (and symmetric).
 
 The ancestor and subtree sums are matrix products with the model's tree tables, every body at
-once, over a leading batch axis. Gravity enters as the fictitious base acceleration ``ẍ_0 = -g``.
+once, over a batch of states. ``D_i`` is kept as its parameters (mass m, first moment h = m c,
+rotational inertia I_O about the world origin), which is what the 6×6 product needs
+(:func:`reference.spatial.inertia_times`). Gravity enters as the fictitious base acceleration
+``ẍ_0 = -g``. Internal arrays are body-major, ``(n, B, ...)`` (see :mod:`reference.kinematics`).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -22,51 +27,54 @@ import scipy.linalg
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspace_world
 from .model import Model
-from .spatial import inertia_parts, spatial_inertia
+from .spatial import cross_force, cross_motion, inertia_times
 
 
-def _tree_sum(mask: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``out[:, i] = Σ_k mask[i, k] x[:, k]`` for x of shape (B, k, ...), as one matrix product."""
-    B, k = x.shape[:2]
-    flat = np.moveaxis(x, 1, 0).reshape(k, -1)
-    return np.moveaxis((mask @ flat).reshape((mask.shape[0], B) + x.shape[2:]), 0, 1)
+class WorldInertia(NamedTuple):
+    """The seed's ``D_i`` as parameters: ``mass (n,)``, ``h = m c (n, B, 3)``, ``I_O (n, B, 3, 3)``."""
+
+    mass: np.ndarray
+    h: np.ndarray
+    I_O: np.ndarray
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        return inertia_times(self.mass[:, None], self.h, self.I_O, x)
 
 
-def _cross_motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` for motion vectors (``crm(a) b``): ``[ω_a × ω_b; v_a × ω_b + ω_a × v_b]``."""
-    wa, va, wb, vb = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
-    return np.concatenate([np.cross(wa, wb), np.cross(va, wb) + np.cross(wa, vb)], axis=-1)
+def tree_sum(mask: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``out[i] = Σ_k mask[i, k] x[k]`` over the leading (body or coordinate) axis, one matrix product."""
+    return (mask @ x.reshape(x.shape[0], -1)).reshape(mask.shape[:1] + x.shape[1:])
 
 
-def _cross_force(a: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """``a ×* f`` for a motion a and a force f (``crf(a) f``): ``[ω × n + v × f; ω × f]``."""
-    wa, va, n, fl = a[..., :3], a[..., 3:], f[..., :3], f[..., 3:]
-    return np.concatenate([np.cross(wa, n) + np.cross(va, fl), np.cross(wa, fl)], axis=-1)
-
-
-def body_inertia_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The seed's ``D_i``: each body's spatial inertia about the world origin, world axes (B, n, 6, 6)."""
-    mass, _, inertia_com = inertia_parts(model.body_inertia)
-    return spatial_inertia(mass, body_com_world(model, R, p), R @ inertia_com @ np.swapaxes(R, -1, -2))
-
-
-def _apply(D: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return (D @ x[..., None])[..., 0]
+def body_inertia_world(model: Model, R: np.ndarray, p: np.ndarray) -> WorldInertia:
+    """Each body's spatial inertia about the world origin, world axes (parallel-axis theorem):
+    ``I_O = R I_C Rᵀ + m (|c|² 1 - c cᵀ)``, ``h = m c`` with c the body's com in world."""
+    m = model.body_mass[:, None, None]
+    c = body_com_world(model, R, p)
+    I_C = np.einsum("nbij,njk,nblk->nbil", R, model.body_inertia_com, R, optimize=True)
+    cc = np.einsum("...i,...j->...ij", c, c)
+    I_O = I_C + m[..., None] * (np.einsum("...ii", cc)[..., None, None] * np.eye(3) - cc)
+    return WorldInertia(model.body_mass, m * c, I_O)
 
 
 def tree_state(model: Model, q: np.ndarray):
-    """What CRBA and RNEA share: body frames, world motion subspaces ``s`` and inertias ``D``."""
+    """What CRBA and RNEA share: world motion subspaces ``s (nv, B, 6)`` and inertias ``D``."""
     R, p = body_frames(model, q)
     return motion_subspace_world(model, R, p), body_inertia_world(model, R, p)
 
 
-def _crba(model: Model, s, D) -> np.ndarray:
-    D_comp = _tree_sum(model.subtree, D)  # (1) backward recursion, as a subtree sum
-    F = _apply(D_comp[:, model.col_body], s)  # D^comp_body(d) s_d
-    K = s @ np.swapaxes(F, -1, -2)  # K[c, d] = s_cᵀ D^comp_body(d) s_d
-    # (2) keep the entry computed with the deeper body's composite inertia, mirror it, 0 off the tree
-    M = np.where(model.col_support, K, np.where(model.col_support.T, np.swapaxes(K, -1, -2), 0.0))
-    return 0.5 * (M + np.swapaxes(M, -1, -2))  # exact symmetry inside a multi-dof joint's block
+def _crba(model: Model, s: np.ndarray, D: WorldInertia) -> np.ndarray:
+    # (1) backward recursion D_comp_i = D_i + Σ_children D_comp_j, as a sum over each subtree
+    D_comp = WorldInertia(model.subtree @ D.mass, tree_sum(model.subtree, D.h), tree_sum(model.subtree, D.I_O))
+    cb = model.col_body
+    F = WorldInertia(D_comp.mass[cb], D_comp.h[cb], D_comp.I_O[cb]).times(s)  # D^comp_body(d) s_d
+    # (2) M_cd = s_cᵀ D^comp_body(d) s_d for body(d) in the subtree of body(c), mirrored
+    c, d = model.mass_pairs
+    values = np.sum(s[c] * F[d], axis=-1).T  # (B, pairs)
+    M = np.zeros((s.shape[1], model.nv, model.nv))
+    M[:, c, d] = values
+    M[:, d, c] = values
+    return M
 
 
 @batched
@@ -75,16 +83,15 @@ def crba(model: Model, q: np.ndarray) -> np.ndarray:
     return _crba(model, *tree_state(model, q))
 
 
-def _rnea(model: Model, s, D, qd, qdd, gravity) -> np.ndarray:
-    B = qd.shape[0]
-    v = _tree_sum(model.col_ancestor, s * qd[..., None])  # (1) ẋ_i
-    s_dot = _cross_motion(v[:, model.col_body], s)  # ṡ_c = ẋ_body(c) × s_c
-    a0 = np.zeros((B, 1, 6))
-    a0[..., 3:] = -np.asarray(gravity)
-    a = a0 + _tree_sum(model.col_ancestor, s_dot * qd[..., None] + s * qdd[..., None])  # ẍ_i
-    f = _apply(D, a) + _cross_force(v, _apply(D, v))  # (2) Newton-Euler per body
-    f_comp = _tree_sum(model.subtree, f)  # ... plus the children's forces
-    return np.sum(s * f_comp[:, model.col_body], axis=-1)  # (3) τ_c = s_cᵀ f_body(c)
+def _rnea(model: Model, s, D: WorldInertia, qd, qdd, gravity) -> np.ndarray:
+    qd, qdd = qd.T[..., None], qdd.T[..., None]  # (nv, B, 1)
+    v = tree_sum(model.col_ancestor, s * qd)  # (1) ẋ_i
+    s_dot = cross_motion(v[model.col_body], s)  # ṡ_c = ẋ_body(c) × s_c
+    a = tree_sum(model.col_ancestor, s_dot * qd + s * qdd)  # ẍ_i - ẍ_0
+    a[..., 3:] -= gravity
+    f = D.times(a) + cross_force(v, D.times(v))  # (2) Newton-Euler per body ...
+    f_comp = tree_sum(model.subtree, f)  # ... plus the children's forces
+    return np.sum(s * f_comp[model.col_body], axis=-1).T  # (3) τ_c = s_cᵀ f_body(c)
 
 
 @batched
@@ -129,8 +136,7 @@ def cholesky_solve(M: np.ndarray, y: np.ndarray) -> np.ndarray:
 def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
     """``(M(q), b(q, q̇))`` from one set of body frames (what forward dynamics needs)."""
     s, D = tree_state(model, q)
-    M = _crba(model, s, D)
-    return M, _rnea(model, s, D, qd, np.zeros_like(qd), model.gravity)
+    return _crba(model, s, D), _rnea(model, s, D, qd, np.zeros_like(qd), model.gravity)
 
 
 @batched
@@ -144,13 +150,13 @@ def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarra
 def kinetic_energy(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``K = ½ q̇ᵀ M q̇``, computed as the sum of the bodies' ``½ ẋ_iᵀ D_i ẋ_i``."""
     s, D = tree_state(model, q)
-    v = _tree_sum(model.col_ancestor, s * qd[..., None])
-    return 0.5 * np.einsum("bix,bix->b", v, _apply(D, v))
+    v = tree_sum(model.col_ancestor, s * qd.T[..., None])
+    return 0.5 * np.einsum("nbx,nbx->b", v, D.times(v))
 
 
 @batched
 def potential_energy(model: Model, q: np.ndarray) -> np.ndarray:
     """``P = -Σ m_n gᵀ c_n`` (= Σ 9.81 m_n h_n, seed slide 12) over the moving bodies."""
     R, p = body_frames(model, q)
-    m = model.body_inertia[:, 5, 5]
-    return -np.einsum("i,bij,j->b", m, body_com_world(model, R, p), model.gravity)
+    return -np.einsum("n,nbj,j->b", model.body_mass, body_com_world(model, R, p), model.gravity)
+

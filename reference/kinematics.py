@@ -4,6 +4,9 @@
 pairs: ``quat_w_n = quat_w_p ⊗ quat_p_n``, ``p_w_n = p_w_p + quat_w_p ⊗ p_p_n``. The recursion runs
 over the tree's depth levels, every body of one level at once, and over the batch axis.
 Quaternions are (x, y, z, w); spatial vectors angular first (CONVENTIONS.md).
+
+Internal arrays are **body-major**: ``(n_bodies or nv, B, ...)``, so that gathering parents and
+summing over the tree are contiguous operations; the public functions take and return ``(B, ...)``.
 """
 
 from __future__ import annotations
@@ -12,52 +15,47 @@ import numpy as np
 
 from .batch import batched
 from .model import Model
-from .spatial import (matrix_to_quat, quat_exp, quat_from_axis_angle, quat_log, quat_multiply,
-                      quat_rotate, quat_to_matrix)
+from .spatial import (cross, quat_exp, quat_from_axis_angle, quat_log, quat_multiply, quat_rotate,
+                      quat_to_matrix)
 
 
 def joint_placements(model: Model, q: np.ndarray):
-    """Pose of every body in its parent body's frame: ``(quat_p_b (B, n, 4), p_p_b (B, n, 3))``.
+    """Pose of every body in its parent body's frame: ``(quat_p_b (n, B, 4), p_p_b (n, B, 3))``.
 
     ``T_parent_body = T_parent_joint · T_joint(q)``: a rotation about the axis (revolute), a
     translation along it (prismatic) or the free joint's (p, quaternion) taken from q directly.
     """
     B, n = q.shape[0], model.n_bodies
-    quat_j = np.zeros((B, n, 4))
+    qT = q.T  # (nq, B): one coordinate per row
+    quat_j = np.zeros((n, B, 4))
     quat_j[..., 3] = 1.0
-    p_j = np.zeros((B, n, 3))
-    q_index = np.array([j.q_index for j in model.joints], dtype=int)
-    for jtype in ("revolute", "prismatic", "floating"):
-        idx = model.bodies_of_type(jtype)
-        if idx.size == 0:
-            continue
-        if jtype == "revolute":
-            quat_j[:, idx] = quat_from_axis_angle(model.axes[idx], q[:, q_index[idx]])
-        elif jtype == "prismatic":
-            p_j[:, idx] = q[:, q_index[idx], None] * model.axes[idx]
-        else:
-            cols = q_index[idx][:, None] + np.arange(7)
-            p_j[:, idx] = q[:, cols[:, :3]]
-            quat = q[:, cols[:, 3:]]
-            quat_j[:, idx] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    quat_tree = matrix_to_quat(model.T_parent_joint[:, :3, :3])
-    p_tree = model.T_parent_joint[:, :3, 3]
+    p_j = np.zeros((n, B, 3))
+    idx, qi = model.revolute
+    if idx.size:
+        quat_j[idx] = quat_from_axis_angle(model.axes[idx, None, :], qT[qi])
+    idx, qi = model.prismatic
+    if idx.size:
+        p_j[idx] = qT[qi][..., None] * model.axes[idx, None, :]
+    for body, q0 in zip(*model.floating):
+        p_j[body] = q[:, q0:q0 + 3]
+        quat = q[:, q0 + 3:q0 + 7]
+        quat_j[body] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat_tree, p_tree = model.quat_parent_joint[:, None], model.T_parent_joint[:, None, :3, 3]
     return quat_multiply(quat_tree, quat_j), p_tree + quat_rotate(quat_tree, p_j)
 
 
 def body_poses(model: Model, q: np.ndarray):
-    """World pose of every body, ``(quat_w_b (B, n, 4), p_w_b (B, n, 3))``, by the forward recursion."""
-    quat_pb, p_pb = joint_placements(model, q)
-    quat_wb, p_wb = quat_pb.copy(), p_pb.copy()
+    """World pose of every body, ``(quat_w_b (n, B, 4), p_w_b (n, B, 3))``, by the forward recursion."""
+    quat_wb, p_wb = joint_placements(model, q)
     for level in model.levels[1:]:
         parent = model.parents[level]
-        quat_wb[:, level] = quat_multiply(quat_wb[:, parent], quat_pb[:, level])
-        p_wb[:, level] = p_wb[:, parent] + quat_rotate(quat_wb[:, parent], p_pb[:, level])
+        p_wb[level] = p_wb[parent] + quat_rotate(quat_wb[parent], p_wb[level])
+        quat_wb[level] = quat_multiply(quat_wb[parent], quat_wb[level])
     return quat_wb, p_wb
 
 
 def body_frames(model: Model, q: np.ndarray):
-    """World rotation matrices and origins of every body: ``(R (B, n, 3, 3), p (B, n, 3))``."""
+    """World rotation matrices and origins of every body: ``(R (n, B, 3, 3), p (n, B, 3))``."""
     quat_wb, p_wb = body_poses(model, q)
     return quat_to_matrix(quat_wb), p_wb
 
@@ -72,74 +70,64 @@ def _homogeneous(R, p):
 def link_poses(model: Model, q: np.ndarray) -> dict[str, np.ndarray]:
     """``{link: 4×4 world pose}`` for every URDF link (fused ones too): ``T_w_link = T_w_body T_body_link``."""
     R, p = body_frames(model, q)
-    B = q.shape[0]
-    world = np.broadcast_to(np.eye(4), (B, 4, 4))
+    world = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))
     T_wb = _homogeneous(R, p)
-    return {name: (T_wb[:, body] if body >= 0 else world) @ T_bl for name, (body, T_bl) in model.links.items()}
+    return {name: (T_wb[body] if body >= 0 else world) @ T_bl for name, (body, T_bl) in model.links.items()}
+
+
+def rotate(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``R x`` over stacks of rotation matrices and vectors."""
+    return np.einsum("...ij,...j->...i", R, x)
 
 
 def motion_subspace_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The seed's ``s_i`` of every velocity coordinate, in world coordinates: ``(B, nv, 6)``.
+    """The seed's ``s_i`` of every velocity coordinate, in world coordinates: ``(nv, B, 6)``.
 
     ``s = X_world_body S``: the angular part rotates, ``ω_w = R S_ω``, and the linear part is the
     velocity of the point at the world origin, ``v_O = R S_v + p × ω_w`` (seed slide 4).
     """
-    Rb, pb = R[:, model.col_body], p[:, model.col_body]
-    w = (Rb @ model.S_cols[:, :3, None])[..., 0]
-    v = (Rb @ model.S_cols[:, 3:, None])[..., 0] + np.cross(pb, w)
-    return np.concatenate([w, v], axis=-1)
-
-
-def _shift_to_point(s: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """Motion vectors ``[ω; v_O]`` at the world origin -> ``[ω; v_P]`` at the point P (world axes)."""
-    return np.concatenate([s[..., :3], s[..., 3:] - np.cross(point[..., None, :], s[..., :3])], axis=-1)
+    Rb, pb = R[model.col_body], p[model.col_body]
+    w = rotate(Rb, model.S_cols[:, None, :3])
+    return np.concatenate([w, rotate(Rb, model.S_cols[:, None, 3:]) + cross(pb, w)], axis=-1)
 
 
 @batched
 def jacobian(model: Model, q: np.ndarray, link: str, frame: str = "world") -> np.ndarray:
     """Frame Jacobian of a link (6 × nv, rows ``[ω; v]`` of the link origin; CONVENTIONS.md).
 
-    ``J = Σ_{c moves the link} s_c``, shifted from the world origin to the link origin; ``frame``
-    "world" keeps world axes (Pinocchio's LOCAL_WORLD_ALIGNED), "local" rotates into the link axes.
+    ``J = Σ_{c moves the link} s_c``, shifted from the world origin to the link origin
+    (``v_P = v_O + ω × (P - O)``); ``frame`` "world" keeps world axes (Pinocchio's
+    LOCAL_WORLD_ALIGNED), "local" rotates into the link axes.
     """
     if frame not in ("world", "local"):
         raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
     body, T_bl = model.links[link]
-    R, p = body_frames(model, q)
-    B = q.shape[0]
     if body < 0:
-        return np.zeros((B, 6, model.nv))
-    R_wl = R[:, body] @ T_bl[:3, :3]
-    p_wl = p[:, body] + (R[:, body] @ T_bl[:3, 3])
-    s = motion_subspace_world(model, R, p) * model.col_ancestor[body][None, :, None]
-    J = np.swapaxes(_shift_to_point(s, p_wl), -1, -2)
+        return np.zeros((q.shape[0], 6, model.nv))
+    R, p = body_frames(model, q)
+    R_wl = R[body] @ T_bl[:3, :3]
+    p_wl = p[body] + rotate(R[body], T_bl[:3, 3])
+    s = motion_subspace_world(model, R, p) * model.col_ancestor[body][:, None, None]
+    w, v = s[..., :3], s[..., 3:] - cross(p_wl, s[..., :3])
     if frame == "local":
         Rt = np.swapaxes(R_wl, -1, -2)
-        J = np.concatenate([Rt @ J[:, :3], Rt @ J[:, 3:]], axis=1)
-    return J
+        w, v = rotate(Rt, w), rotate(Rt, v)
+    return np.concatenate([w, v], axis=-1).transpose(1, 2, 0)
 
 
 def body_com_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Centre of mass of every body in world, ``(B, n, 3)``."""
-    from .spatial import inertia_parts
-
-    _, com, _ = inertia_parts(model.body_inertia)
-    return (R @ com[..., None])[..., 0] + p
+    """Centre of mass of every body in world, ``(n, B, 3)``."""
+    return rotate(R, model.body_com[:, None]) + p
 
 
 @batched
 def center_of_mass(model: Model, q: np.ndarray) -> np.ndarray:
     """Whole-robot centre of mass in world, ``Σ m_i c_i / Σ m_i`` over the moving bodies."""
     R, p = body_frames(model, q)
-    m = model.body_inertia[:, 5, 5]
-    return np.einsum("i,bij->bj", m, body_com_world(model, R, p)) / max(m.sum(), 1e-300)
+    return np.einsum("i,ibj->bj", model.body_mass, body_com_world(model, R, p)) / max(model.mass, 1e-300)
 
 
 # ------------------------------------------------------------------ configurations on the manifold
-
-
-def _floating_columns(model: Model):
-    return [(j.q_index, j.v_index) for j in model.joints if j.type == "floating"]
 
 
 def _scalar_maps(model: Model):
@@ -147,6 +135,10 @@ def _scalar_maps(model: Model):
     qi = [j.q_index for j in model.joints if j.type != "floating"]
     vi = [j.v_index for j in model.joints if j.type != "floating"]
     return np.array(qi, dtype=int), np.array(vi, dtype=int)
+
+
+def _floating_columns(model: Model):
+    return [(j.q_index, j.v_index) for j in model.joints if j.type == "floating"]
 
 
 @batched

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from .spatial import spatial_inertia
+from .spatial import inertia_parts, matrix_to_quat, spatial_inertia
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating")
@@ -123,10 +123,19 @@ class Model:
         depth = np.array([len(np.flatnonzero(a)) - 1 for a in ancestor], dtype=int)
         self.levels = [np.flatnonzero(depth == d) for d in range(depth.max() + 1)] if n else []
         self.T_parent_joint = np.array([j.T_parent_joint for j in self.joints]).reshape(n, 4, 4)
+        self.quat_parent_joint = matrix_to_quat(self.T_parent_joint[:, :3, :3])
         self.axes = np.array([j.axis for j in self.joints]).reshape(n, 3)
-
-    def bodies_of_type(self, jtype: str) -> np.ndarray:
-        return np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
+        # joints by type: (bodies, q indices) of the revolute and prismatic ones, free joints
+        q_index = np.array([j.q_index for j in self.joints], dtype=int)
+        for jtype in ("revolute", "prismatic", "floating"):
+            idx = np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
+            setattr(self, jtype, (idx, q_index[idx]))
+        self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
+        # pairs (c, d) of velocity coordinates with a nonzero M_cd, computed once each: body(c) is
+        # an ancestor of body(d), or the same body with c <= d
+        same = self.col_body[:, None] == self.col_body[None, :]
+        upper = np.triu(np.ones((self.nv, self.nv), dtype=bool))
+        self.mass_pairs = np.nonzero(self.col_support & (~same | upper))
 
     @property
     def n_bodies(self) -> int:

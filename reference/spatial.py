@@ -16,6 +16,13 @@ from __future__ import annotations
 import numpy as np
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (component by component: numpy's ``np.cross`` is slower)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def skew(r: np.ndarray) -> np.ndarray:
     """The cross-product matrix r~ of the seed: ``skew(r) @ v == np.cross(r, v)``."""
     r = np.asarray(r, dtype=float)
@@ -39,6 +46,18 @@ def motion_cross(m: np.ndarray) -> np.ndarray:
 def force_cross(m: np.ndarray) -> np.ndarray:
     """``crf(m) = -crm(m)^T``: the 6×6 matrix of ``m ×*`` acting on force vectors."""
     return -np.swapaxes(motion_cross(m), -1, -2)
+
+
+def cross_motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b = crm(a) b`` for motion vectors: ``[ω_a × ω_b; v_a × ω_b + ω_a × v_b]``."""
+    wa, va, wb, vb = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
+    return np.concatenate([cross(wa, wb), cross(va, wb) + cross(wa, vb)], axis=-1)
+
+
+def cross_force(a: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``a ×* f = crf(a) f`` for a motion a and a force f: ``[ω × n + v × f; ω × f]``."""
+    wa, va, n, fl = a[..., :3], a[..., 3:], f[..., :3], f[..., 3:]
+    return np.concatenate([cross(wa, n) + cross(va, fl), cross(wa, fl)], axis=-1)
 
 
 def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -71,6 +90,15 @@ def spatial_inertia(mass, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarra
     return out
 
 
+def inertia_times(mass, h, I_O, m_vec: np.ndarray) -> np.ndarray:
+    """``Î_O m`` for the spatial inertia with mass m, first moment ``h = m c`` and rotational
+    inertia ``I_O`` about O (the seed's 6×6 product, written out):
+    ``[I_O ω + h × v; m v - h × ω]`` for ``m_vec = [ω; v]``."""
+    w, v = m_vec[..., :3], m_vec[..., 3:]
+    n = np.einsum("...ij,...j->...i", I_O, w) + cross(h, v)
+    return np.concatenate([n, np.asarray(mass)[..., None] * v - cross(h, w)], axis=-1)
+
+
 def inertia_parts(I_O: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Invert :func:`spatial_inertia`: ``(mass, com, inertia about the com)`` of a 6×6 ``Î_O``."""
     mass = I_O[..., 5, 5]
@@ -94,7 +122,7 @@ def quat_multiply(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Hamilton product ``q1 ⊗ q2`` (rotation q2 first, then q1), quaternions (x, y, z, w)."""
     v1, w1 = q1[..., :3], q1[..., 3:]
     v2, w2 = q2[..., :3], q2[..., 3:]
-    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    v = w1 * v2 + w2 * v1 + cross(v1, v2)
     w = w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True)
     return np.concatenate([v, w], axis=-1)
 
@@ -102,8 +130,8 @@ def quat_multiply(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
 def quat_rotate(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Rotate the vector ``r`` by the unit quaternion ``q``: ``r + 2w (u × r) + 2 u × (u × r)``."""
     u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(u, r)
-    return r + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, r)
+    return r + w * t + cross(u, t)
 
 
 def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

@@ -1,0 +1,310 @@
+"""PyBullet adapter.
+
+Quirks converted here (see ENGINE-NOTES; each checked on pybullet 3.2.7):
+- one DIRECT client per adapter, ``physicsClientId`` on every call; gravity is set explicitly
+  (PyBullet's default is 0);
+- aligned mode loads with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise a link with collision geometry
+  gets the inertia of its shapes' bounding box) and explicit zero masses (otherwise a link without
+  ``<inertial>`` gets 1 kg and unit inertia); ``URDF_MERGE_FIXED_LINKS`` is not used (it loses mass);
+- DoFs are the non-fixed joints in PyBullet's joint-index order: coordinates are mapped by joint name;
+- PyBullet's bodies sit in the links' *inertial* frames (principal axes; the base's origin at its
+  centre of mass). The base state is its inertial frame C's pose, so the free-flyer pose is composed
+  with the base's local inertial frame ``(R_lc, r_lc)``;
+- the dynamics calls (``calculateMassMatrix``, ``calculateInverseDynamics``, ``calculateJacobian``)
+  use a tree whose root, C, is put at the world origin with identity orientation, for a fixed base
+  too, so gravity is given in C's axes and Jacobians come in C's axes. A floating base has
+  u = [ω_c, v_c] (angular velocity, velocity of the centre of mass, C's axes): u = T v with the constant
+  ``T = [[0, R_lcᵀ], [R_lcᵀ, -R_lcᵀ r_lc~]]``, so ``M = Tᵀ M_pb T``, ``τ = Tᵀ τ_pb`` and
+  ``u̇ = T v̇ + [0; R_lcᵀ ω × (v + ω × r_lc)]`` (the centre of mass's velocity turns with the base);
+  inverse dynamics returns the base's generalized force linear-first, [f, n] (swapped back);
+- floating-base ``calculateInverseDynamics`` composes the base rotation in the wrong order
+  (``(R_x R_y R_z)ᵀ`` from ZYX Euler angles), so it gets an identity base orientation and gravity
+  rotated into C (the dynamics are invariant under a global rotation of robot and gravity);
+- ``calculateJacobian``'s ``localPosition`` is measured from the body's origin, in its inertial
+  axes; a link's body origin is its joint pivot (the URDF link origin), the base's its centre of mass;
+- no forward-dynamics call: ``M a = τ - b`` is solved here with M and b from PyBullet;
+- ``getLinkState``'s URDF link frame ([4], [5]) is composed on the client side in float32
+  (``b3Transform``: the wheel defines ``BT_USE_DOUBLE_PRECISION`` but not
+  ``B3_USE_DOUBLE_PRECISION``), errors ~1e-7; link frames are composed here in double from the
+  inertial frame's world pose ([0], [1]) and the local inertial frame (``getDynamicsInfo``);
+- the importer diagonalizes a full inertia tensor (``btMatrix3x3::diagonalize``: Jacobi rotations
+  that stop once the off-diagonal terms are below 1e-6 × trace, dropping the rest: ≈1e-10 relative
+  in M on panda); it zeroes an inertia that breaks the triangle inequality with only a warning
+  (listed in ``notes``);
+- PyBullet silently fixes a floating base whose root link is massless: aligned mode gives the root
+  link the base body's inertia (its welded links none: the same rigid body), as_loaded mode refuses;
+- no energies: ``kinetic_energy`` and ``potential_energy`` are unsupported; ``center_of_mass``
+  uses PyBullet's own masses and centre-of-mass positions.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import version as _dist_version
+
+import numpy as np
+from lxml import etree
+
+from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to_matrix, skew, spatial_inertia
+
+from ..urdf_prep import prepare_urdf
+from .base import Engine, free_flyer_split
+
+import pybullet as p  # noqa: E402  (the adapter imports only its own engine)
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays below
+
+
+class PybulletEngine(Engine):
+    name = "pybullet"
+
+    @staticmethod
+    def version() -> str:
+        return _dist_version("pybullet")
+
+    def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
+        super().__init__(urdf_path, floating_base, mode, robot)
+        self.client = p.connect(p.DIRECT)
+        try:
+            path = self._load()
+            self._read_links(path)
+            self._map_coordinates()
+        except BaseException:
+            self.close()
+            raise
+        if not floating_base:  # C is fixed; a floating base's gravity is rotated into C at every call
+            self._set_gravity(self._R_wc(None).T @ GRAVITY)
+
+    def _load(self):
+        if self.mode == "aligned":
+            path, flags = prepare_urdf(self.urdf_path, explicit_massless=True), p.URDF_USE_INERTIA_FROM_FILE
+            if self.floating_base:
+                path = self._weld_onto_massless_root(path)
+        else:  # the documentation's plain call; geometry kept (it sets the inertias), meshes found
+            path, flags = prepare_urdf(self.urdf_path, strip_geometry=False, strip_joint_dynamics=False,
+                                       strip_mimic=False), 0
+            self.notes += ["default flags: a link with collision geometry gets the inertia of its shapes' "
+                           "bounding box (about the URDF's inertial frame) instead of the URDF's",
+                           "a link without <inertial> gets 1 kg and unit inertia", "<mimic> is ignored"]
+        try:
+            self.body = p.loadURDF(str(path), useFixedBase=not self.floating_base, flags=flags,
+                                   physicsClientId=self.client)
+        except p.error as exc:  # its only message is "Cannot load URDF file."; the importer's is printed
+            raise self.error(f"cannot load: PyBullet's importer refused {self.urdf_path} ({exc})") from exc
+        return path
+
+    def _weld_onto_massless_root(self, path):
+        """PyBullet fixes a massless base to the world: if the root link is massless, a copy of the URDF
+        whose root link carries the whole base body (the links welded to it, which become massless)."""
+        tree = etree.parse(str(path))
+        links = {link.get("name"): link for link in tree.getroot().iter("link")}
+        mass = links[self.model.root_link].find("inertial/mass")
+        if mass is None or float(mass.get("value", "nan")) != 0:  # a malformed one is PyBullet's to refuse
+            return path
+        base_body = self.model.body_inertia[0]
+        for name, (body, _) in self.model.links.items():
+            if body == 0:
+                link = links[name]
+                link.remove(link.find("inertial"))
+                link.append(_inertial_element(*inertia_parts(base_body if name == self.model.root_link
+                                                             else np.zeros((6, 6)))))
+        welded = path.with_name(f"{path.stem}.pybullet-base{path.suffix}")  # beside the cached copy
+        if not welded.is_file():
+            tmp = welded.with_suffix(".tmp")
+            tree.write(str(tmp), xml_declaration=True, encoding="utf-8")
+            tmp.replace(welded)
+        self.notes.append(f"root link {self.model.root_link!r} is massless (PyBullet would fix the base to "
+                          "the world): it is given the inertia of the base body, its welded links none")
+        return welded
+
+    def _call(self, fn, *args, **kwargs):
+        return fn(self.body, *args, **kwargs, physicsClientId=self.client)
+
+    def _read_links(self, path):
+        """Link names, indices and local inertial frames; refuse or note what PyBullet changed."""
+        n = self._call(p.getNumJoints)
+        self.joint_info = [self._call(p.getJointInfo, i) for i in range(n)]
+        base_name = self._call(p.getBodyInfo)[0].decode()
+        self.link_index = {base_name: BASE} | {info[12].decode(): info[0] for info in self.joint_info}
+        missing = set(self.link_names) - set(self.link_index)
+        if missing:
+            raise self.error(f"links {sorted(missing)} are missing from PyBullet's model")
+        self.dyn = [self._call(p.getDynamicsInfo, i) for i in range(BASE, n)]  # base first
+        self.mass = np.array([d[0] for d in self.dyn])
+        self.r_lc = np.array([d[3] for d in self.dyn])  # inertial frame's origin in the link frame
+        self.quat_lc = np.array([d[4] for d in self.dyn])
+        self.R_lc = quat_to_matrix(self.quat_lc)
+        if self.floating_base and self.mass[0] == 0:
+            raise self.error(f"cannot load: root link {base_name!r} is massless and PyBullet silently "
+                             "fixes a massless base to the world")
+        stated = _links_with_inertia(path)
+        zeroed = [name for name, i in self.link_index.items()
+                  if name in stated and self.mass[i + 1] > 0 and not any(self.dyn[i + 1][2])]
+        if zeroed:
+            self.notes.append(f"PyBullet zeroed the rotational inertia of {zeroed} (its importer does so, with "
+                              "only a warning, when the principal moments break the triangle inequality)")
+
+    def _map_coordinates(self):
+        """P, PyBullet's u from the project's v (u = P v): the free flyer's T and joints by name."""
+        dof = [info for info in self.joint_info if info[2] != p.JOINT_FIXED]
+        self.dof_joints = [info[0] for info in dof]
+        column = {info[1].decode(): k for k, info in enumerate(dof)}
+        kinds = {p.JOINT_REVOLUTE: "revolute", p.JOINT_PRISMATIC: "prismatic"}
+        nb = 6 if self.floating_base else 0
+        self.n_pb = nb + len(dof)
+        if self.n_pb != self.nv:
+            raise self.error(f"PyBullet has {self.n_pb} velocity coordinates, the URDF {self.nv}")
+        self.P = np.zeros((self.n_pb, self.nv))
+        self.q_cols = np.zeros(len(dof), dtype=int)  # PyBullet's joint k -> the project's q index
+        for j in self.model.joints:
+            s = j.v_index
+            if j.type == "floating":
+                Rt = self.R_lc[0].T
+                self.P[0:3, s + 3:s + 6] = Rt  # ω_c = R_lcᵀ ω
+                self.P[3:6, s:s + 3] = Rt  # v_c = R_lcᵀ (v + ω × r_lc)
+                self.P[3:6, s + 3:s + 6] = -Rt @ skew(self.r_lc[0])
+                continue
+            k = column.get(j.name)
+            if k is None or kinds.get(dof[k][2]) != j.type:
+                raise self.error(f"joint {j.name!r} ({j.type}) is missing from PyBullet's model or has another type")
+            self.P[nb + k, s] = 1.0
+            self.q_cols[k] = j.q_index
+        # inverse dynamics returns a free flyer's force linear-first: back to u's [n, f] order
+        self.id_order = np.r_[np.array([3, 4, 5, 0, 1, 2])[:nb], nb:self.n_pb].astype(int)
+
+    def close(self):
+        """Disconnect this adapter's DIRECT client (also done when it is garbage-collected)."""
+        if getattr(self, "client", None) is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except (AttributeError, TypeError):  # at interpreter exit the module's globals may be gone
+            pass
+
+    # -- conversions at the boundary
+    def _joint_q(self, q) -> list:
+        """PyBullet's joint positions (the base excluded) from the project's q."""
+        return np.asarray(q, float)[self.q_cols].tolist()
+
+    def _R_wc(self, q) -> np.ndarray:
+        """Orientation in world of the base's inertial frame C, the dynamics tree's root."""
+        if not self.floating_base:  # the base link frame is the world frame
+            return self.R_lc[0]
+        _, quat = free_flyer_split(q)
+        return quat_to_matrix(quat) @ self.R_lc[0]
+
+    def _set_gravity(self, g):
+        p.setGravity(*g, physicsClientId=self.client)
+
+    def _u_dot(self, v, a):
+        """u̇ = P a, plus the turning of the centre of mass's velocity for a floating base."""
+        u_dot = self.P @ np.asarray(a, float)
+        if self.floating_base:
+            v_lin, w = np.asarray(v[:3], float), np.asarray(v[3:6], float)
+            u_dot[3:6] += self.R_lc[0].T @ _cross(w, v_lin + _cross(w, self.r_lc[0]))
+        return u_dot
+
+    # -- quantities
+    def inverse_dynamics(self, q, v, a):
+        """PyBullet's inverse dynamics, a floating base at identity orientation with gravity in C."""
+        base = []
+        if self.floating_base:
+            base = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+            self._set_gravity(self._R_wc(q).T @ GRAVITY)
+        u = self.P @ np.asarray(v, float)
+        tau = self._call(p.calculateInverseDynamics, base + self._joint_q(q), u.tolist(), self._u_dot(v, a).tolist())
+        return self.P.T @ np.asarray(tau)[self.id_order]
+
+    def mass_matrix(self, q):
+        M = np.asarray(self._call(p.calculateMassMatrix, self._joint_q(q)))
+        return self.P.T @ M @ self.P
+
+    def bias(self, q, v):
+        return self.inverse_dynamics(q, v, np.zeros(self.nv))
+
+    def gravity(self, q):
+        zero = np.zeros(self.nv)
+        return self.inverse_dynamics(q, zero, zero)
+
+    def forward_dynamics(self, q, v, tau):
+        return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
+
+    def _inertial_poses(self, q):
+        """World poses ``(R, p)`` of every link's inertial frame (base first), after setting q."""
+        if self.floating_base:
+            pos, quat = free_flyer_split(q)
+            self._call(p.resetBasePositionAndOrientation, (pos + quat_rotate(quat, self.r_lc[0])).tolist(),
+                       quat_multiply(quat, self.quat_lc[0]).tolist())
+        if self.dof_joints:
+            self._call(p.resetJointStatesMultiDof, self.dof_joints, [[x] for x in self._joint_q(q)])
+        states = [self._call(p.getBasePositionAndOrientation)]
+        if self.joint_info:
+            states += [s[:2] for s in self._call(p.getLinkStates, list(range(len(self.joint_info))),
+                                                 computeForwardKinematics=1)]
+        return quat_to_matrix(np.array([s[1] for s in states])), np.array([s[0] for s in states])
+
+    def link_poses(self, q):
+        R_wc, p_wc = self._inertial_poses(q)
+        T = np.tile(np.eye(4), (len(R_wc), 1, 1))
+        T[:, :3, :3] = R_wc @ np.swapaxes(self.R_lc, -1, -2)  # T_w_link = T_w_c (T_link_c)⁻¹
+        T[:, :3, 3] = p_wc - np.einsum("nij,nj->ni", T[:, :3, :3], self.r_lc)
+        return {name: T[self.link_index[name] + 1] for name in self.link_names}
+
+    def jacobian(self, q, link, frame="world"):
+        if frame not in ("world", "local"):
+            raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
+        if link not in self.link_index:
+            raise self.error(f"no link {link!r}")
+        i = self.link_index[link]
+        point = -self.R_lc[0].T @ self.r_lc[0] if i == BASE else np.zeros(3)  # the link origin
+        qj = self._joint_q(q)
+        zero = [0.0] * len(qj)
+        lin, ang = self._call(p.calculateJacobian, i, point.tolist(), qj, zero, zero)
+        R = self._R_wc(q)  # C's axes -> world
+        if frame == "local":
+            R = self.link_poses(q)[link][:3, :3].T @ R
+        return np.vstack([R @ np.asarray(ang), R @ np.asarray(lin)]) @ self.P
+
+    def center_of_mass(self, q):
+        _, p_wc = self._inertial_poses(q)
+        rows = [self.link_index[name] + 1 for name, (body, _) in self.model.links.items() if body >= 0]
+        return self.mass[rows] @ p_wc[rows] / self.mass[rows].sum()
+
+    def body_parameters(self):
+        """PyBullet's imported links (mass, centre of mass, principal inertia) fused into bodies as the
+        reference fuses them; links welded to the world are left out."""
+        inertia = np.zeros((self.model.n_bodies, 6, 6))
+        for name, (body, T_body_link) in self.model.links.items():
+            if body >= 0:
+                k = self.link_index[name] + 1
+                R_bc = T_body_link[:3, :3] @ self.R_lc[k]
+                com = T_body_link[:3, :3] @ self.r_lc[k] + T_body_link[:3, 3]
+                inertia[body] += spatial_inertia(self.mass[k], com, R_bc @ np.diag(self.dyn[k][2]) @ R_bc.T)
+        mass, com, inertia_com = inertia_parts(inertia)
+        return {name: {"mass": float(mass[i]), "com": com[i], "inertia": inertia_com[i]}
+                for i, name in enumerate(self.model.body_names)}
+
+
+def _links_with_inertia(path) -> set[str]:
+    """Links of a URDF whose ``<inertia>`` has a nonzero entry."""
+    root = etree.parse(str(path)).getroot()
+    return {link.get("name") for link in root.iter("link")
+            if (el := link.find("inertial/inertia")) is not None and any(float(x) for x in el.attrib.values())}
+
+
+def _inertial_element(mass, com, inertia) -> etree._Element:
+    """A URDF ``<inertial>`` (full digits) for a mass, its centre of mass and inertia about it."""
+    el = etree.Element("inertial")
+    etree.SubElement(el, "origin", xyz=" ".join(repr(float(x)) for x in com), rpy="0 0 0")
+    etree.SubElement(el, "mass", value=repr(float(mass)))
+    etree.SubElement(el, "inertia", **{f"i{'xyz'[a]}{'xyz'[b]}": repr(float(inertia[a, b]))
+                                       for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))})
+    return el
+
+
+def _cross(a, b) -> np.ndarray:
+    """``a × b`` of two 3-vectors (``np.cross`` costs ~15 µs a call, more than PyBullet's dynamics)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
