@@ -55,8 +55,8 @@ def _engines(spec: str | None) -> list[str]:
         return installed
     chosen = _csv(spec)
     for e in chosen:
-        if e not in engines.ENGINES:
-            raise SystemExit(f"harness: unknown engine {e!r}; valid names: {', '.join(engines.ENGINES)}")
+        if e not in engines.registry():
+            raise SystemExit(f"harness: unknown engine {e!r}; valid names: {', '.join(engines.registry())}")
     return ["reference"] + [e for e in chosen if e != "reference"]
 
 

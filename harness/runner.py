@@ -50,8 +50,10 @@ def _stem(cfg: RunConfig, task: dict) -> Path:
         urdf = Path(task["urdf"]).read_bytes()
     except OSError:
         urdf = b""
-    src = [Path(__file__).parent, Path(__file__).parent.parent / "reference"]
-    code = "".join(sorted(p.read_text() for d in src for p in d.rglob("*.py")))
+    here = Path(__file__).parent  # the code that computes results (not the report's)
+    src = [here / "worker.py", here / "quantities.py", here / "timing.py", here / "urdf_prep.py",
+           *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
+    code = "".join(sorted(p.read_text() for p in src))
     key = hashlib.sha1(json.dumps(task, sort_keys=True).encode() + urdf + code.encode()).hexdigest()[:12]
     return Path(cfg.cache_dir) / f"{task['robot']}__{task['engine']}__{task['mode']}__{key}"
 
@@ -137,7 +139,8 @@ def compare(results: list[dict]) -> list[dict]:
     rows = []
     robots_modes = sorted({(k[0], k[1]) for k in by_key}, key=lambda k: k)
     for robot, mode in robots_modes:
-        present = [e for e in ENGINE_ORDER if (robot, mode, e) in by_key]
+        loaded = [k[2] for k in by_key if k[:2] == (robot, mode)]
+        present = sorted(loaded, key=lambda e: ENGINE_ORDER.index(e) if e in ENGINE_ORDER else len(ENGINE_ORDER))
         ref = by_key.get((robot, mode, "reference"))
         for qname in QUANTITIES:
             for a, b in itertools.combinations(present, 2):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 
 from .base import MODES, Engine, EngineError, Unsupported
 
@@ -18,17 +19,33 @@ ENGINES = {
 }
 
 
+def _plugins() -> dict[str, tuple[str, str, str]]:
+    """Adapters outside this package: ``RBD_HARNESS_ENGINES="name=package.module:Class,..."``."""
+    out = {}
+    for item in filter(None, os.environ.get("RBD_HARNESS_ENGINES", "").split(",")):
+        name, _, target = item.partition("=")
+        module, _, cls = target.partition(":")
+        out[name.strip()] = (module.strip(), cls.strip(), module.strip().split(".")[0])
+    return out
+
+
+def registry() -> dict[str, tuple[str, str, str]]:
+    return ENGINES | _plugins()
+
+
 def engine_class(name: str) -> type[Engine]:
-    if name not in ENGINES:
-        raise ValueError(f"unknown engine {name!r}; valid names: {', '.join(ENGINES)}")
-    module, cls, _ = ENGINES[name]
-    return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+    engines = registry()
+    if name not in engines:
+        raise ValueError(f"unknown engine {name!r}; valid names: {', '.join(engines)}")
+    module, cls, _ = engines[name]
+    module = f"{__name__}.{module}" if name in ENGINES else module
+    return getattr(importlib.import_module(module), cls)
 
 
 def available() -> dict[str, str | None]:
     """``{engine: version}`` for every engine; None where its Python package is not installed."""
     out = {}
-    for name, (_, _, package) in ENGINES.items():
+    for name, (_, _, package) in registry().items():
         if importlib.util.find_spec(package) is None:
             out[name] = None
             continue
@@ -44,4 +61,5 @@ def load(name: str, urdf_path, floating_base: bool = False, mode: str = "aligned
     return engine_class(name)(urdf_path, floating_base=floating_base, mode=mode, robot=robot)
 
 
-__all__ = ["ENGINES", "MODES", "Engine", "EngineError", "Unsupported", "available", "engine_class", "load"]
+__all__ = ["ENGINES", "MODES", "Engine", "EngineError", "Unsupported", "available", "engine_class", "load",
+           "registry"]

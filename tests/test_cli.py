@@ -1,0 +1,95 @@
+"""The command line end to end: real engines in worker processes, exit codes, the report files,
+and survival of engines that crash, hang or fail one quantity."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from models import synthetic
+
+from .fault_engines import PLUGINS
+
+
+@pytest.fixture
+def tree_urdf(tmp_path):
+    return synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(11), 6, p_massless=0.0), tmp_path / "tree.urdf")
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_engines_and_robots_list(capsys):
+    code, out, _ = run(capsys, "engines")
+    assert code == 0 and "pinocchio" in out and "reference" in out
+    code, out, _ = run(capsys, "robots")
+    assert code == 0 and "panda" in out and "talos_reduced" in out and "refused by the reference" in out
+
+
+def test_check_agreeing_engines_exit_0(capsys, tmp_path, tree_urdf):
+    code, out, err = run(capsys, "check", str(tree_urdf), "--engines", "pinocchio,mujoco", "--samples", "3",
+                         "--cache", str(tmp_path / "c"))
+    assert code == 0, out
+    assert "mass_matrix" in out and "DISAGREE" not in out
+    assert "[1/3]" in err  # progress is shown
+
+
+def test_check_bad_urdf_exit_2_one_line(capsys, tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text('<robot name="x"><link name="a"/><joint name="j" type="revolute"><parent link="a"/>'
+                   '<child link="ghost"/></joint></robot>')
+    code, out, err = run(capsys, "check", str(bad))
+    assert code == 2
+    assert err.strip() == f"harness check: {bad}: joint 'j': child link 'ghost' is not defined"
+
+
+def test_check_disagreement_exit_1_and_failures_kept(capsys, tmp_path, tree_urdf, monkeypatch):
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
+    code, out, _ = run(capsys, "check", str(tree_urdf), "--engines", "pinocchio,biased", "--samples", "2",
+                       "--cache", str(tmp_path / "c"))
+    assert code == 1
+    assert any(line.startswith("bias") and "DISAGREE" in line for line in out.splitlines())
+    assert "not compared: biased (aligned) gravity: RuntimeError: gravity exploded" in out
+
+
+def test_crashing_and_hanging_engines_cost_only_their_row(capsys, tmp_path, tree_urdf, monkeypatch):
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
+    code, out, _ = run(capsys, "check", str(tree_urdf), "--engines", "crashing,hanging,pinocchio", "--samples", "2",
+                       "--timeout", "20", "--cache", str(tmp_path / "c"))
+    assert code == 0  # the engines that ran agree
+    assert "reference/pinocchio" in out
+    assert "not compared: crashing (aligned) *: the worker process crashed (killed by signal 6)" in out
+    assert "not compared: hanging (aligned) *: timed out after 20 s" in out
+
+
+def test_report_files_and_resume(capsys, tmp_path):
+    out_dir, cache = tmp_path / "report", tmp_path / "cache"
+    args = ["report", "--robots", "double_pendulum", "--engines", "pinocchio,mujoco", "--samples", "4",
+            "--modes", "aligned", "--out", str(out_dir), "--cache", str(cache)]
+    code, out, err = run(capsys, *args)
+    assert code == 0
+    for name in ("report.md", "report.html", "results.csv", "timings.csv", "failures.csv", "summary.json"):
+        assert (out_dir / name).is_file(), name
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert set(summary["meta"]["engine_versions"]) == {"reference", "pinocchio", "mujoco"}
+    with (out_dir / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == summary["pairs_compared"] > 0
+    assert all(r["passed"] == "True" for r in rows), [r for r in rows if r["passed"] != "True"]
+    md = (out_dir / "report.md").read_text()
+    assert "## Agreement (aligned)" in md and "### mass_matrix" in md and summary["meta"]["command"] in md
+    html = (out_dir / "report.html").read_text()
+    assert "data:image/png;base64," in html and "http" not in html.split("<style>")[0]
+    with (out_dir / "timings.csv").open() as fh:
+        timings = list(csv.DictReader(fh))
+    assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
+    assert all(float(t["median_us"]) > 0 for t in timings)
+    code, _, err = run(capsys, *args)  # a second run resumes from the cache
+    assert code == 0 and err.count("(cached)") == 3
