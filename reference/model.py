@@ -131,11 +131,7 @@ class Model:
             idx = np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
             setattr(self, jtype, (idx, q_index[idx]))
         self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
-        # pairs (c, d) of velocity coordinates with a nonzero M_cd, computed once each: body(c) is
-        # an ancestor of body(d), or the same body with c <= d
-        same = self.col_body[:, None] == self.col_body[None, :]
-        upper = np.triu(np.ones((self.nv, self.nv), dtype=bool))
-        self.mass_pairs = np.nonzero(self.col_support & (~same | upper))
+        self.col_same_body = self.col_body[:, None] == self.col_body[None, :]
 
     @property
     def n_bodies(self) -> int:
