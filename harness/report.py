@@ -86,6 +86,20 @@ def agreement(rows: list[dict]) -> dict:
     return out
 
 
+def adapter_doc(engine: str) -> str:
+    """The adapter module's docstring without its title line: the quirks it converts."""
+    import importlib
+
+    from harness.engines import registry
+
+    module, _, _ = registry()[engine]
+    try:
+        doc = importlib.import_module(f"harness.engines.{module}" if "." not in module else module).__doc__ or ""
+    except ImportError as exc:
+        return f"(adapter not importable: {exc})"
+    return doc.split("\n", 1)[-1].strip()
+
+
 def _write_csv(path: Path, rows: list[dict]):
     keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else ["empty"]
     with path.open("w", newline="") as fh:
@@ -265,6 +279,10 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
                          "included in the times above. Spread (interquartile range) per cell: timings.csv.")
     for title, text in extra_sections:
         parts.append(f"## {title}\n{text}")
+    parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
+                 "handles it at its boundary (harness/engines/<engine>.py).")
+    for engine in meta["engine_versions"]:
+        parts.append(f"**{engine}**: " + " ".join(adapter_doc(engine).split()))
     parts.append("## Tolerances\n" + _md_table(
         ["quantity", "tolerance", "why"],
         [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()]))

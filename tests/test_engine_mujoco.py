@@ -15,7 +15,8 @@ from harness import engines  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
 from models.catalog import get  # noqa: E402
 
-ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
+# anymal_c: a massless root link welded to its inertia link, and inertias MuJoCo refuses as written
+ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced", "anymal_c"]
 N_STATES = 5
 N_JACOBIAN_LINKS = 5
 # Both sides are O(n) recursions in double precision over the same parameters, so they differ by

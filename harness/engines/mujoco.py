@@ -54,6 +54,8 @@ def _combine(parts):
 
 def _spec_inertia(body):
     """A spec body's ``(mass, com, inertia about com in body axes)`` as the importer wrote it."""
+    if body.mass == 0:  # no <inertial>: the spec leaves ipos/fullinertia as NaN sentinels
+        return 0.0, np.zeros(3), np.zeros((3, 3))
     full = np.asarray(body.fullinertia)
     if np.isnan(full[0]):
         I = np.diag(body.inertia)
