@@ -253,11 +253,19 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
                 text = "; ".join(cs) if cs else "no imported-parameter difference found: an algorithm or convention difference"
                 parts.append(f"- **{robot}** ({mode}) — {', '.join(qs)}: {text}")
     parts.append("## Engines that refused a robot or a quantity")
-    if fails:
+    refused = [f for f in fails if f["kind"] != "unsupported"]
+    if refused:
         parts.append(_md_table(["robot", "engine", "mode", "quantity", "reason"],
-                               [[f["robot"], f["engine"], f["mode"], f["quantity"], f["reason"][:300]] for f in fails]))
+                               [[f["robot"], f["engine"], f["mode"], f["quantity"], f["reason"][:300]] for f in refused]))
     else:
-        parts.append("None.")
+        parts.append("No engine refused a robot or failed on a quantity.")
+    missing: dict = {}
+    for f in fails:
+        if f["kind"] == "unsupported":
+            missing.setdefault((f["engine"], f["quantity"], f["reason"]), set()).add(f["robot"])
+    for (engine, q, reason), robots_ in sorted(missing.items()):
+        which = "every robot" if set(robots_) >= set(robots) else ", ".join(sorted(robots_))
+        parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
         parts.append(f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)")
         quantities = list(dict.fromkeys(r["quantity"] for r in timings if r["quantity"] != "_loop_overhead"))

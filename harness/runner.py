@@ -150,11 +150,25 @@ def compare(results: list[dict]) -> list[dict]:
                 abs_err, rel_err = errors(qname, A[qname], B[qname])
                 quantity = QUANTITIES[qname]
                 worst = float(rel_err.max())
-                row = {"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
-                       "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
-                       "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
-                       "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))}
-                if not row["passed"] and ref is not None:
-                    row["causes"] = diagnose(ref, by_key[(robot, mode, a)]) + diagnose(ref, by_key[(robot, mode, b)])
-                rows.append(row)
+                rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
+                             "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
+                             "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
+                             "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))})
+        if ref is not None:
+            _attribute(rows, ref, {e: by_key[(robot, mode, e)] for e in present})
     return rows
+
+
+def _attribute(rows: list[dict], ref: dict, results: dict[str, dict]) -> None:
+    """Give each failing row of one robot and mode the causes of its *culprits*: the engines of the
+    pair that disagree with the reference on that quantity (both, when neither or the reference is
+    in the pair and the pair still disagrees)."""
+    robot, mode = ref["task"]["robot"], ref["task"]["mode"]
+    mine = [r for r in rows if r["robot"] == robot and r["mode"] == mode]
+    off = {(r["quantity"], r["engine_b"]) for r in mine if r["engine_a"] == "reference" and not r["passed"]}
+    for r in mine:
+        if r["passed"]:
+            continue
+        culprits = [e for e in (r["engine_a"], r["engine_b"]) if (r["quantity"], e) in off] or \
+            [e for e in (r["engine_a"], r["engine_b"]) if e != "reference"]
+        r["causes"] = [c for e in culprits for c in diagnose(ref, results[e])]

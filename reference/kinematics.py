@@ -183,8 +183,9 @@ def neutral_configuration(model: Model) -> np.ndarray:
 
 
 def random_configuration(model: Model, rng: np.random.Generator, batch: int | None = None) -> np.ndarray:
-    """A valid random q: joints uniform within finite limits (else in [-π, π] or [-1, 1] m), a free
-    base at a random point of the unit cube with a uniformly random unit quaternion."""
+    """A valid random q: joints uniform within finite limits (else, or where lower == upper, in
+    [-π, π] or [-1, 1] m), a free base at a random point of the unit cube with a uniformly random
+    unit quaternion."""
     B = 1 if batch is None else batch
     q = np.zeros((B, model.nq))
     for j in model.joints:
@@ -195,8 +196,8 @@ def random_configuration(model: Model, rng: np.random.Generator, batch: int | No
         else:
             span = np.pi if j.type == "revolute" else 1.0
             lo, hi = max(j.lower, -span), min(j.upper, span)
-            if not lo < hi:
-                lo, hi = j.lower, j.upper
+            if not lo < hi:  # lower == upper: URDFs write 0 0 for "no limit" (double_pendulum)
+                lo, hi = -span, span
             q[:, j.q_index] = rng.uniform(lo, hi, B)
     return q[0] if batch is None else q
 
