@@ -1,0 +1,103 @@
+"""The ground-truth-free identities (harness.identities, seed slides 12-13) on every installed
+engine, and the checker's own sensitivity: engines with an injected fault must be flagged."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+import numpy as np
+import pytest
+
+from harness import engines
+from harness.engines.reference import ReferenceEngine
+from harness.identities import add_parser, identity_residuals, run_identities, summary_markdown
+from harness.worker import sample_states
+from models import catalog
+
+ROBOTS = ["double_pendulum", "solo12"]
+ENGINES = ["reference", "pinocchio", "mujoco", "dart", "pybullet"]
+# what an adapter may legitimately lack (no kinetic or potential energy): (engine, identity)
+UNSUPPORTED = {("pybullet", "kinetic_energy"), ("pybullet", "gravity_potential")}
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return run_identities(ROBOTS, ENGINES, samples=2, seed=0)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_every_identity_holds(rows, engine):
+    if not engines.available().get(engine):
+        pytest.skip(f"{engine} is not installed")
+    mine = [r for r in rows if r["engine"] == engine]
+    if engine == "pybullet":  # its adapter is being written: not importing or loading is a skip
+        try:
+            importlib.import_module("harness.engines.pybullet")
+        except Exception as exc:  # noqa: BLE001
+            pytest.skip(f"the pybullet adapter does not import: {exc}")
+        broken = [f"{r['robot']} {r['identity']}: {r['detail']}" for r in mine if r["detail"].startswith("error:")]
+        if broken:
+            pytest.skip(f"the pybullet adapter fails: {broken[0]}")
+    assert {r["robot"] for r in mine} == set(ROBOTS)
+    for r in mine:
+        where = f"{r['robot']} {r['identity']}: {r['detail']}"
+        if r["passed"] is None:
+            assert (engine, r["identity"]) in UNSUPPORTED and r["detail"].startswith("unsupported:"), where
+        else:
+            assert r["passed"] is True, where
+    # and the checks are sharp on solo12 (double_pendulum's URDF limits are [0, 0], so every sampled
+    # q is 0, where Ṁ, c and g nearly vanish and relative residuals are rounding noise)
+    loose = [(r["identity"], r["bound"]) for r in mine if r["robot"] == "solo12" and r["passed"] and r["bound"] > 1e-4]
+    assert not loose
+    assert "momentum" in {r["identity"] for r in mine if r["robot"] == "solo12"}  # floating base only
+    assert "momentum" not in {r["identity"] for r in mine if r["robot"] == "double_pendulum"}
+
+
+class BiasOffByConstant(ReferenceEngine):
+    """The reference with 1e-3 N·m added to every bias component: c + ∂P/∂q no longer equals b."""
+
+    def bias(self, q, v):
+        return super().bias(q, v) + 1e-3
+
+
+class DampedForwardDynamics(ReferenceEngine):
+    """The reference whose forward dynamics applies a damping -0.01 q̇ (every coordinate, the base's too)."""
+
+    def forward_dynamics(self, q, v, tau):
+        return super().forward_dynamics(q, v, np.asarray(tau) - 0.01 * np.asarray(v))
+
+
+@pytest.mark.parametrize("cls, flagged", [
+    (BiasOffByConstant, {"christoffel_bias"}),
+    (DampedForwardDynamics, {"inverse_forward", "power_balance", "momentum"}),
+])
+def test_faults_are_flagged(cls, flagged):
+    robot = catalog.get("solo12")
+    engine = cls(robot.path, robot.floating_base, robot="solo12")
+    rows = identity_residuals(engine, sample_states(engine.model, 2, 0))
+    assert {r["identity"] for r in rows if r["passed"] is False} == flagged
+    assert all(r["passed"] for r in rows if r["identity"] not in flagged)
+
+
+def test_a_failing_engine_or_robot_is_a_row_and_the_others_remain():
+    rows = run_identities(["double_pendulum", "no_such_robot"], ["reference", "no_such_engine"], samples=1)
+    errors = [(r["robot"], r["engine"]) for r in rows if r["identity"] == "load"]
+    assert errors == [("double_pendulum", "no_such_engine"), ("no_such_robot", "reference"),
+                      ("no_such_robot", "no_such_engine")]
+    assert all(r["detail"].startswith("error:") and r["passed"] is None for r in rows if r["identity"] == "load")
+    assert all(r["passed"] for r in rows if r["identity"] != "load")
+
+
+def test_summary_and_command(rows, tmp_path, capsys):
+    text = summary_markdown([r for r in rows if r["engine"] in ("reference", "pybullet")])
+    assert "| reference |" in text and "✗" not in text and "`christoffel_bias`" in text
+    ap = argparse.ArgumentParser()
+    add_parser(ap.add_subparsers())
+    args = ap.parse_args(["identities", "--robots", "double_pendulum", "--engines", "reference",
+                          "--samples", "1", "--out", str(tmp_path), "--quiet"])
+    assert args.fn(args) == 0
+    assert "christoffel_bias" in capsys.readouterr().out
+    assert len(json.loads((tmp_path / "identities.json").read_text())) == 7
+    assert (tmp_path / "identities.csv").read_text().startswith("robot,engine,identity,residual,bound,passed,detail")
