@@ -105,3 +105,58 @@ def write(urdf: str, path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(urdf)
     return path
+
+
+def _rod(mass, length, axis=0, width=0.02) -> str:
+    """The ``<inertial>`` of a thin square rod of ``length`` along link axis ``axis`` (0 x, 2 z),
+    its centre of mass at the middle."""
+    com, moments = np.zeros(3), np.full(3, mass * (length**2 + width**2) / 12)
+    com[axis], moments[axis] = length / 2, mass * width**2 / 6
+    return _inertial(mass, com, inertia=np.diag(moments))
+
+
+def four_bar_urdf(ground=0.5, crank=0.2, coupler=0.5, rocker=0.4, masses=(0.5, 1.0, 0.8)) -> str:
+    """A planar four-bar linkage in the world x-z plane (joints about -y, as the 2-link arm), cut
+    open at the coupler-rocker pin: a tree for the URDF, closed by the equality constraint
+    ``p(coupler_tip) = p(rocker_tip)`` (seed slide 9, a kinematic loop).
+
+    The crank pivots at the base origin, the rocker at ``(ground, 0, 0)``; each bar lies along its
+    link's x axis, a thin rod of the given mass (crank, coupler, rocker). The defaults are a
+    Grashof crank-rocker (0.2 + 0.5 < 0.5 + 0.4): the crank turns all the way round."""
+    rods = {"crank": crank, "coupler": coupler, "rocker": rocker}
+    links = ['<link name="base"/>'] + [f'<link name="{n}">{_rod(m, rods[n])}</link>' for n, m in zip(rods, masses)]
+    links += ['<link name="coupler_tip"/>', '<link name="rocker_tip"/>']
+    joints = [_joint("crank_joint", "continuous", "base", "crank", axis=(0, -1, 0)),
+              _joint("coupler_joint", "continuous", "crank", "coupler", xyz=(crank, 0, 0), axis=(0, -1, 0)),
+              _joint("coupler_tip_joint", "fixed", "coupler", "coupler_tip", xyz=(coupler, 0, 0)),
+              _joint("rocker_joint", "continuous", "base", "rocker", xyz=(ground, 0, 0), axis=(0, -1, 0)),
+              _joint("rocker_tip_joint", "fixed", "rocker", "rocker_tip", xyz=(rocker, 0, 0))]
+    return _robot("four_bar", links, joints)
+
+
+def _arm(side, shoulder, lengths, masses) -> tuple[list[str], list[str]]:
+    """One 3-dof arm of :func:`two_arms_urdf`: yaw about z at ``shoulder``, then pitch about y at
+    the shoulder and the elbow; upper arm and forearm along x, the hand link at the forearm's end."""
+    names = [f"{side}_{n}" for n in ("yaw", "upper", "fore", "hand")]
+    links = [f'<link name="{names[0]}">{_inertial(masses[0], inertia=np.eye(3) * 1e-3)}</link>',
+             f'<link name="{names[1]}">{_rod(masses[1], lengths[0])}</link>',
+             f'<link name="{names[2]}">{_rod(masses[2], lengths[1])}</link>', f'<link name="{names[3]}"/>']
+    joints = [_joint(f"{side}_yaw_joint", "continuous", "base", names[0], xyz=shoulder, axis=(0, 0, 1)),
+              _joint(f"{side}_shoulder_joint", "continuous", names[0], names[1], axis=(0, 1, 0)),
+              _joint(f"{side}_elbow_joint", "continuous", names[1], names[2], xyz=(lengths[0], 0, 0), axis=(0, 1, 0)),
+              _joint(f"{side}_hand_joint", "fixed", names[2], names[3], xyz=(lengths[1], 0, 0))]
+    return links, joints
+
+
+def two_arms_urdf(spacing=0.5, left=((0.4, 0.35), (0.3, 1.2, 0.9)), right=((0.45, 0.3), (0.35, 1.0, 0.8))) -> str:
+    """Two 3-D arms on a common base, ``spacing`` apart along y, holding hands (seed slide 9): a
+    tree for the URDF, closed by the equality constraint ``p(left_hand) = p(right_hand)``.
+
+    ``left``/``right`` are ``((upper arm, forearm lengths), (yaw, upper arm, forearm masses))``;
+    the two arms differ a little so that nothing is symmetric by accident. With 6 joints and 3
+    constraint rows the closed chain has 3 degrees of freedom."""
+    links, joints = ['<link name="base"/>'], []
+    for side, y, (lengths, masses) in (("left", spacing / 2, left), ("right", -spacing / 2, right)):
+        arm_links, arm_joints = _arm(side, (0, y, 0), lengths, masses)
+        links, joints = links + arm_links, joints + arm_joints
+    return _robot("two_arms", links, joints)

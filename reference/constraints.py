@@ -16,49 +16,110 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from .dynamics import mass_and_bias
-from .kinematics import integrate, jacobian, link_poses
+from .batch import batched
+from .dynamics import mass_and_bias, tree_sum
+from .kinematics import body_frames, integrate, jacobian, link_poses, motion_subspace_world, rotate
 from .model import Model
+from .spatial import cross, cross_motion
 
 
 def kkt_dynamics(M, b, tau, J, drift, rhs_stab=None):
-    """Solve ``[[M, -Jᵀ], [-J, 0]] [q̈; λ] = [τ - b; J̇q̇ + stab]`` (slide 9, the seed's sign layout)."""
-    nv, m = M.shape[0], J.shape[0]
-    K = np.block([[M, -J.T], [-J, np.zeros((m, m))]])
-    rhs = np.concatenate([tau - b, drift + (0.0 if rhs_stab is None else rhs_stab)])
-    sol = np.linalg.solve(K, rhs)
-    return sol[:nv], sol[nv:]
+    """Solve ``[[M, -Jᵀ], [-J, 0]] [q̈; λ] = [τ - b; J̇q̇ + stab]`` (slide 9, the seed's sign layout),
+    one system or a batch of them (leading axes)."""
+    nv, m = M.shape[-1], J.shape[-2]
+    K = np.zeros(M.shape[:-2] + (nv + m, nv + m))
+    K[..., :nv, :nv], K[..., :nv, nv:], K[..., nv:, :nv] = M, -np.swapaxes(J, -1, -2), -J
+    rhs = np.concatenate([tau - b, drift + (0.0 if rhs_stab is None else rhs_stab)], axis=-1)
+    sol = np.linalg.solve(K, rhs[..., None])[..., 0]
+    return sol[..., :nv], sol[..., nv:]
+
+
+@batched
+def link_bias_acceleration(model: Model, q: np.ndarray, v: np.ndarray, link: str) -> np.ndarray:
+    """``J̇ q̇`` of the link origin's linear Jacobian: its classical acceleration at q̈ = 0, no gravity.
+
+    The forward pass of RNEA (slide 11) with q̈ = 0 gives the body's spatial acceleration at the
+    world origin, ``ẍ = Σ ṡ_c q̇_c`` (``ṡ_c = ẋ_body(c) × s_c``); the origin P of the link then has
+    ``a_P = a_O + ω̇ × p + ω × v_P`` with ``v_P = v_O + ω × p`` (slide 4, differentiated in time)."""
+    body, T_bl = model.links[link]
+    if body < 0:
+        return np.zeros((q.shape[0], 3))
+    R, p = body_frames(model, q)
+    s, qd = motion_subspace_world(model, R, p), v.T[..., None]  # (nv, B, 6), (nv, B, 1)
+    xd = tree_sum(model.col_ancestor, s * qd)  # ẋ_i of every body
+    xdd = tree_sum(model.col_ancestor, cross_motion(xd[model.col_body], s) * qd)[body]
+    w, point = xd[body, :, :3], p[body] + rotate(R[body], T_bl[:3, 3])
+    v_point = xd[body, :, 3:] + cross(w, point)
+    return xdd[:, 3:] + cross(xdd[:, :3], point) + cross(w, v_point)
 
 
 @dataclass(frozen=True)
 class LoopClosure:
     """``φ(q) = p_a(q) - p_b(q) = 0``: the origins of links a and b coincide (a ball joint),
-    e.g. two arms holding hands or the coupler pin of a four-bar linkage."""
+    e.g. two arms holding hands or the coupler pin of a four-bar linkage. Each method takes one
+    state or a batch.
+
+    ``axes`` picks the world components constrained: a planar loop keeps only its two in-plane
+    rows (the third row of J is identically zero and would make the KKT matrix singular)."""
 
     link_a: str
     link_b: str
+    axes: tuple[int, ...] = (0, 1, 2)
 
     def residual(self, model: Model, q) -> np.ndarray:
+        """``φ(q)``, for one q or a batch (a trajectory)."""
         poses = link_poses(model, q)
-        return poses[self.link_a][:3, 3] - poses[self.link_b][:3, 3]
+        return (poses[self.link_a][..., :3, 3] - poses[self.link_b][..., :3, 3])[..., list(self.axes)]
 
     def jacobian(self, model: Model, q) -> np.ndarray:
-        """``∂φ/∂v`` (3 × nv): difference of the links' world linear Jacobians."""
-        return jacobian(model, q, self.link_a)[3:] - jacobian(model, q, self.link_b)[3:]
+        """``∂φ/∂v`` (len(axes) × nv): difference of the links' world linear Jacobians."""
+        J = jacobian(model, q, self.link_a)[..., 3:, :] - jacobian(model, q, self.link_b)[..., 3:, :]
+        return J[..., list(self.axes), :]
 
     def drift(self, model: Model, q, v) -> np.ndarray:
-        """``J̇ q̇``: the classical acceleration of ``p_a - p_b`` at q̈ = 0 (central differences in time)."""
-        h = 1e-6
-        qp, qm = integrate(model, q, v * h), integrate(model, q, -v * h)
-        return (self.jacobian(model, qp) - self.jacobian(model, qm)) @ v / (2 * h)
+        """``J̇ q̇``: the classical acceleration of ``p_a - p_b`` at q̈ = 0 (slide 9's ``J̇(q) q̇``)."""
+        a = link_bias_acceleration(model, q, v, self.link_a) - link_bias_acceleration(model, q, v, self.link_b)
+        return a[..., list(self.axes)]
 
 
 def constrained_dynamics(model: Model, q, v, tau, constraint: LoopClosure, alpha=0.0, beta=0.0):
-    """``(q̈, λ)`` under the constraint (slide 9), with Baumgarte terms ``2α φ̇ + β² φ``."""
+    """``(q̈, λ)`` under the constraint (slide 9), with Baumgarte terms ``2α φ̇ + β² φ``.
+
+    One state or a batch; ``alpha`` and ``beta`` may be one per state of the batch."""
+    q, v = np.asarray(q, float), np.asarray(v, float)
     M, b = mass_and_bias(model, q, v)
     J = constraint.jacobian(model, q)
-    stab = 2 * alpha * (J @ v) + beta**2 * constraint.residual(model, q)
+    alpha, beta = np.asarray(alpha, float)[..., None], np.asarray(beta, float)[..., None]
+    stab = 2 * alpha * np.einsum("...ij,...j->...i", J, v) + beta**2 * constraint.residual(model, q)
     return kkt_dynamics(M, b, np.asarray(tau, float), J, constraint.drift(model, q, v), stab)
+
+
+def project_configuration(model: Model, constraint: LoopClosure, q, tol: float = 1e-14, max_iter: int = 50):
+    """A q on the constraint manifold φ(q) = 0 near ``q``: Newton steps ``q ← q ⊕ (-J⁺ φ)`` (the
+    minimum-norm step of the linearized constraint), until ``‖φ‖∞ ≤ tol``."""
+    q = np.asarray(q, float)
+    for _ in range(max_iter):
+        phi = constraint.residual(model, q)
+        if np.abs(phi).max() <= tol:
+            return q
+        q = integrate(model, q, -np.linalg.lstsq(constraint.jacobian(model, q), phi, rcond=None)[0])
+    raise RuntimeError(f"no configuration with φ = 0 found near q (‖φ‖ = {np.abs(phi).max():.1e})")
+
+
+def project_velocity(model: Model, constraint: LoopClosure, q, v) -> np.ndarray:
+    """The velocity closest to ``v`` (Euclidean) that the constraint allows: ``(I - J⁺J) v``, so φ̇ = J v = 0."""
+    J = constraint.jacobian(model, q)
+    return v - np.linalg.lstsq(J, J @ v, rcond=None)[0]
+
+
+def rk4_step(accel, q, v, dt):
+    """One classical Runge-Kutta step of ``(q̇, v̇) = (v, accel(q, v))`` (fixed base: q is a vector space)."""
+    k1v, k1a = v, accel(q, v)
+    k2v, k2a = v + dt / 2 * k1a, accel(q + dt / 2 * k1v, v + dt / 2 * k1a)
+    k3v, k3a = v + dt / 2 * k2a, accel(q + dt / 2 * k2v, v + dt / 2 * k2a)
+    k4v, k4a = v + dt * k3a, accel(q + dt * k3v, v + dt * k3a)
+    return (q + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
+            v + dt / 6 * (k1a + 2 * k2a + 2 * k3a + k4a))
 
 
 def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred: np.ndarray,
@@ -85,4 +146,5 @@ def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred:
     return result.x
 
 
-__all__ = ["LoopClosure", "constrained_dynamics", "inverse_kinematics", "kkt_dynamics"]
+__all__ = ["LoopClosure", "constrained_dynamics", "inverse_kinematics", "kkt_dynamics", "link_bias_acceleration",
+           "project_configuration", "project_velocity", "rk4_step"]

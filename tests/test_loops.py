@@ -1,0 +1,179 @@
+"""Kinematic loops closed by equality constraints (seed slide 9): the reference's KKT dynamics on
+the four-bar linkage and the two arms holding hands, then each engine's constraint against it."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import reference as rd
+from harness import loops
+from reference.constraints import constrained_dynamics, project_configuration, project_velocity
+
+
+@pytest.fixture(scope="module", params=[loop.name for loop in loops.LOOPS])
+def case(request, tmp_path_factory):
+    loop = next(loop for loop in loops.LOOPS if loop.name == request.param)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rd.URDFWarning)
+        return loops.prepare(loop, tmp_path_factory.mktemp(loop.name))
+
+
+def consistent_states(case, n=5, seed=0):
+    """Random states on the constraint manifold: φ(q) = 0, J v = 0 (near the start, same branch)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        q = project_configuration(case.model, case.constraint, case.q0 + rng.normal(scale=0.2, size=case.model.nq))
+        yield q, project_velocity(case.model, case.constraint, q, 3 * rng.normal(size=case.model.nv))
+
+
+def needs(package):
+    return pytest.mark.skipif(importlib.util.find_spec(package) is None, reason=f"{package} is not installed")
+
+
+# ------------------------------------------------------------------ the reference
+
+
+def test_start_is_consistent(case):
+    assert np.abs(case.constraint.residual(case.model, case.q0)).max() < 1e-14
+    assert np.abs(case.constraint.jacobian(case.model, case.q0) @ case.v0).max() < 1e-14
+    assert np.abs(case.v0).max() > 0.2  # and it moves
+
+
+def test_drift_term_is_the_time_derivative_of_the_jacobian(case, rng):
+    """J̇q̇ from the RNEA forward pass = (J(q + h q̇) - J(q - h q̇)) q̇ / 2h; the central difference
+    is good to O(h²) + rounding/h ≈ 1e-10 here."""
+    m, c, h = case.model, case.constraint, 1e-6
+    for _ in range(5):
+        q, v = rd.random_configuration(m, rng), rng.normal(size=m.nv)
+        numeric = (c.jacobian(m, q + h * v) - c.jacobian(m, q - h * v)) @ v / (2 * h)
+        assert np.abs(c.drift(m, q, v) - numeric).max() <= 1e-8 * max(1.0, np.abs(numeric).max())
+
+
+def test_kkt_solution_keeps_the_constraint_and_the_equations_of_motion(case):
+    """Slide 9: J q̈ + J̇ q̇ = 0 and M q̈ + b = τ + Jᵀλ, to rounding."""
+    m, c = case.model, case.constraint
+    for q, v in consistent_states(case):
+        tau = np.random.default_rng(1).normal(size=m.nv)
+        qdd, lam = constrained_dynamics(m, q, v, tau, c)
+        J = c.jacobian(m, q)
+        M, b = rd.mass_and_bias(m, q, v)
+        assert np.abs(J @ qdd + c.drift(m, q, v)).max() <= 1e-12 * max(1.0, np.abs(qdd).max())
+        assert np.abs(M @ qdd + b - tau - J.T @ lam).max() <= 1e-12 * max(1.0, np.abs(b).max())
+
+
+def test_constraint_force_does_no_work_on_allowed_motions(case):
+    """Jᵀλ lies in the row space of J, so it is orthogonal to every u with J u = 0 (slide 5)."""
+    m, c = case.model, case.constraint
+    rng = np.random.default_rng(2)
+    for q, v in consistent_states(case):
+        _, lam = constrained_dynamics(m, q, v, np.zeros(m.nv), c)
+        force = c.jacobian(m, q).T @ lam
+        for u in (v, project_velocity(m, c, q, rng.normal(size=m.nv))):
+            assert abs(u @ force) <= 1e-12 * np.linalg.norm(u) * np.linalg.norm(force)
+
+
+def test_energy_is_conserved_without_stabilization(case):
+    """τ = 0 and a workless constraint force: E = K + P is constant (slide 13). RK4's error at
+    dt = 1 ms over 0.2 s is 2e-12 J (four-bar, K ≤ 0.03 J) and 6e-9 J (two arms, K ≤ 4 J):
+    1e-8 of the kinetic energy scale leaves ≥ 7× margin."""
+    m, zero = case.model, np.zeros(case.model.nv)
+    Q, V = loops.rk4_trajectory(lambda q, v: constrained_dynamics(m, q, v, zero, case.constraint)[0],
+                                case.q0, case.v0, 200)
+    K = rd.kinetic_energy(m, Q, V)
+    E = K + rd.potential_energy(m, Q)
+    assert np.abs(E - E[0]).max() <= 1e-8 * K.max()
+
+
+def test_baumgarte_stabilization_pulls_the_state_back_onto_the_constraint(case):
+    """Started 1e-3 off φ = 0: without stabilization φ̈ = 0 keeps the error; with it,
+    φ̈ + 2α φ̇ + β² φ = 0 (α = β = 20 /s) decays it to e^{-6}·7 ≈ 1.7 % after 0.3 s."""
+    m, zero = case.model, np.zeros(case.model.nv)
+    gains = np.array([(0.0, 0.0), loops.BAUMGARTE]).T
+
+    def accel(q, v):
+        return constrained_dynamics(m, q, v, zero, case.constraint, *gains)[0]
+
+    Q, _ = loops.rk4_trajectory(accel, np.stack([case.q0 + 1e-3] * 2), np.stack([case.v0] * 2), 300)
+    plain, stabilized = np.abs(case.constraint.residual(m, Q[-1])).max(axis=-1)
+    start = np.abs(case.constraint.residual(m, Q[0, 0])).max()
+    assert plain >= 0.5 * start
+    assert stabilized <= 0.03 * plain
+
+
+# ------------------------------------------------------------------ the engines
+
+
+def reference_qdd(case):
+    """The reference's KKT q̈ at the moving start and at rest."""
+    zero = np.zeros(case.model.nv)
+    return [constrained_dynamics(case.model, case.q0, v, zero, case.constraint)[0] for v in (case.v0, zero)]
+
+
+def relative(x, ref):
+    return np.abs(x - ref).max() / np.abs(ref).max()
+
+
+@needs("pinocchio")
+def test_pinocchio_constraint_dynamics_agrees(case):
+    """Both solve the same KKT system in double precision: ~1e-15 relative measured."""
+    qdd, qdd_rest = reference_qdd(case)
+    (pin,) = loops._pinocchio(case)
+    assert relative(pin.qdd, qdd) <= 1e-9
+    assert relative(pin.qdd_rest, qdd_rest) <= 1e-9
+
+
+@needs("mujoco")
+def test_mujoco_soft_constraint_error_is_bounded(case):
+    """MuJoCo's constraints are soft: q̈ solves a regularized problem, R = (1 - d)/d · diag(A) with
+    the impedance d ≤ 0.9999. Measured, as stiff as MuJoCo allows: 1.2e-3 relative (four-bar: one
+    dof left of three, so the constraint force dominates) and 5e-5 (two arms); with its default
+    solref/solimp 0.89 and 0.035. Over one second of mj_step (Euler) the loop opens by 1.0e-4 and
+    1.5e-4 m. The bounds leave ~2.5× margin and also assert that the softness is there."""
+    qdd, qdd_rest = reference_qdd(case)
+    measured = {m.engine: m for m in loops._mujoco(case)}
+    stiff, default = measured["mujoco_stiff"], measured["mujoco"]
+    assert 1e-6 <= relative(stiff.qdd, qdd) <= 3e-3
+    assert 1e-6 <= relative(stiff.qdd_rest, qdd_rest) <= 3e-3
+    assert relative(default.qdd, qdd) >= 10 * relative(stiff.qdd, qdd)
+    Q, _, _ = stiff.trajectories["drift_1s"]
+    assert np.abs(case.constraint.residual(case.model, Q)).max() <= 4e-4
+
+
+@pytest.mark.parametrize("engine", ["dart", "pybullet"])
+def test_velocity_level_constraints_miss_the_drift_term(case, engine):
+    """DART and PyBullet impose J v⁺ = 0 with an impulse each step: at rest their one-step q̈ is the
+    KKT one (DART to its CFM, 5e-9; PyBullet to its PGS iterations, 1e-11 measured), moving it has
+    J q̈ = 0 instead of -J̇q̇."""
+    pytest.importorskip({"dart": "dartpy", "pybullet": "pybullet"}[engine])
+    _, qdd_rest = reference_qdd(case)
+    (measured,) = getattr(loops, f"_{engine}")(case)
+    J = case.constraint.jacobian(case.model, case.q0)
+    assert relative(measured.qdd_rest, qdd_rest) <= 1e-7
+    assert np.abs(J @ measured.qdd).max() <= 1e-6 * np.abs(measured.qdd).max()
+
+
+# ------------------------------------------------------------------ the command
+
+
+def test_loops_command_writes_its_rows(tmp_path, monkeypatch, capsys):
+    """``harness loops`` end to end on a short run; an engine that is not installed gets a row saying so."""
+    monkeypatch.setattr(loops, "STEPS", 20)
+    available = loops.engine_registry.available()
+    monkeypatch.setattr(loops.engine_registry, "available", lambda: available | {"dart": None})
+    ap = argparse.ArgumentParser()
+    loops.add_parser(ap.add_subparsers(dest="command"))
+    args = ap.parse_args(["loops", "--engines", "pinocchio,dart", "--out", str(tmp_path)])
+    assert args.fn(args) == 0
+    result = json.loads((tmp_path / "loops.json").read_text())
+    assert (tmp_path / "loops.csv").is_file()
+    engines_run = {(r["model"], r["engine"]) for r in result["rows"] if r["quantity"] != "not_run"}
+    assert {(loop.name, "reference") for loop in loops.LOOPS} <= engines_run
+    assert [r["note"] for r in result["rows"] if r["engine"] == "dart"] == ["not installed"] * len(loops.LOOPS)
+    assert "| four_bar | reference | qdd |" in loops.summary_markdown(result)
+    assert "drift_1s_baumgarte" in capsys.readouterr().out
