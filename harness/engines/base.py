@@ -36,6 +36,8 @@ class Engine:
     """Base class: the project-convention model (from the reference's URDF reader) and defaults."""
 
     name = "?"
+    # the time-stepping schemes ``simulate`` accepts, its default first (none: it is unsupported)
+    integrators: tuple[str, ...] = ()
 
     def __init__(self, urdf_path, floating_base: bool = False, mode: str = "aligned", robot: str | None = None):
         if mode not in MODES:
@@ -104,6 +106,20 @@ class Engine:
 
     def center_of_mass(self, q):
         raise self.unsupported("the centre of mass")
+
+    def simulate(self, q0, v0, tau, dt: float, steps: int, integrator: str | None = None):
+        """``(qs (steps+1, nq), vs (steps+1, nv))``: ``steps`` steps of ``dt`` from ``(q0, v0)`` under the
+        constant generalized force ``tau`` and gravity, by the engine's own time stepping
+        (``integrator``: one of :attr:`integrators`, default the first)."""
+        raise self.unsupported("time stepping")
+
+    def _integrator(self, integrator: str | None) -> str:
+        """The integrator to use: ``integrator`` or the default; Unsupported if the engine has no such one."""
+        name = integrator or (self.integrators[0] if self.integrators else None)
+        if name not in self.integrators:
+            raise self.error(f"integrator {name!r} is not available (this engine has: "
+                             f"{', '.join(self.integrators) or 'none'})", Unsupported)
+        return name
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's

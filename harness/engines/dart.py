@@ -25,6 +25,9 @@ from contextlib import contextmanager
 import numpy as np
 from lxml import etree
 
+from reference.integrators import record
+from reference.spatial import matrix_to_quat
+
 from ..urdf_prep import prepare_urdf
 from .base import Engine, free_flyer_split
 
@@ -63,6 +66,7 @@ def captured_output(lines: list[str]):
 
 class DartEngine(Engine):
     name = "dart"
+    integrators = ("step",)
 
     @staticmethod
     def version() -> str:
@@ -172,14 +176,67 @@ class DartEngine(Engine):
             p, (x, y, z, w), v_base, omega = free_flyer_split(q[i:i + 7], v[c:c + 6])
             R = dart.math.Quaternion(w, x, y, z).to_rotation_matrix()
             q_dart[k:k + 6] = dart.dynamics.FreeJoint.convertToPositions(dart.math.Isometry3(R, p))
-            T, dTv = T.copy(), np.zeros(self.nv)
-            T[k:k + 3, c + 3:c + 6] = R  # ω_world = R ω_base
-            T[k + 3:k + 6, c:c + 3] = R  # v_world = R v_base
+            T, dTv = self._velocity_map(R), np.zeros(self.nv)
             # Ṫv: d/dt (R v_base) = R v̇_base + R (ω × v_base); d/dt (R ω) = R ω̇ as ω × ω = 0
             dTv[k + 3:k + 6] = R @ cross(omega, v_base)
         self.sk.setPositions(q_dart)
         self.sk.setVelocities(T @ v)
         return T, dTv
+
+    def _velocity_map(self, R):
+        """T with ``v_dart = T v`` for a free base at orientation R (fixed base: the constant permutation)."""
+        T = self.T_const.copy()
+        if self.free is not None:
+            _, c, k = self.free
+            T[k:k + 3, c + 3:c + 6] = R  # ω_world = R ω_base
+            T[k + 3:k + 6, c:c + 3] = R  # v_world = R v_base
+        return T
+
+    def _base_rotation(self):
+        """The free base's orientation from DART's current positions (None for a fixed base)."""
+        if self.free is None:
+            return None
+        k = self.free[2]
+        return dart.dynamics.FreeJoint.convertToTransform(self.sk.getPositions()[k:k + 6]).rotation()
+
+    def _state(self):
+        """The convention's ``(q, v)`` of the skeleton's current state (the inverse of :meth:`_set`)."""
+        q_dart = self.sk.getPositions()
+        q, R = np.empty(self.nq), None
+        q[self.q_scalar] = q_dart[self.d_scalar]
+        if self.free is not None:
+            i, _, k = self.free
+            X = dart.dynamics.FreeJoint.convertToTransform(q_dart[k:k + 6])
+            R = X.rotation()
+            q[i:i + 3], q[i + 3:i + 7] = X.translation(), matrix_to_quat(R)
+        return q, self._velocity_map(R).T @ self.sk.getVelocities()
+
+    # -- time stepping
+    def simulate(self, q0, v0, tau, dt, steps, integrator=None):
+        """``World.step`` in a world of this skeleton alone, gravity the convention's, ``setTimeStep(dt)``:
+        forward dynamics, velocities, constraints (none: no collision shapes, joint limits not
+        enforced), then positions with the new velocities: semi-implicit Euler. τ is set before each
+        step (the step resets the commands), through the current base orientation."""
+        self._integrator(integrator)
+        world = dart.simulation.World()
+        world.setGravity(self.model.gravity)
+        world.setTimeStep(dt)
+        for joint in self.sk.getJoints():
+            joint.setLimitEnforcement(False)  # DartLoader leaves them off; stepping must not meet one
+        world.addSkeleton(self.sk)
+        tau = np.asarray(tau, float)
+        self._set(q0, v0)
+
+        def advance(*_):  # the state lives in the skeleton
+            if np.any(tau):
+                self.sk.setForces(self._velocity_map(self._base_rotation()) @ tau)
+            world.step()
+            return self._state()
+
+        try:
+            return record(q0, v0, steps, advance)
+        finally:
+            world.removeSkeleton(self.sk)
 
     # -- quantities (T is orthogonal: T⁻ᵀ = T)
     def mass_matrix(self, q):

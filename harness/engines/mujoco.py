@@ -19,10 +19,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from reference.integrators import record
+
 from ..urdf_prep import prepare_urdf
 from .base import Engine
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
+
+# simulate()'s integrators: m.opt.integrator for mj_step
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+               "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+# mj_step's checks: a bad qpos, qvel or qacc makes MuJoCo reset the state (and warn) instead of failing
+BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
+             "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
 
 
 def _one_line(exc) -> str:
@@ -75,6 +84,7 @@ def _set_spec_inertia(body, mass, com, I):
 
 class MujocoEngine(Engine):
     name = "mujoco"
+    integrators = tuple(INTEGRATORS)
 
     @staticmethod
     def version() -> str:
@@ -322,6 +332,45 @@ class MujocoEngine(Engine):
         self._positions(q)
         mass = self.mm.body_subtreemass[self._moving_roots]
         return mass @ self.md.subtree_com[self._moving_roots] / mass.sum()
+
+    def _state(self):
+        """The project's ``(q, v)`` of MuJoCo's current qpos, qvel (the inverse of :meth:`_set`)."""
+        d = self.md
+        q = np.empty(self.nq)
+        q[self.q_src] = d.qpos[self.q_dst]
+        R = None if self._quat is None else _rotation(d.qpos[self._quat])
+        return q, self._from_mj(d.qvel, R)
+
+    def simulate(self, q0, v0, tau, dt, steps, integrator=None):
+        """``mj_step`` with ``m.opt.timestep = dt`` and ``m.opt.integrator`` = ``integrator``: MuJoCo's
+        "euler" (semi-implicit: qvel first, then qpos with the new qvel), "implicitfast" (implicit in
+        the velocity-dependent forces, Coriolis omitted: with no damping nor actuators it has no such
+        force left: it is the Euler step here) or "rk4". τ enters as ``qfrc_applied``, rotated into
+        MuJoCo's free-joint frame (force in world axes) at the start of each step and held over RK4's
+        four stages, so a free base's wrench is integrated to first order only (joint torques are
+        exact). In aligned mode no damping, armature or constraint acts."""
+        m, d = self.mm, self.md
+        saved = m.opt.timestep, m.opt.integrator
+        m.opt.timestep, m.opt.integrator = dt, INTEGRATORS[self._integrator(integrator)]
+        mujoco.mj_resetData(m, d)
+        self._set(q0, v0)
+        tau = np.asarray(tau, float)
+
+        def advance(*_):  # the state lives in MjData
+            d.qfrc_applied[:] = self._to_mj(tau, None if self._quat is None else _rotation(d.qpos[self._quat]))
+            mujoco.mj_step(m, d)
+            return self._state()
+
+        try:
+            out = record(q0, v0, steps, advance)
+            bad = [what for what, w in BAD_STATE.items() if d.warning[w].number]
+        finally:
+            m.opt.timestep, m.opt.integrator = saved
+            d.qfrc_applied[:] = 0.0
+        if bad:
+            raise self.error(f"mj_step found a bad {' and '.join(bad)} (the motion diverged at dt = {dt:g} s) "
+                             "and reset the state")
+        return out
 
     def body_parameters(self):
         m = self.mm

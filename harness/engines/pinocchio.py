@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from reference import integrators as schemes  # not to be confused with Engine.integrators
+
 from ..urdf_prep import prepare_urdf
 from .base import Engine
 
@@ -19,6 +21,7 @@ import pinocchio as pin  # noqa: E402  (the adapter imports only its own engine)
 
 class PinocchioEngine(Engine):
     name = "pinocchio"
+    integrators = tuple(schemes.INTEGRATORS)
 
     @staticmethod
     def version() -> str:
@@ -115,6 +118,28 @@ class PinocchioEngine(Engine):
 
     def center_of_mass(self, q):
         return np.array(pin.centerOfMass(self.pm, self.pd, self._q(q)))
+
+    def simulate(self, q0, v0, tau, dt, steps, integrator=None):
+        """The project's integrators (:mod:`reference.integrators`) on ``pin.aba``; Störmer–Verlet also
+        takes M from ``pin.crba`` and ``∂L/∂q`` from Pinocchio (:meth:`_mechanics`)."""
+        system = schemes.System(self.model, self.forward_dynamics, np.asarray(tau, float), self._mechanics)
+        return schemes.simulate(system, q0, v0, dt, steps, self._integrator(integrator))
+
+    def _mechanics(self, q):
+        """``(M(q), v ↦ ∂L/∂q(q, v))`` from Pinocchio: ``∂T/∂q = Cᵀ v`` on the joints, C from
+        ``computeCoriolisMatrix`` (Ṁ = C + Cᵀ), zero on a free base (T does not change when the whole
+        robot moves; there, on a group, Ṁ v - c is not ∂T/∂q), minus the gravity vector ∂P/∂q."""
+        pq = self._q(q)
+        M, gravity = self.mass_matrix(q), self.gravity(q)
+        n_base = 6 if self.floating_base else 0
+
+        def gradient(v):
+            pv = self._v(v)
+            dT = self._tau(pin.computeCoriolisMatrix(self.pm, self.pd, pq, pv).T @ pv)
+            dT[:n_base] = 0.0
+            return dT - gravity
+
+        return M, gradient
 
     def body_parameters(self):
         out = {}

@@ -44,6 +44,7 @@ from importlib.metadata import version as _dist_version
 import numpy as np
 from lxml import etree
 
+from reference.integrators import record
 from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to_matrix, skew, spatial_inertia
 
 from ..urdf_prep import prepare_urdf
@@ -57,6 +58,7 @@ BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays bel
 
 class PybulletEngine(Engine):
     name = "pybullet"
+    integrators = ("step",)
 
     @staticmethod
     def version() -> str:
@@ -72,8 +74,7 @@ class PybulletEngine(Engine):
         except BaseException:
             self.close()
             raise
-        if not floating_base:  # C is fixed; a floating base's gravity is rotated into C at every call
-            self._set_gravity(self._R_wc(None).T @ GRAVITY)
+        self._set_dynamics_gravity()
 
     def _load(self):
         if self.mode == "aligned":
@@ -199,6 +200,12 @@ class PybulletEngine(Engine):
     def _set_gravity(self, g):
         p.setGravity(*g, physicsClientId=self.client)
 
+    def _set_dynamics_gravity(self):
+        """Gravity in C's axes for the dynamics calls (C is fixed; a floating base's gravity is rotated
+        into C at every call)."""
+        if not self.floating_base:
+            self._set_gravity(self._R_wc(None).T @ GRAVITY)
+
     def _u_dot(self, v, a):
         """u̇ = P a, plus the turning of the centre of mass's velocity for a floating base."""
         u_dot = self.P @ np.asarray(a, float)
@@ -232,12 +239,16 @@ class PybulletEngine(Engine):
     def forward_dynamics(self, q, v, tau):
         return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
 
+    def _reset_base(self, q):
+        """Put a floating base's inertial frame C where the convention's base pose puts it."""
+        pos, quat = free_flyer_split(q)
+        self._call(p.resetBasePositionAndOrientation, (pos + quat_rotate(quat, self.r_lc[0])).tolist(),
+                   quat_multiply(quat, self.quat_lc[0]).tolist())
+
     def _inertial_poses(self, q):
         """World poses ``(R, p)`` of every link's inertial frame (base first), after setting q."""
         if self.floating_base:
-            pos, quat = free_flyer_split(q)
-            self._call(p.resetBasePositionAndOrientation, (pos + quat_rotate(quat, self.r_lc[0])).tolist(),
-                       quat_multiply(quat, self.quat_lc[0]).tolist())
+            self._reset_base(q)
         if self.dof_joints:
             self._call(p.resetJointStatesMultiDof, self.dof_joints, [[x] for x in self._joint_q(q)])
         states = [self._call(p.getBasePositionAndOrientation)]
@@ -272,6 +283,81 @@ class PybulletEngine(Engine):
         _, p_wc = self._inertial_poses(q)
         rows = [self.link_index[name] + 1 for name, (body, _) in self.model.links.items() if body >= 0]
         return self.mass[rows] @ p_wc[rows] / self.mass[rows].sum()
+
+    # -- time stepping
+    def simulate(self, q0, v0, tau, dt, steps, integrator=None):
+        """``stepSimulation`` after ``setTimeStep(dt)`` (PyBullet's default step is 1/240 s; its 50 solver
+        iterations act on constraints and contacts only, and there are none). btMultiBody steps the
+        velocities, then the positions with the new velocities: semi-implicit Euler (measured equal to
+        ``reference.integrators.semi_implicit_euler`` to 1e-15 on double_pendulum). See
+        :meth:`_prepare_stepping` for what is switched off; the aligned URDF has no collision shapes."""
+        self._integrator(integrator)
+        self._prepare_stepping(dt)
+        P_inv = np.linalg.inv(self.P)
+        tau_u = np.linalg.solve(self.P.T, np.asarray(tau, float))  # τ = Pᵀ τ_u, dual to u = P v
+        self._set_state(q0, v0)
+        try:
+            return record(q0, v0, steps, lambda *_: self._step(tau_u, P_inv))
+        finally:
+            self._set_dynamics_gravity()
+
+    def _prepare_stepping(self, dt):
+        """World gravity and the time step; per link, one ``changeDynamics`` setting a call (pybullet
+        3.2.7 drops ``jointLimitForce`` when the damping comes in the same call: measured): linear and
+        angular damping zero (0.04 by default), the URDF's joint limits off (``jointLimitForce`` 0:
+        PyBullet enforces them when stepping; double_pendulum's [0, 0] would lock its joints), the
+        velocity clamp (100 rad/s by default) out of reach; then the default velocity motors, which
+        hold every joint still, given zero force."""
+        self._set_gravity(GRAVITY)
+        p.setTimeStep(dt, physicsClientId=self.client)
+        for link in range(BASE, len(self.joint_info)):
+            for setting in ({"linearDamping": 0.0}, {"angularDamping": 0.0}, {"jointLimitForce": 0.0},
+                            {"maxJointVelocity": 1e30}):
+                self._call(p.changeDynamics, link, **setting)
+        if self.dof_joints:
+            self._call(p.setJointMotorControlArray, self.dof_joints, p.VELOCITY_CONTROL,
+                       forces=[0.0] * len(self.dof_joints))
+
+    def _set_state(self, q, v):
+        """PyBullet's base and joint state from the convention's (u = P v; the base's in world axes)."""
+        u, nb = self.P @ np.asarray(v, float), self.n_pb - len(self.dof_joints)
+        if self.floating_base:
+            self._reset_base(q)
+            R_wc = self._R_wc(q)
+            self._call(p.resetBaseVelocity, (R_wc @ u[3:6]).tolist(), (R_wc @ u[:3]).tolist())
+        if self.dof_joints:
+            self._call(p.resetJointStatesMultiDof, self.dof_joints, [[x] for x in self._joint_q(q)],
+                       targetVelocities=[[x] for x in u[nb:]])
+
+    def _get_state(self, P_inv):
+        """The convention's ``(q, v)`` of PyBullet's current state (the inverse of :meth:`_set_state`)."""
+        q, u, nb = np.zeros(self.nq), np.zeros(self.n_pb), self.n_pb - len(self.dof_joints)
+        if self.dof_joints:
+            states = self._call(p.getJointStates, self.dof_joints)
+            q[self.q_cols] = [s[0] for s in states]
+            u[nb:] = [s[1] for s in states]
+        if self.floating_base:
+            pos_c, quat_c = (np.array(x) for x in self._call(p.getBasePositionAndOrientation))
+            quat = quat_multiply(quat_c, self.quat_lc[0] * [-1.0, -1.0, -1.0, 1.0])
+            q[:3], q[3:7] = pos_c - quat_rotate(quat, self.r_lc[0]), quat
+            lin, ang = (np.array(x) for x in self._call(p.getBaseVelocity))
+            R_cw = quat_to_matrix(quat_c).T
+            u[:3], u[3:6] = R_cw @ ang, R_cw @ lin
+        return q, P_inv @ u
+
+    def _step(self, tau_u, P_inv):
+        """One ``stepSimulation`` under the generalized force ``tau_u`` (joint torques as motor torques,
+        a free base's as an external wrench at its centre of mass, world axes; both last one step)."""
+        nb = self.n_pb - len(self.dof_joints)
+        if np.any(tau_u[nb:]):
+            self._call(p.setJointMotorControlArray, self.dof_joints, p.TORQUE_CONTROL, forces=tau_u[nb:].tolist())
+        if np.any(tau_u[:nb]):
+            pos_c, quat_c = self._call(p.getBasePositionAndOrientation)
+            R_wc = quat_to_matrix(np.array(quat_c))
+            self._call(p.applyExternalTorque, BASE, (R_wc @ tau_u[:3]).tolist(), p.WORLD_FRAME)
+            self._call(p.applyExternalForce, BASE, (R_wc @ tau_u[3:6]).tolist(), pos_c, p.WORLD_FRAME)
+        p.stepSimulation(physicsClientId=self.client)
+        return self._get_state(P_inv)
 
     def body_parameters(self):
         """PyBullet's imported links (mass, centre of mass, principal inertia) fused into bodies as the

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 import reference as rd
+from reference import integrators as schemes  # not to be confused with Engine.integrators
 
 from .base import Engine
 
+
 class ReferenceEngine(Engine):
     name = "reference"
+    integrators = tuple(schemes.INTEGRATORS)
 
     @staticmethod
     def version() -> str:
@@ -44,6 +49,11 @@ class ReferenceEngine(Engine):
 
     def center_of_mass(self, q):
         return rd.center_of_mass(self.model, q)
+
+    def simulate(self, q0, v0, tau, dt, steps, integrator=None):
+        """The project's integrators (:mod:`reference.integrators`) on the reference's dynamics."""
+        system = schemes.reference_system(self.model, np.asarray(tau, float))
+        return schemes.simulate(system, q0, v0, dt, steps, self._integrator(integrator))
 
     def body_parameters(self):
         from reference.spatial import inertia_parts

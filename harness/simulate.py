@@ -1,0 +1,379 @@
+"""``harness simulate``: each engine's own time stepping, judged against one high-accuracy solution.
+
+Every engine starts from the same state (seeded, :func:`initial_state`), gravity on, no contacts,
+joint limits or damping, under a constant generalized force (:func:`constant_torque`, zero by
+default), and steps with its
+own integrators (``Engine.integrators``) over a sweep of time steps. Each trajectory is measured
+with the reference model, so every engine is judged by one yardstick:
+
+- **trajectory error**: ``max_t ‖q_true(t) ⊖ q(t)‖₂`` (``reference.difference``: radians and metres
+  mixed, as in v), ``q_true`` from scipy's DOP853 on the reference dynamics, rtol = atol = 1e-12
+  (:func:`reference.integrators.dop853_solution`; a free base's quaternion integrated as four
+  numbers and renormalized);
+- **energy drift**: ``max_t |H(t) - H(0)| / max_t T_true(t)``, ``H = T + P - τᵀq`` of the reference
+  on the engine's states (constant joint torques are the force of the potential ``-τᵀq``, so H is
+  conserved by the exact motion): the drift as a fraction of the largest kinetic energy of the true
+  motion;
+- **wall time per simulated second** of the ``simulate`` call (the adapter's conversions at every
+  step included: that is what a user of the adapter pays), one run.
+
+Orders of convergence are fitted, per curve, as the least-squares slope of log(error) against
+log(dt) over the points with ``FIT_WINDOW[0] ≤ error ≤ FIT_WINDOW[1]``: above it the trajectory has
+lost track (not asymptotic), below it the error approaches the reference solution's own (~1e-11).
+
+The defaults (double_pendulum, panda, solo12; dt ∈ {1, 2, 4, 8} ms over 0.5 s; every installed
+engine) take ~40 s on a 2-core machine (measured: 41 s, 2 × Xeon cores, otherwise idle), well
+under a minute: the numpy reference's forward dynamics costs ~0.5-1 ms a call and its RK4 and
+Störmer–Verlet need 4 to 7 of them a step (the finer 0.5 ms and 1 s would take ~3 times longer).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import reference as rd
+from harness import engines as engine_registry
+from reference import integrators
+
+DEFAULT_ROBOTS = ("double_pendulum", "panda", "solo12")
+DEFAULT_DTS = (1e-3, 2e-3, 4e-3, 8e-3)  # seconds
+DEFAULT_DURATION = 0.5
+TRUTH_TOL = 1e-12  # DOP853's rtol and atol
+FIT_WINDOW = (1e-9, 0.5)
+# the order each engine's integrator should show
+EXPECTED_ORDER = integrators.ORDERS | {"euler": 1, "implicitfast": 1, "step": 1}
+
+
+def initial_state(model, seed: int = 0):
+    """``(q0, v0)``: every velocity coordinate uniform in [-1, 1] (rad, m, per second for v0), q0 as
+    the neutral configuration moved by such a vector (joint limits ignored: the convention has none)."""
+    rng = np.random.default_rng(seed)
+    q0 = rd.integrate(model, rd.neutral_configuration(model), rng.uniform(-1, 1, model.nv))
+    return q0, rng.uniform(-1, 1, model.nv)
+
+
+def constant_torque(model, scale: float, seed: int = 0) -> np.ndarray:
+    """The constant generalized force: each joint's uniform in [-scale, scale] (N·m or N, seeded), a
+    free base's zero (a fixed-torque motion; scale 0 is the unforced one)."""
+    tau = np.zeros(model.nv)
+    joints = [j.v_index for j in model.joints if j.type != "floating"]
+    tau[joints] = np.random.default_rng(seed + 1).uniform(-scale, scale, len(joints))
+    return tau
+
+
+def _robot(robot):
+    """A catalog robot by name, or anything with ``name``, ``path`` and ``floating_base``."""
+    if isinstance(robot, str):
+        from models import catalog
+
+        return catalog.get(robot)
+    return robot
+
+
+def _steps(dt: float, duration: float) -> int:
+    return max(1, int(round(duration / dt)))
+
+
+def _time_grid(dts, duration):
+    """The union of every dt's output times, and for each dt the indices of its own times in it."""
+    grids = [np.arange(_steps(dt, duration) + 1) * dt for dt in dts]
+    times = np.unique(np.concatenate(grids))
+    return times, [np.searchsorted(times, g) for g in grids]
+
+
+def energy(model, tau, qs, vs) -> np.ndarray:
+    """``H = T + P - τᵀq`` along a trajectory (τ on one-coordinate joints only: a free base's is zero),
+    the first integral of the motion under a constant joint torque τ."""
+    joints = [j for j in model.joints if j.type != "floating"]
+    qi, vi = [j.q_index for j in joints], [j.v_index for j in joints]
+    return rd.kinetic_energy(model, qs, vs) + rd.potential_energy(model, qs) - qs[:, qi] @ tau[vi]
+
+
+def measure(model, tau, truth_q, energy_scale: float, qs, vs) -> dict:
+    """The trajectory error and energy drift of one trajectory against the truth at the same times."""
+    if not (np.all(np.isfinite(qs)) and np.all(np.isfinite(vs))):
+        raise FloatingPointError("the trajectory left the finite numbers (it diverged)")
+    H = energy(model, tau, qs, vs)
+    return {"trajectory_error": float(np.linalg.norm(rd.difference(model, truth_q, qs), axis=-1).max()),
+            "energy_drift": float(np.abs(H - H[0]).max() / energy_scale)}
+
+
+def _truth(model, q0, v0, tau, times) -> dict:
+    system = integrators.reference_system(model, tau)
+    start = time.perf_counter()
+    qs, vs = integrators.dop853_solution(system, q0, v0, times, rtol=TRUTH_TOL, atol=TRUTH_TOL)
+    H, T = energy(model, tau, qs, vs), rd.kinetic_energy(model, qs, vs)
+    return {"q": qs, "seconds": time.perf_counter() - start, "energy_scale": float(T.max()),
+            "energy_drift": float(np.abs(H - H[0]).max() / T.max())}
+
+
+def _row(robot, engine, integrator, dt=None, **fields) -> dict:
+    return {"robot": robot, "engine": engine, "integrator": integrator,
+            "dt_ms": None if dt is None else dt * 1e3, **fields}
+
+
+def _failure(robot, engine, integrator, exc, dt=None) -> dict:
+    status = "unsupported" if isinstance(exc, engine_registry.Unsupported) else "failed"
+    reason = getattr(exc, "reason", None) or f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    return _row(robot, engine, integrator, dt, status=status, reason=reason)
+
+
+def _run_engine(engine, model, q0, v0, tau, dts, duration, truth, index) -> list[dict]:
+    """Every (integrator, dt) of one loaded engine on one robot; a failed run is a row with its reason."""
+    rows = []
+    for integrator in engine.integrators:
+        for dt, idx in zip(dts, index):
+            steps = _steps(dt, duration)
+            try:
+                start = time.perf_counter()
+                qs, vs = engine.simulate(q0, v0, tau, dt, steps, integrator)
+                wall = time.perf_counter() - start
+                metrics = measure(model, tau, truth["q"][idx], truth["energy_scale"], qs, vs)
+            except Exception as exc:  # an engine's failure is recorded, never lost with the other rows
+                rows.append(_failure(engine.robot, engine.name, integrator, exc, dt))
+                continue
+            rows.append(_row(engine.robot, engine.name, integrator, dt, status="ok", steps=steps, **metrics,
+                             wall_us_per_sim_s=wall / (steps * dt) * 1e6))
+    return rows
+
+
+def _run_robot(robot, engines, dts, duration, seed, torque, progress) -> tuple[dict, list[dict]]:
+    """The truth and every engine's rows for one robot."""
+    model = rd.load_urdf(robot.path, floating_base=robot.floating_base)
+    q0, v0 = initial_state(model, seed)
+    tau = constant_torque(model, torque, seed)
+    times, index = _time_grid(dts, duration)
+    progress(f"{robot.name}: reference solution (DOP853, {len(times)} output times)")
+    truth = _truth(model, q0, v0, tau, times)
+    info = {"nq": model.nq, "nv": model.nv, "q0": q0.tolist(), "v0": v0.tolist(), "tau": tau.tolist(),
+            **{k: truth[k] for k in ("seconds", "energy_scale", "energy_drift")}}
+    rows = []
+    for name in engines:
+        progress(f"{robot.name}: {name}")
+        try:
+            engine = engine_registry.load(name, robot.path, robot.floating_base, robot=robot.name)
+        except Exception as exc:
+            rows.append(_failure(robot.name, name, "*", exc))
+            continue
+        if not engine.integrators:
+            rows.append(_failure(robot.name, name, "*", engine.unsupported("time stepping")))
+            continue
+        rows += _run_engine(engine, model, q0, v0, tau, dts, duration, truth, index)
+    return info, rows
+
+
+def fit_order(dts, errors) -> tuple[float | None, int]:
+    """``(slope of log error against log dt, points used)`` over :data:`FIT_WINDOW`; None under 2 points."""
+    pts = [(dt, e) for dt, e in zip(dts, errors) if e is not None and FIT_WINDOW[0] <= e <= FIT_WINDOW[1]]
+    if len(set(dt for dt, _ in pts)) < 2:
+        return None, len(pts)
+    x, y = np.log([dt for dt, _ in pts]), np.log([e for _, e in pts])
+    return float(np.polyfit(x, y, 1)[0]), len(pts)
+
+
+def curves(rows: list[dict]) -> dict[tuple[str, str, str], list[dict]]:
+    """``{(robot, engine, integrator): its measured rows by increasing dt}``."""
+    out: dict = {}
+    for r in rows:
+        if r["status"] == "ok":
+            out.setdefault((r["robot"], r["engine"], r["integrator"]), []).append(r)
+    return {k: sorted(v, key=lambda r: r["dt_ms"]) for k, v in out.items()}
+
+
+def orders(rows: list[dict]) -> list[dict]:
+    """The fitted order of every curve next to the order its integrator should have."""
+    out = []
+    for (robot, engine, integrator), pts in curves(rows).items():
+        fitted, used = fit_order([r["dt_ms"] for r in pts], [r["trajectory_error"] for r in pts])
+        out.append({"robot": robot, "engine": engine, "integrator": integrator,
+                    "expected": EXPECTED_ORDER.get(integrator), "fitted": fitted, "points": used})
+    return out
+
+
+def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAULT_DURATION, progress=None,
+                   seed: int = 0, torque: float = 0.0) -> dict:
+    """Simulate every robot with every engine's integrators at every dt (seconds) for ``duration``
+    seconds, under :func:`constant_torque` ``(torque)``; a robot or engine that fails is recorded with
+    the reason, the other rows are kept. Defaults: :data:`DEFAULT_ROBOTS`, every installed engine,
+    :data:`DEFAULT_DTS`."""
+    progress = progress or (lambda _: None)
+    installed = engine_registry.available()
+    robots = [_robot(r) for r in (robots or DEFAULT_ROBOTS)]
+    engines = list(engines or [e for e, v in installed.items() if v])
+    dts = sorted(float(dt) for dt in (dts or DEFAULT_DTS))
+    start = time.perf_counter()
+    rows, robot_info = [], {}
+    usable = [e for e in engines if installed.get(e)]
+    for robot in robots:
+        rows += [_row(robot.name, e, "*", status="unsupported", reason=f"{e} is not installed")
+                 for e in engines if e not in usable]
+        try:
+            robot_info[robot.name], robot_rows = _run_robot(robot, usable, dts, duration, seed, torque, progress)
+        except Exception as exc:  # the robot itself (URDF, reference solution) failed
+            rows += [_failure(robot.name, e, "*", exc) for e in usable]
+            continue
+        rows += robot_rows
+    return {"config": {"robots": [r.name for r in robots], "engines": list(engines), "dts_s": dts,
+                       "duration_s": duration, "seed": seed, "torque": torque,
+                       "truth": f"DOP853 rtol=atol={TRUTH_TOL:g}", "fit_window": FIT_WINDOW,
+                       "versions": {e: installed.get(e) for e in engines}},
+            "robots": robot_info, "rows": rows, "orders": orders(rows), "seconds": time.perf_counter() - start}
+
+
+# ------------------------------------------------------------------ output
+
+
+def _g(x, digits=1) -> str:
+    return "–" if x is None else f"{x:.{digits}e}"
+
+
+def _order_cell(o: dict) -> str:
+    if o["fitted"] is None:
+        return f"n/a ({o['expected']}; {o['points']} points in the window)"
+    return f"{o['fitted']:.2f} ({o['expected']})"
+
+
+def summary_markdown(result: dict) -> str:
+    """Per robot, a table of every engine:integrator (fitted order, then per dt: trajectory error /
+    energy drift / µs of wall time per simulated second); the fitted orders; what failed and why."""
+    rows, dts_ms = result["rows"], [dt * 1e3 for dt in result["config"]["dts_s"]]
+    order_of = {(o["robot"], o["engine"], o["integrator"]): o for o in result["orders"]}
+    torque = result["config"]["torque"]
+    forcing = f"joint torques uniform in ±{torque:g}" if torque else "τ = 0"
+    out = [f"Simulated {result['config']['duration_s']:g} s from a seeded state (gravity, no contacts, "
+           f"{forcing}); truth: {result['config']['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
+           "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
+           f"over errors in [{FIT_WINDOW[0]:g}, {FIT_WINDOW[1]:g}]. Run time {result['seconds']:.0f} s."]
+    for robot, info in result["robots"].items():
+        out += ["", f"**{robot}** (nq = {info['nq']}, nv = {info['nv']}; reference solution "
+                    f"{info['seconds']:.1f} s, its own energy drift {info['energy_drift']:.0e})", "",
+                "| engine | integrator | order | " + " | ".join(f"dt = {dt:g} ms" for dt in dts_ms) + " |",
+                "|---|---|---|" + "---|" * len(dts_ms)]
+        for (rb, engine, integrator), pts in curves(rows).items():
+            if rb != robot:
+                continue
+            by_dt = {r["dt_ms"]: r for r in pts}
+            cells = [f"{_g(r['trajectory_error'])} / {_g(r['energy_drift'])} / {r['wall_us_per_sim_s']:.3g}"
+                     if (r := by_dt.get(dt)) else "–" for dt in dts_ms]
+            out.append(f"| {engine} | {integrator} | {_order_cell(order_of[rb, engine, integrator])} | "
+                       + " | ".join(cells) + " |")
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        out += ["", "Not simulated:"] + [f"- {_run_name(r)}: {r['status']}: {r['reason']}" for r in failed]
+    return "\n".join(out)
+
+
+def _run_name(r: dict) -> str:
+    name = f"{r['robot']} / {r['engine']} / {r['integrator']}"
+    return name if r["dt_ms"] is None else f"{name} / dt = {r['dt_ms']:g} ms"
+
+
+# plot styles: a colour per engine, a marker per kind of integrator (identical curves stay visible)
+ENGINE_COLORS = {"reference": "black", "pinocchio": "tab:blue", "mujoco": "tab:orange", "pybullet": "tab:green",
+                 "dart": "tab:red"}
+INTEGRATOR_MARKERS = {"explicit_euler": "x", "semi_implicit_euler": "o", "euler": "o", "step": "o",
+                      "implicitfast": "s", "rk4": "^", "stormer_verlet": "D"}
+
+
+def _plot_robot(robot: str, result: dict, path: Path):
+    """Error against dt, and wall time against trajectory error and against energy drift (log-log),
+    one line per engine:integrator."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
+
+    fig = Figure(figsize=(16, 5))
+    axes = fig.subplots(1, 3)
+    panels = [("dt_ms", "trajectory_error", "dt (ms)", "trajectory error", "convergence"),
+              ("trajectory_error", "wall_us_per_sim_s", "trajectory error", "µs wall per simulated second",
+               "speed against accuracy"),
+              ("energy_drift", "wall_us_per_sim_s", "energy drift |ΔH| / max T", "µs wall per simulated second",
+               "speed against energy drift")]
+    for (rb, engine, integrator), pts in curves(result["rows"]).items():
+        if rb != robot:
+            continue
+        style = {"color": ENGINE_COLORS.get(engine), "marker": INTEGRATOR_MARKERS.get(integrator, "o"),
+                 "mfc": "none", "ms": 6, "lw": 1, "alpha": 0.8, "label": f"{engine}: {integrator}"}
+        for ax, (x, y, *_) in zip(axes, panels):
+            xs, ys = np.array([r[x] for r in pts]), np.array([r[y] for r in pts])
+            keep = (xs > 0) & (ys > 0)
+            ax.loglog(xs[keep], ys[keep], **style)
+    for ax, (_, _, xlabel, ylabel, title) in zip(axes, panels):
+        ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+        ax.grid(True, which="both", alpha=0.3)
+    dts_ms = [dt * 1e3 for dt in result["config"]["dts_s"]]
+    axes[0].set_xticks(dts_ms, [f"{dt:g}" for dt in dts_ms])
+    axes[0].xaxis.set_minor_formatter(NullFormatter())
+    axes[2].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    torque = result["config"]["torque"]
+    motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
+    fig.suptitle(f"{robot}: {result['config']['duration_s']:g} s of {motion}, every engine's own stepping")
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+
+
+def write_outputs(result: dict, out_dir) -> list[Path]:
+    """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
+    ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
+    (:func:`summary_markdown`) and one ``simulation_<robot>.png`` per robot; returns the PNGs' paths."""
+    import csv
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
+              "wall_us_per_sim_s", "status", "reason"]
+    with (out / "simulation.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields, restval="")
+        writer.writeheader()
+        writer.writerows(result["rows"])
+    (out / "simulation.json").write_text(json.dumps(result, indent=1, ensure_ascii=False))
+    (out / "simulation.md").write_text(summary_markdown(result) + "\n")
+    pngs = [out / f"simulation_{robot}.png" for robot in result["robots"]]
+    for robot, path in zip(result["robots"], pngs):
+        _plot_robot(robot, result, path)
+    return pngs
+
+
+# ------------------------------------------------------------------ the command
+
+
+def _csv(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def cmd_simulate(args) -> int:
+    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
+    engines = _csv(args.engines) if args.engines else None
+    unknown = [e for e in engines or [] if e not in engine_registry.ENGINES]
+    if unknown:
+        raise SystemExit(f"harness: unknown engine {unknown[0]!r}; valid names: {', '.join(engine_registry.ENGINES)}")
+    try:
+        result = run_simulation(_csv(args.robots), engines, [float(x) * 1e-3 for x in _csv(args.dt)], args.duration,
+                                None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True), args.seed,
+                                args.torque)
+    except KeyError as exc:  # an unknown robot name
+        raise SystemExit(f"harness: {exc.args[0]}") from None
+    write_outputs(result, args.out)
+    print(summary_markdown(result))
+    print(f"\n{len(result['rows'])} rows in {result['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
+    return 0
+
+
+def add_parser(subparsers):
+    robots, dts = ",".join(DEFAULT_ROBOTS), ",".join(f"{dt * 1e3:g}" for dt in DEFAULT_DTS)
+    p = subparsers.add_parser("simulate", help=cmd_simulate.__doc__, description=cmd_simulate.__doc__)
+    p.add_argument("--robots", default=robots, help=f"comma-separated catalog names (default {robots})")
+    p.add_argument("--engines", help="comma-separated engines (default: every installed one)")
+    p.add_argument("--dt", default=dts, help=f"comma-separated time steps in ms (default {dts})")
+    p.add_argument("--duration", type=float, default=DEFAULT_DURATION,
+                   help=f"simulated seconds (default {DEFAULT_DURATION:g})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial state (default 0)")
+    p.add_argument("--torque", type=float, default=0.0,
+                   help="constant joint torques, seeded uniform in ±TORQUE (default 0: unforced)")
+    p.add_argument("--out", default="reports/simulate", help="output folder (default reports/simulate)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(fn=cmd_simulate)
+    return p
