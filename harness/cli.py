@@ -8,6 +8,9 @@ quantity by quantity, on seeded random states with the project's reference imple
   harness compare --robots panda ...  a chosen slice, printed as a table
   harness robots | harness engines    what is available
   harness bench                       the reference's speed against Pinocchio (batched and not)
+  harness identities                  physics identities per engine (no ground truth needed)
+  harness simulate                    speed versus accuracy of each engine's time stepping
+  harness loops                       kinematic loops by equality constraints
 """
 
 from __future__ import annotations
@@ -87,12 +90,47 @@ def _run(args, robots, quantities=None, timing=True):
     return cfg, results, rows, time.perf_counter() - t0
 
 
+PHYSICS = ("identities", "simulate", "loops")
+
+
+def _physics_sections(args, engines: list[str]) -> tuple[list[tuple[str, str]], list[str]]:
+    """The report's summaries of identities, simulation and loops (``--skip`` leaves them out):
+    ``([(title, markdown)], [base64 PNG figures])``; their data files go into ``args.out``."""
+    import base64
+
+    from harness import identities, loops, simulate
+
+    skip = set(_csv(args.skip))
+    out, sections, figures = Path(args.out), [], []
+    progress = None if args.quiet else _progress
+    if "identities" not in skip:
+        rows = identities.run_identities(_csv(identities.DEFAULT_ROBOTS), engines, progress=progress)
+        identities.write(rows, out)
+        sections.append(("Physics identities (identities.csv)", identities.summary_markdown(rows)))
+    if "simulate" not in skip:
+        result = simulate.run_simulation(engines=engines, progress=progress)
+        pngs = simulate.write_outputs(result, out)
+        sections.append(("Simulation: speed versus accuracy (simulation.csv)", simulate.summary_markdown(result)))
+        figures += [base64.b64encode(Path(p).read_bytes()).decode() for p in pngs]
+    if "loops" not in skip:
+        result = loops.run_loops(engines, progress=progress)
+        loops.write(result, out)
+        sections.append(("Kinematic loops (loops.csv)", loops.summary_markdown(result)))
+    return sections, figures
+
+
 def cmd_report(args) -> int:
     """Write the accuracy + speed report (report.md, report.html, CSV and JSON data)."""
     from harness.report import write_report
 
+    bad = set(_csv(args.skip)) - set(PHYSICS)
+    if bad:
+        raise SystemExit(f"harness: --skip takes {', '.join(PHYSICS)}, not {', '.join(sorted(bad))}")
     cfg, results, rows, seconds = _run(args, _robots(args.robots), timing=not args.no_timing)
-    summary = write_report(args.out, cfg, results, rows, seconds, _command())
+    t0 = time.perf_counter()
+    sections, figures = _physics_sections(args, cfg.engines)
+    seconds += time.perf_counter() - t0
+    summary = write_report(args.out, cfg, results, rows, seconds, _command(), sections, figures)
     print(f"{summary['pairs_compared']} comparisons, {summary['pairs_failed']} outside tolerance, "
           f"{len(summary['failures'])} refusals; {seconds:.0f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -212,6 +250,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", default="default", help="'default', 'all' or comma-separated names (harness robots)")
     p.add_argument("--out", default="reports/latest", help="output folder (default reports/latest)")
     p.add_argument("--no-timing", action="store_true", help="skip the timings")
+    p.add_argument("--skip", default="", help=f"comma-separated sections to leave out: {', '.join(PHYSICS)} "
+                   "(the slow ones; e.g. --skip simulate,loops)")
     _run_options(p)
     p.set_defaults(fn=cmd_report)
     p = sub.add_parser("check", help=cmd_check.__doc__, description=cmd_check.__doc__)
@@ -230,6 +270,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", default="panda,talos_reduced")
     p.add_argument("--batch", type=int, default=1024)
     p.set_defaults(fn=cmd_bench)
+    from harness import identities, loops, simulate
+
+    for module in (identities, simulate, loops):
+        module.add_parser(sub)
     return ap
 
 

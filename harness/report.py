@@ -176,7 +176,7 @@ def _png(fig) -> str:
 
 
 def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: float, command: str,
-                 extra_sections: list[tuple[str, str]] = ()) -> dict:
+                 extra_sections: list[tuple[str, str]] = (), extra_figures: list[str] = ()) -> dict:
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -206,6 +206,7 @@ def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: f
     figures = [_heatmap_png(worst, robots, mode) for mode in cfg.modes]
     if timings:
         figures.append(_timing_png(timings, robots))
+    figures += list(extra_figures)
     (out / "report.html").write_text(_html(md, figures))
     return summary
 

@@ -41,7 +41,10 @@ def joint_placements(model: Model, q: np.ndarray):
         quat = q[:, q0 + 3:q0 + 7]
         quat_j[body] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
     quat_tree, p_tree = model.quat_parent_joint[:, None], model.T_parent_joint[:, None, :3, 3]
-    return quat_multiply(quat_tree, quat_j), p_tree + quat_rotate(quat_tree, p_j)
+    p_pb = np.broadcast_to(p_tree, (n, B, 3)).copy()
+    moved = np.concatenate([model.prismatic[0], model.floating[0]])  # revolute joints do not translate
+    p_pb[moved] += quat_rotate(quat_tree[moved], p_j[moved])
+    return quat_multiply(quat_tree, quat_j), p_pb
 
 
 def body_poses(model: Model, q: np.ndarray):

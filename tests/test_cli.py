@@ -62,17 +62,17 @@ def test_check_disagreement_exit_1_and_failures_kept(capsys, tmp_path, tree_urdf
 def test_crashing_and_hanging_engines_cost_only_their_row(capsys, tmp_path, tree_urdf, monkeypatch):
     monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
     code, out, _ = run(capsys, "check", str(tree_urdf), "--engines", "crashing,hanging,pinocchio", "--samples", "2",
-                       "--timeout", "20", "--cache", str(tmp_path / "c"))
+                       "--timeout", "6", "--cache", str(tmp_path / "c"))
     assert code == 0  # the engines that ran agree
     assert "reference/pinocchio" in out
     assert "not compared: crashing (aligned) *: the worker process crashed (killed by signal 6)" in out
-    assert "not compared: hanging (aligned) *: timed out after 20 s" in out
+    assert "not compared: hanging (aligned) *: timed out after 6 s" in out
 
 
 def test_report_files_and_resume(capsys, tmp_path):
     out_dir, cache = tmp_path / "report", tmp_path / "cache"
     args = ["report", "--robots", "double_pendulum", "--engines", "pinocchio,mujoco", "--samples", "4",
-            "--modes", "aligned", "--out", str(out_dir), "--cache", str(cache)]
+            "--modes", "aligned", "--out", str(out_dir), "--cache", str(cache), "--skip", "simulate,loops"]
     code, out, err = run(capsys, *args)
     assert code == 0
     for name in ("report.md", "report.html", "results.csv", "timings.csv", "failures.csv", "summary.json"):
@@ -85,6 +85,8 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert all(r["passed"] == "True" for r in rows), [r for r in rows if r["passed"] != "True"]
     md = (out_dir / "report.md").read_text()
     assert "## Agreement (aligned)" in md and "### mass_matrix" in md and summary["meta"]["command"] in md
+    assert "## Physics identities" in md and (out_dir / "identities.csv").is_file()
+    assert "## Simulation" not in md  # --skip
     html = (out_dir / "report.html").read_text()
     assert "data:image/png;base64," in html and "http" not in html.split("<style>")[0]
     with (out_dir / "timings.csv").open() as fh:
