@@ -115,7 +115,8 @@ def _physics_sections(args, engines: list[str]) -> tuple[list[tuple[str, str]], 
     if "loops" not in skip:
         result = loops.run_loops(engines, progress=progress)
         loops.write(result, out)
-        sections.append(("Kinematic loops (loops.csv)", loops.summary_markdown(result)))
+        text = loops.summary_markdown(result)  # it brings its own heading
+        sections.append((text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip()))
     return sections, figures
 
 
