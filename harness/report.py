@@ -23,6 +23,11 @@ from harness.quantities import QUANTITIES
 from harness.runner import ENGINE_ORDER, engine_status
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
+# a worker report's timings -> their path: the engine's own calls, through the adapter, the reference batched
+TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch": "batch1024"}
+# the baseline's path a row's ratio is taken to: the row's own; a batch's, the engine's native call
+RATIO_PATH = {"native": "native", "adapter": "adapter", "batch1024": "native"}
+NATIVE_PATHS = ("native", "batch1024")  # what the engine (or the batched reference) itself costs
 
 
 def machine() -> dict:
@@ -59,21 +64,31 @@ def failures(results: list[dict]) -> list[dict]:
 
 
 def timing_rows(results: list[dict]) -> list[dict]:
-    """Median time per call, with the ratio to :data:`BASELINE` on the same robot and mode."""
+    """Median time per call per robot × engine × mode × quantity × ``path`` (``native``: the engine's
+    own call, inputs already in its format; ``adapter``: through the harness's adapter, conversions
+    included; ``batch1024``: the reference's time per state in a batch of 1024), with the ratio to
+    :data:`BASELINE` on the same robot, mode and path (a batch: to the baseline's native call)."""
     rows = []
     for r in results:
         t = r["task"]
-        for kind, timings in (("call", r.get("timings", {})), ("batch1024", r.get("timings_batch", {}))):
-            for q, s in timings.items():
+        for key, path in TIMING_PATHS.items():
+            engine = t["engine"] + (" (batch 1024)" if path == "batch1024" else "")
+            for q, s in r.get(key, {}).items():
                 if "median" in s:
-                    rows.append({"robot": t["robot"], "engine": t["engine"] + ("" if kind == "call" else " (batch 1024)"),
-                                 "mode": t["mode"], "quantity": q, "median_us": s["median"] * 1e6,
-                                 "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6, "min_us": s["min"] * 1e6})
-    base = {(r["robot"], r["mode"], r["quantity"]): r["median_us"] for r in rows if r["engine"] == BASELINE}
+                    rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
+                                 "median_us": s["median"] * 1e6, "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6,
+                                 "min_us": s["min"] * 1e6})
+    base = {(r["robot"], r["mode"], r["quantity"], r["path"]): r["median_us"] for r in rows if r["engine"] == BASELINE}
     for r in rows:
-        b = base.get((r["robot"], r["mode"], r["quantity"]))
+        b = base.get((r["robot"], r["mode"], r["quantity"], RATIO_PATH[r["path"]]))
         r["ratio_to_" + BASELINE] = r["median_us"] / b if b else None
     return rows
+
+
+def _timing_index(timings: list[dict], mode: str) -> dict:
+    """``{(robot, engine, quantity, "native" | "adapter"): row}`` of one mode; a batch row counts as native."""
+    return {(r["robot"], r["engine"], r["quantity"], "native" if r["path"] in NATIVE_PATHS else r["path"]): r
+            for r in timings if r["mode"] == mode}
 
 
 def agreement(rows: list[dict]) -> dict:
@@ -149,20 +164,26 @@ def _timing_png(timings: list[dict], robots: list[str]) -> str:
 
     qs = ["mass_matrix", "bias", "forward_dynamics", "link_poses"]
     engines = list(dict.fromkeys(r["engine"] for r in timings))
-    fig, axes = plt.subplots(1, len(qs), figsize=(4 * len(qs), 0.6 + 0.3 * len(robots) * 1.2), sharey=True)
+    index = _timing_index(timings, "aligned")
+
+    def medians(engine, q, path):
+        return [index[key]["median_us"] if (key := (rb, engine, q, path)) in index else np.nan for rb in robots]
+
+    fig, axes = plt.subplots(1, len(qs), figsize=(4 * len(qs), 1.2 + 0.1 * len(robots) * len(engines)), sharey=True,
+                             layout="constrained")
     width = 0.8 / max(1, len(engines))
     for ax, q in zip(np.atleast_1d(axes), qs):
         for k, e in enumerate(engines):
-            vals = [next((r["median_us"] for r in timings if r["robot"] == rb and r["engine"] == e
-                          and r["quantity"] == q and r["mode"] == "aligned"), np.nan) for rb in robots]
-            ax.barh(np.arange(len(robots)) + k * width, vals, height=width, label=e)
+            y = np.arange(len(robots)) + k * width
+            ax.barh(y, medians(e, q, "adapter"), height=width, color=f"C{k}", alpha=0.35, hatch="///")
+            ax.barh(y, medians(e, q, "native"), height=width, color=f"C{k}", label=e)
         ax.set_xscale("log")
         ax.set_title(q, fontsize=9)
         ax.set_xlabel("µs per call")
     ax0 = np.atleast_1d(axes)[0]
     ax0.set_yticks(np.arange(len(robots)) + 0.4 - width / 2, robots, fontsize=8)
-    ax0.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    fig.legend(*ax0.get_legend_handles_labels(), loc="outside lower center", ncol=len(engines), fontsize=8)
+    fig.suptitle("Time per call: solid, the engine's native call; hatched, through the adapter", fontsize=10)
     return _png(fig)
 
 
@@ -268,24 +289,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
         which = "every robot" if set(robots_) >= set(robots) else ", ".join(sorted(robots_))
         parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
-        parts.append(f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)")
-        quantities = list(dict.fromkeys(r["quantity"] for r in timings if r["quantity"] != "_loop_overhead"))
-        engines = list(dict.fromkeys(r["engine"] for r in timings))
-        for q in quantities:
-            body = []
-            for robot in robots:
-                cells = []
-                for e in engines:
-                    r = next((t for t in timings if t["robot"] == robot and t["engine"] == e and t["quantity"] == q
-                              and t["mode"] == cfg.modes[0]), None)
-                    ratio = r and r.get("ratio_to_" + BASELINE)
-                    cells.append("–" if r is None else f"{r['median_us']:.3g}" + (f" (×{ratio:.2g})" if ratio else ""))
-                body.append([robot] + cells)
-            parts.append(f"### {q}\n" + _md_table(["robot"] + engines, body))
-        over = [t["median_us"] for t in timings if t["quantity"] == "_loop_overhead"]
-        if over:
-            parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
-                         "included in the times above. Spread (interquartile range) per cell: timings.csv.")
+        parts += _timing_sections(timings, robots, cfg.modes[0])
     for title, text in extra_sections:
         parts.append(f"## {title}\n{text}")
     parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
@@ -297,6 +301,39 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
         [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()]))
     notes = "Data: results.csv, timings.csv, failures.csv, summary.json (same folder)."
     return "\n\n".join(parts + [notes]) + "\n"
+
+
+def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[str]:
+    """The timing section: per quantity, a robots × engines table of native times, each with its ratio
+    to the baseline's native time and the time through the adapter."""
+    parts = [f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)",
+             "Each cell: the engine's native call, with the state already in the engine's format (converted "
+             "once beforehand: `native_calls` in harness/engines/<engine>.py names the calls), what the engine "
+             f"costs, with its ratio to {BASELINE}'s; then the same quantity through the adapter, which converts "
+             "to and from the project's convention at every call (joint order, quaternions, frames, loops over "
+             "links), what a call through the harness costs. PyBullet has no forward dynamics: its native time is "
+             "its M and bias, then a numpy solve. The reference's batch column: time per state in a batch of "
+             f"1024, ratio to {BASELINE}'s native call."]
+    quantities = list(dict.fromkeys(r["quantity"] for r in timings if r["quantity"] != "_loop_overhead"))
+    engines = list(dict.fromkeys(r["engine"] for r in timings))
+    index = _timing_index(timings, mode)
+    for q in quantities:
+        body = [[robot] + [_timing_cell(index.get((robot, e, q, "native")), index.get((robot, e, q, "adapter")))
+                           for e in engines] for robot in robots]
+        parts.append(f"### {q}\n" + _md_table(["robot"] + engines, body))
+    over = [t["median_us"] for t in timings if t["quantity"] == "_loop_overhead"]
+    if over:
+        parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
+                     "included in the times above. Spread (interquartile range) per cell: timings.csv.")
+    return parts
+
+
+def _timing_cell(native: dict | None, adapter: dict | None) -> str:
+    """``native µs (×ratio; adapter µs)``; "–" for a missing time."""
+    ratio = native and native.get("ratio_to_" + BASELINE)
+    notes = ([f"×{ratio:.2g}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
+    head = "–" if native is None else f"{native['median_us']:.3g}"
+    return head + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def _html(md: str, figures: list[str]) -> str:

@@ -2,9 +2,9 @@
 
 An engine that crashes (a segfault in C++) or hangs takes only this process down: the runner
 records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes ``<stem>.npz``
-(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, timings,
-versions, notes, imported body parameters); the JSON is written last, so its presence
-means the task completed.
+(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, timings through the
+adapter and of the engine's native calls, versions, notes, imported body parameters); the JSON is
+written last, so its presence means the task completed.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from harness.quantities import QUANTITIES, evaluate, leaf_links
 from harness.timing import loop_overhead, time_per_call
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
+TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
 
 
@@ -52,18 +53,37 @@ def _timed_call(engine, name: str, link: str):
     return lambda s: evaluate(engine, name, s, [link])
 
 
+def _timed(fn, args: list[tuple]) -> dict:
+    """:func:`time_per_call` of ``fn`` over ``args``, or ``{"error": reason}`` if its first call fails."""
+    try:
+        fn(*args[0])
+    except Exception as exc:  # noqa: BLE001 - unsupported or failing: no timing, with the reason
+        return {"error": one_line(exc)}
+    return time_per_call(fn, args)
+
+
 def _time_engine(engine, states: list[dict], links: list[str]) -> dict:
-    args = [(s,) for s in states[:8]]
+    """Each quantity through the adapter (project convention in and out), cycling through the states."""
+    args = [(s,) for s in states[:TIMING_STATES]]
     out = {"_loop_overhead": loop_overhead(args)}
     for name in TIMED:
-        fn = _timed_call(engine, name, links[0])
-        try:
-            fn(states[0])
-        except Exception as exc:  # noqa: BLE001 - unsupported or failing: no timing, with the reason
-            out[name] = {"error": one_line(exc)}
-            continue
-        out[name] = time_per_call(fn, args)
+        out[name] = _timed(_timed_call(engine, name, links[0]), args)
     return out
+
+
+def _call(fn):
+    return fn()
+
+
+def _time_native(engine, states: list[dict], links: list[str]) -> dict:
+    """Each quantity by the engine's own API (:meth:`~harness.engines.base.Engine.native_calls`): one
+    closure per state of :func:`_time_engine`, called in turn."""
+    try:
+        calls = [engine.native_calls(s["q"], s["v"], s["a"], s["tau"], links[0]) for s in states[:TIMING_STATES]]
+    except Exception as exc:  # noqa: BLE001 - no native timing, with the reason
+        return {name: {"error": one_line(exc)} for name in TIMED}
+    return {name: _timed(_call, [(c[name],) for c in calls]) if name in calls[0]
+            else {"error": "no native equivalent"} for name in TIMED}
 
 
 def _time_reference_batch(model, states: list[dict]) -> dict:
@@ -120,6 +140,7 @@ def run_task(task: dict) -> tuple[dict, dict]:
     report["notes"] = list(engine.notes)
     if task.get("timing"):
         report["timings"] = _time_engine(engine, states, links)
+        report["timings_native"] = _time_native(engine, states, links)
         if task["engine"] == "reference":
             report["timings_batch"] = _time_reference_batch(model, states)
     return arrays, report

@@ -92,6 +92,7 @@ def test_report_files_and_resume(capsys, tmp_path):
     with (out_dir / "timings.csv").open() as fh:
         timings = list(csv.DictReader(fh))
     assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
+    assert {t["path"] for t in timings} == {"native", "adapter", "batch1024"}
     assert all(float(t["median_us"]) > 0 for t in timings)
     code, _, err = run(capsys, *args)  # a second run resumes from the cache
     assert code == 0 and err.count("(cached)") == 3

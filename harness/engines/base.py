@@ -13,9 +13,13 @@ Two import modes:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 import reference as rd
+
+from ..quantities import leaf_links
 
 MODES = ("aligned", "as_loaded")
 
@@ -120,6 +124,24 @@ class Engine:
             raise self.error(f"integrator {name!r} is not available (this engine has: "
                              f"{', '.join(self.integrators) or 'none'})", Unsupported)
         return name
+
+    def native_calls(self, q, v, a, tau, link: str | None = None) -> dict[str, Callable[[], object]]:
+        """Zero-argument closures that compute each quantity at ``(q, v, a, tau)`` (the project's
+        convention) by the engine's own API only: the state is converted into the engine's format once,
+        here, and each closure makes the engine calls a user of that engine would make, state-setting
+        included (writing the state into the engine's data, the engine's pipeline stages), and
+        returns the engine's raw result (engine order, frames and layout; possibly a view into the
+        engine's data). Timing them gives what the engine costs, without the adapter's conversions.
+
+        Keys: ``mass_matrix``, ``bias``, ``gravity``, ``inverse_dynamics``, ``forward_dynamics``,
+        ``link_poses`` (the engine's forward kinematics and reading every link frame) and ``jacobian``
+        (world-aligned, of ``link``; default: the first leaf link, the one the report times). A missing
+        key means the engine has no native equivalent; the default: none."""
+        return {}
+
+    def _native_link(self, link: str | None) -> str:
+        """The Jacobian's link of :meth:`native_calls`: ``link``, or the first leaf link."""
+        return leaf_links(self.model)[0] if link is None else link
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's

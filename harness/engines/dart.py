@@ -278,6 +278,61 @@ class DartEngine(Engine):
         J = {"world": self.sk.getWorldJacobian, "local": self.sk.getJacobian}[frame](node)
         return J @ T
 
+    def native_calls(self, q, v, a, tau, link=None):
+        """DART's skeleton calls on its own positions, velocities, accelerations and forces (converted
+        once; each closure sets the positions, and the velocities where they matter, which marks DART's
+        cached dynamics dirty): ``getMassMatrix``, ``getCoriolisAndGravityForces``, ``getGravityForces``,
+        ``setAccelerations`` + ``computeInverseDynamics`` + ``getForces``, ``setForces`` +
+        ``computeForwardDynamics`` + ``getAccelerations``, every link's ``getWorldTransform``,
+        ``getWorldJacobian`` (no key for a link that is DART's world frame)."""
+        sk = self.sk
+        T, dTv = self._set(q, v)
+        positions, velocities = sk.getPositions(), sk.getVelocities()
+        accelerations, forces = T @ np.asarray(a, float) + dTv, T @ np.asarray(tau, float)
+        frames, link = list(self.nodes.values()), self._native_link(link)
+        node = self.nodes.get(link) or self._node(link)
+
+        def at(moving):  # the state: positions, and velocities if the quantity depends on them
+            sk.setPositions(positions)
+            if moving:
+                sk.setVelocities(velocities)
+
+        def mass_matrix():
+            at(False)
+            return sk.getMassMatrix()
+
+        def bias():
+            at(True)
+            return sk.getCoriolisAndGravityForces()
+
+        def gravity():
+            at(False)
+            return sk.getGravityForces()
+
+        def inverse_dynamics():
+            at(True)
+            sk.setAccelerations(accelerations)
+            sk.computeInverseDynamics(False, False, False)
+            return sk.getForces()
+
+        def forward_dynamics():
+            at(True)
+            sk.setForces(forces)
+            sk.computeForwardDynamics()
+            return sk.getAccelerations()
+
+        def link_poses():
+            at(False)
+            return [frame.getWorldTransform() for frame in frames]
+
+        def jacobian():
+            at(False)
+            return sk.getWorldJacobian(node)
+
+        calls = {"mass_matrix": mass_matrix, "bias": bias, "gravity": gravity, "inverse_dynamics": inverse_dynamics,
+                 "forward_dynamics": forward_dynamics, "link_poses": link_poses}
+        return calls | {"jacobian": jacobian} if isinstance(node, dart.dynamics.BodyNode) else calls
+
     def kinetic_energy(self, q, v):
         self._set(q, v)
         return float(self.sk.computeKineticEnergy())

@@ -315,6 +315,63 @@ class MujocoEngine(Engine):
             J = np.vstack([T[:3, :3].T @ J[:3], T[:3, :3].T @ J[3:]])
         return J
 
+    def native_calls(self, q, v, a, tau, link=None):
+        """MuJoCo's qpos, qvel, qacc and qfrc_applied (converted once), written into mjData by each
+        closure before the pipeline stages that mj_forward / mj_inverse run for the quantity (the
+        adapter's; collision, constraint and sensor stages compute nothing here): mj_kinematics,
+        mj_comPos, then mj_crb + mj_fullM (M) or mj_comVel + mj_rne (bias, gravity with qvel = 0,
+        inverse dynamics); mj_forward and its qacc (forward dynamics); mj_kinematics and every link
+        body's xpos, xmat (link poses); mj_jacBody (the Jacobian: no key if the link has no body of its
+        own, fused by the importer)."""
+        m, d = self.mm, self.md
+        R = self._set(q, v)
+        qpos, qvel, still = d.qpos.copy(), d.qvel.copy(), np.zeros(m.nv)
+        qacc, qfrc = self._to_mj(np.asarray(a, float) + self._shift(v), R), self._to_mj(tau, R)
+        M, res = np.zeros((m.nv, m.nv)), np.zeros(m.nv)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        bodies = np.array([self.link_body[name][0] for name in self.link_names])
+        jacobian_body = self.own_body.get(self._native_link(link))
+
+        def positions():
+            d.qpos[:] = qpos
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+
+        def mass_matrix():
+            positions()
+            mujoco.mj_crb(m, d)
+            mujoco.mj_fullM(m, d, M)
+            return M
+
+        def rne(velocities, accelerations=None):
+            positions()
+            d.qvel[:] = velocities
+            mujoco.mj_comVel(m, d)
+            if accelerations is not None:
+                d.qacc[:] = accelerations
+            mujoco.mj_rne(m, d, accelerations is not None, res)
+            return res
+
+        def forward_dynamics():
+            d.qpos[:], d.qvel[:], d.qfrc_applied[:] = qpos, qvel, qfrc
+            mujoco.mj_forward(m, d)
+            return d.qacc
+
+        def link_poses():
+            d.qpos[:] = qpos
+            mujoco.mj_kinematics(m, d)
+            return d.xpos[bodies], d.xmat[bodies]
+
+        def jacobian():
+            positions()
+            mujoco.mj_jacBody(m, d, jacp, jacr, jacobian_body)
+            return jacp, jacr
+
+        calls = {"mass_matrix": mass_matrix, "bias": lambda: rne(qvel), "gravity": lambda: rne(still),
+                 "inverse_dynamics": lambda: rne(qvel, qacc), "forward_dynamics": forward_dynamics,
+                 "link_poses": link_poses}
+        return calls if jacobian_body is None else calls | {"jacobian": jacobian}
+
     def kinetic_energy(self, q, v):
         self._set(q, v)
         mujoco.mj_kinematics(self.mm, self.md)

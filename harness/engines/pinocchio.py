@@ -110,6 +110,30 @@ class PinocchioEngine(Engine):
         J = pin.computeFrameJacobian(self.pm, self.pd, self._q(q), self._frame(link), ref)
         return np.vstack([J[3:], J[:3]])[:, self.v_perm]  # linear-first -> angular-first
 
+    def native_calls(self, q, v, a, tau, link=None):
+        """Pinocchio's algorithms on its own q, v (converted once): ``crba`` (upper triangle only),
+        ``nonLinearEffects``, ``computeGeneralizedGravity``, ``rnea``, ``aba``,
+        ``framesForwardKinematics`` then every link's ``oMf``, ``computeFrameJacobian``
+        (LOCAL_WORLD_ALIGNED, linear-first)."""
+        pm, pd = self.pm, self.pd
+        pq, pv, pa, ptau = self._q(q), self._v(v), self._v(a), self._v(tau)
+        oMf, frames = pd.oMf, [self._frame(name) for name in self.link_names]
+        jacobian_frame = self._frame(self._native_link(link))
+
+        def link_poses():
+            pin.framesForwardKinematics(pm, pd, pq)
+            return [oMf[f] for f in frames]  # ~1.5 µs a frame: Python's access to Pinocchio's vector
+
+        return {
+            "mass_matrix": lambda: pin.crba(pm, pd, pq),
+            "bias": lambda: pin.nonLinearEffects(pm, pd, pq, pv),
+            "gravity": lambda: pin.computeGeneralizedGravity(pm, pd, pq),
+            "inverse_dynamics": lambda: pin.rnea(pm, pd, pq, pv, pa),
+            "forward_dynamics": lambda: pin.aba(pm, pd, pq, pv, ptau),
+            "link_poses": link_poses,
+            "jacobian": lambda: pin.computeFrameJacobian(pm, pd, pq, jacobian_frame, pin.LOCAL_WORLD_ALIGNED),
+        }
+
     def kinetic_energy(self, q, v):
         return float(pin.computeKineticEnergy(self.pm, self.pd, self._q(q), self._v(v)))
 

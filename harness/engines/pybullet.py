@@ -214,15 +214,40 @@ class PybulletEngine(Engine):
             u_dot[3:6] += self.R_lc[0].T @ _cross(w, v_lin + _cross(w, self.r_lc[0]))
         return u_dot
 
+    def _u(self, v) -> list:
+        """PyBullet's velocities u = P v."""
+        return (self.P @ np.asarray(v, float)).tolist()
+
+    def _tau_u(self, tau) -> np.ndarray:
+        """PyBullet's generalized force τ_u, dual to u = P v: τ = Pᵀ τ_u."""
+        return np.linalg.solve(self.P.T, np.asarray(tau, float))
+
+    def _id_positions(self, q) -> tuple[list | None, list]:
+        """``(gravity, positions)`` for ``calculateInverseDynamics``: a floating base at identity
+        orientation with gravity rotated into C (gravity None for a fixed base: set once)."""
+        if not self.floating_base:
+            return None, self._joint_q(q)
+        return (self._R_wc(q).T @ GRAVITY).tolist(), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + self._joint_q(q)
+
+    def _id(self, gravity, positions, u, u_dot) -> list:
+        """PyBullet's inverse dynamics in its own coordinates (a free base's force linear-first)."""
+        if gravity is not None:
+            self._set_gravity(gravity)
+        return self._call(p.calculateInverseDynamics, positions, u, u_dot)
+
+    def _jacobian_inputs(self, q, link) -> tuple:
+        """``calculateJacobian``'s link index, point (the link origin: measured from the body's origin,
+        in its inertial axes), positions, zero velocities and accelerations."""
+        i = self.link_index[link]
+        point = -self.R_lc[0].T @ self.r_lc[0] if i == BASE else np.zeros(3)
+        qj = self._joint_q(q)
+        zero = [0.0] * len(qj)
+        return i, point.tolist(), qj, zero, zero
+
     # -- quantities
     def inverse_dynamics(self, q, v, a):
         """PyBullet's inverse dynamics, a floating base at identity orientation with gravity in C."""
-        base = []
-        if self.floating_base:
-            base = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-            self._set_gravity(self._R_wc(q).T @ GRAVITY)
-        u = self.P @ np.asarray(v, float)
-        tau = self._call(p.calculateInverseDynamics, base + self._joint_q(q), u.tolist(), self._u_dot(v, a).tolist())
+        tau = self._id(*self._id_positions(q), self._u(v), self._u_dot(v, a).tolist())
         return self.P.T @ np.asarray(tau)[self.id_order]
 
     def mass_matrix(self, q):
@@ -239,22 +264,35 @@ class PybulletEngine(Engine):
     def forward_dynamics(self, q, v, tau):
         return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
 
+    def _base_pose(self, q) -> tuple[list, list]:
+        """World pose ``(position, quaternion xyzw)`` of a floating base's inertial frame C, where the
+        convention's base pose puts it."""
+        pos, quat = free_flyer_split(q)
+        return (pos + quat_rotate(quat, self.r_lc[0])).tolist(), quat_multiply(quat, self.quat_lc[0]).tolist()
+
     def _reset_base(self, q):
         """Put a floating base's inertial frame C where the convention's base pose puts it."""
-        pos, quat = free_flyer_split(q)
-        self._call(p.resetBasePositionAndOrientation, (pos + quat_rotate(quat, self.r_lc[0])).tolist(),
-                   quat_multiply(quat, self.quat_lc[0]).tolist())
+        self._call(p.resetBasePositionAndOrientation, *self._base_pose(q))
+
+    def _fk_inputs(self, q) -> tuple:
+        """:meth:`_fk`'s base pose (None for a fixed base) and joint positions from the project's q."""
+        return self._base_pose(q) if self.floating_base else None, [[x] for x in self._joint_q(q)]
+
+    def _fk(self, base_pose, joint_positions) -> list:
+        """PyBullet's forward kinematics: set the positions, then read every link's inertial frame's
+        world pose (``getLinkStates`` computing forward kinematics; base first)."""
+        if base_pose is not None:
+            self._call(p.resetBasePositionAndOrientation, *base_pose)
+        if self.dof_joints:
+            self._call(p.resetJointStatesMultiDof, self.dof_joints, joint_positions)
+        states = [self._call(p.getBasePositionAndOrientation)]
+        if self.joint_info:
+            states += self._call(p.getLinkStates, list(range(len(self.joint_info))), computeForwardKinematics=1)
+        return states
 
     def _inertial_poses(self, q):
         """World poses ``(R, p)`` of every link's inertial frame (base first), after setting q."""
-        if self.floating_base:
-            self._reset_base(q)
-        if self.dof_joints:
-            self._call(p.resetJointStatesMultiDof, self.dof_joints, [[x] for x in self._joint_q(q)])
-        states = [self._call(p.getBasePositionAndOrientation)]
-        if self.joint_info:
-            states += [s[:2] for s in self._call(p.getLinkStates, list(range(len(self.joint_info))),
-                                                 computeForwardKinematics=1)]
+        states = self._fk(*self._fk_inputs(q))
         return quat_to_matrix(np.array([s[1] for s in states])), np.array([s[0] for s in states])
 
     def link_poses(self, q):
@@ -269,15 +307,41 @@ class PybulletEngine(Engine):
             raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
         if link not in self.link_index:
             raise self.error(f"no link {link!r}")
-        i = self.link_index[link]
-        point = -self.R_lc[0].T @ self.r_lc[0] if i == BASE else np.zeros(3)  # the link origin
-        qj = self._joint_q(q)
-        zero = [0.0] * len(qj)
-        lin, ang = self._call(p.calculateJacobian, i, point.tolist(), qj, zero, zero)
+        lin, ang = self._call(p.calculateJacobian, *self._jacobian_inputs(q, link))
         R = self._R_wc(q)  # C's axes -> world
         if frame == "local":
             R = self.link_poses(q)[link][:3, :3].T @ R
         return np.vstack([R @ np.asarray(ang), R @ np.asarray(lin)]) @ self.P
+
+    def native_calls(self, q, v, a, tau, link=None):
+        """PyBullet's calls on its own coordinates (u = P v; converted once, as Python lists, which
+        PyBullet needs): ``calculateMassMatrix``; ``calculateInverseDynamics`` with u̇ = 0 (bias), u = u̇ = 0
+        (gravity), u̇ = P q̈ + the base's turning (inverse dynamics), each after ``setGravity`` for a
+        floating base (gravity rotated into C: the adapter's workaround of PyBullet's base rotation);
+        forward dynamics, which PyBullet lacks: its M and bias, then ``numpy.linalg.solve``; link poses:
+        the ``reset*`` calls setting the positions, then ``getLinkStates`` computing forward kinematics;
+        ``calculateJacobian`` (C's axes)."""
+        gravity, positions = self._id_positions(q)
+        u, still = self._u(v), [0.0] * self.n_pb
+        u_dot = self._u_dot(v, a).tolist()
+        qj, tau_u = self._joint_q(q), self._tau_u(tau)
+        fk_inputs, jacobian_inputs = self._fk_inputs(q), self._jacobian_inputs(q, self._native_link(link))
+
+        def mass_matrix():
+            return self._call(p.calculateMassMatrix, qj)
+
+        def bias():
+            return self._id(gravity, positions, u, still)
+
+        def forward_dynamics():
+            b = np.asarray(bias())[self.id_order]  # back to u's [n, f] order for a free base
+            return np.linalg.solve(np.asarray(mass_matrix()), tau_u - b)
+
+        return {"mass_matrix": mass_matrix, "bias": bias,
+                "gravity": lambda: self._id(gravity, positions, still, still),
+                "inverse_dynamics": lambda: self._id(gravity, positions, u, u_dot),
+                "forward_dynamics": forward_dynamics, "link_poses": lambda: self._fk(*fk_inputs),
+                "jacobian": lambda: self._call(p.calculateJacobian, *jacobian_inputs)}
 
     def center_of_mass(self, q):
         _, p_wc = self._inertial_poses(q)
@@ -294,7 +358,7 @@ class PybulletEngine(Engine):
         self._integrator(integrator)
         self._prepare_stepping(dt)
         P_inv = np.linalg.inv(self.P)
-        tau_u = np.linalg.solve(self.P.T, np.asarray(tau, float))  # τ = Pᵀ τ_u, dual to u = P v
+        tau_u = self._tau_u(tau)
         self._set_state(q0, v0)
         try:
             return record(q0, v0, steps, lambda *_: self._step(tau_u, P_inv))

@@ -41,6 +41,20 @@ class ReferenceEngine(Engine):
     def jacobian(self, q, link, frame="world"):
         return rd.jacobian(self.model, q, link, frame=frame)
 
+    def native_calls(self, q, v, a, tau, link=None):
+        """The reference's own functions at one state (it has no other format: the same calls as the
+        adapter's)."""
+        m, link = self.model, self._native_link(link)
+        return {
+            "mass_matrix": lambda: rd.crba(m, q),
+            "bias": lambda: rd.bias(m, q, v),
+            "gravity": lambda: rd.gravity(m, q),
+            "inverse_dynamics": lambda: rd.rnea(m, q, v, a),
+            "forward_dynamics": lambda: rd.forward_dynamics(m, q, v, tau),
+            "link_poses": lambda: rd.link_poses(m, q),
+            "jacobian": lambda: rd.jacobian(m, q, link, frame="world"),
+        }
+
     def kinetic_energy(self, q, v):
         return float(rd.kinetic_energy(self.model, q, v))
 

@@ -1,0 +1,96 @@
+"""Native engine calls (``Engine.native_calls``) and the two timing paths: the closures compute the
+quantity at their own state, the worker times them next to the adapter, the report keeps both."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness import engines
+from harness.report import BASELINE, timing_rows
+from harness.worker import TIMED, run_task, sample_states
+from models.catalog import get
+
+ENGINES = ["pinocchio", "mujoco"]
+# the native call may not be slower than the adapter's (which makes it plus conversions); the margin
+# absorbs a noisy machine: the native time is the best block, the adapter's the median block
+NOISE = 1.5
+
+
+def engine_side_shapes(engine) -> dict[str, list[tuple]]:
+    """The arrays each native closure returns, in the engine's own layout (see :func:`as_arrays`)."""
+    nv, n_links = engine.nv, len(engine.link_names)
+    vector = [(nv,)]
+    shapes = {"mass_matrix": [(nv, nv)], "bias": vector, "gravity": vector, "inverse_dynamics": vector,
+              "forward_dynamics": vector}
+    if engine.name == "pinocchio":
+        return shapes | {"link_poses": [(n_links, 4, 4)], "jacobian": [(6, nv)]}
+    return shapes | {"link_poses": [(n_links, 3), (n_links, 9)], "jacobian": [(3, nv), (3, nv)]}  # MuJoCo
+
+
+def as_arrays(engine, name: str, out) -> list[np.ndarray]:
+    """Copies of a native result (it may be a view into the engine's data) as arrays."""
+    if engine.name == "pinocchio" and name == "link_poses":  # a list of SE3
+        return [np.array([T.homogeneous for T in out])]
+    return [np.array(x) for x in (out if isinstance(out, tuple) else (out,))]
+
+
+@pytest.fixture(scope="module", params=ENGINES)
+def panda(request):
+    robot = get("panda")
+    return engines.load(request.param, robot.path, robot.floating_base)
+
+
+@pytest.fixture(scope="module")
+def timed_panda() -> list[dict]:
+    """The worker's reports (timings on) for panda, one per engine of :data:`ENGINES`."""
+    robot = get("panda")
+    task = {"robot": "panda", "urdf": str(robot.path), "floating_base": robot.floating_base, "mode": "aligned",
+            "samples": 8, "seed": 0, "quantities": ["mass_matrix"], "timing": True}
+    return [run_task(task | {"engine": name})[1] for name in ENGINES]
+
+
+def test_native_calls_compute_each_quantity_at_their_own_state(panda):
+    first, second = (panda.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(panda.model, 2, 3))
+    assert set(first) == set(TIMED)
+    for name, shapes in engine_side_shapes(panda).items():
+        out = as_arrays(panda, name, first[name]())
+        assert [x.shape for x in out] == shapes, name
+        assert all(np.all(np.isfinite(x)) for x in out), name
+        other = as_arrays(panda, name, second[name]())
+        again = as_arrays(panda, name, first[name]())  # after the other state: set again, not cached
+        assert all(np.array_equal(x, y) for x, y in zip(out, again)), name
+        assert not all(np.array_equal(x, y) for x, y in zip(out, other)), name
+
+
+def test_native_mass_matrix_is_the_adapters_before_conversion(panda):
+    s = sample_states(panda.model, 1, 4)[0]
+    (M,) = as_arrays(panda, "mass_matrix", panda.native_calls(s["q"], s["v"], s["a"], s["tau"])["mass_matrix"]())
+    if panda.name == "pinocchio":  # crba fills the upper triangle
+        M = np.triu(M) + np.triu(M, 1).T
+    np.testing.assert_array_equal(M[np.ix_(panda.v_perm, panda.v_perm)], panda.mass_matrix(s["q"]))
+
+
+def test_worker_times_native_calls_next_to_the_adapter(timed_panda):
+    for report in timed_panda:
+        native, adapter = report["timings_native"], report["timings"]
+        assert set(native) == set(TIMED) and set(adapter) >= set(TIMED)
+        assert all(native[name]["median"] > 0 and adapter[name]["median"] > 0 for name in TIMED)
+        engine = report["task"]["engine"]
+        assert native["mass_matrix"]["min"] <= NOISE * adapter["mass_matrix"]["median"], engine
+
+
+def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
+    batch = {"task": {"robot": "panda", "engine": "reference", "mode": "aligned"},
+             "timings_batch": {"mass_matrix": {"median": 2e-6, "q1": 1e-6, "q3": 3e-6, "min": 1e-6}}}
+    rows = timing_rows(timed_panda + [batch])
+    key = {(r["engine"], r["path"], r["quantity"]): r for r in rows}
+    assert {r["path"] for r in rows} == {"native", "adapter", "batch1024"}
+    ratio = "ratio_to_" + BASELINE
+    for path in ("native", "adapter"):
+        for name in TIMED:
+            base, other = key[BASELINE, path, name], key["mujoco", path, name]
+            assert base[ratio] == 1.0
+            assert other[ratio] == pytest.approx(other["median_us"] / base["median_us"])
+    batch_row = key["reference (batch 1024)", "batch1024", "mass_matrix"]
+    assert batch_row[ratio] == pytest.approx(2.0 / key[BASELINE, "native", "mass_matrix"]["median_us"])
