@@ -68,12 +68,12 @@ def _crba(model: Model, s: np.ndarray, D: WorldInertia) -> np.ndarray:
     D_comp = WorldInertia(model.subtree @ D.mass, tree_sum(model.subtree, D.h), tree_sum(model.subtree, D.I_O))
     cb = model.col_body
     F = WorldInertia(D_comp.mass[cb], D_comp.h[cb], D_comp.I_O[cb]).times(s)  # D^comp_body(d) s_d
-    # (2) M_cd = s_cᵀ D^comp_body(d) s_d where body(d) is in the subtree of body(c), mirrored; zero
-    # off the tree; inside one multi-dof joint's block both orders are kept and averaged (exact symmetry)
+    # (2) M_cd = s_cᵀ D^comp_body(d) s_d where body(d) is in the subtree of body(c), else M_dc; zero
+    # off the tree (inside one multi-dof joint's block the upper triangle is mirrored: exact symmetry)
     K = np.swapaxes(s, 0, 1) @ np.moveaxis(F, 0, -1)  # (B, nv, nv): K[c, d] = s_c · F_d
-    M = np.where(model.col_support, K, 0.0)
-    M = M + np.swapaxes(M, -1, -2)
-    return np.where(model.col_same_body, 0.5 * M, M)
+    M = np.where(model.col_from_K, K, np.swapaxes(K, -1, -2))
+    M *= model.col_on_tree
+    return M
 
 
 @batched

@@ -131,7 +131,11 @@ class Model:
             idx = np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
             setattr(self, jtype, (idx, q_index[idx]))
         self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
-        self.col_same_body = self.col_body[:, None] == self.col_body[None, :]
+        # for CRBA: M_cd is K_cd where body(d) is in the subtree of body(c) (within one body: c <= d),
+        # else K_dc; and zero where neither body is an ancestor of the other
+        same = self.col_body[:, None] == self.col_body[None, :]
+        self.col_from_K = self.col_support & ~(same & np.tri(self.nv, k=-1, dtype=bool))
+        self.col_on_tree = (self.col_support | self.col_support.T).astype(float)
 
     @property
     def n_bodies(self) -> int:
