@@ -39,6 +39,10 @@ Quirks converted here (see ENGINE-NOTES; each checked on pybullet 3.2.7):
 
 from __future__ import annotations
 
+import ctypes
+import importlib
+import os
+import sys
 from importlib.metadata import version as _dist_version
 
 import numpy as np
@@ -50,7 +54,23 @@ from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to
 from ..urdf_prep import prepare_urdf
 from .base import Engine, free_flyer_split
 
-import pybullet as p  # noqa: E402  (the adapter imports only its own engine)
+
+
+def _import_quietly():
+    """``import pybullet``, whose C code prints its build time on stdout (noise in ``harness check``)."""
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    try:
+        return importlib.import_module("pybullet")
+    finally:
+        ctypes.CDLL(None).fflush(None)  # C's stdio buffer goes to /dev/null too
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+p = _import_quietly()  # the adapter imports only its own engine
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays below
