@@ -188,7 +188,9 @@ def _read_robot(path: Path):
                 str(path), build_scene_graph=False, build_collision_scene_graph=False,
                 load_meshes=False, load_collision_meshes=False,
             )
-    except Exception as exc:  # yourdfpy raises bare ValueError/KeyError/XML errors
+    except KeyError as exc:  # yourdfpy's way of saying that an element lacks an attribute
+        raise URDFError(path, "<robot>", f"cannot parse: a required attribute is missing: {exc}") from exc
+    except Exception as exc:  # yourdfpy raises bare ValueError and XML errors
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise URDFError(path, "<robot>", f"cannot parse: {reason}") from exc
     return urdf.robot

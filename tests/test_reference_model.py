@@ -62,6 +62,9 @@ def test_unreadable_and_malformed_files(tmp_path):
     path.write_text('<robot name="r"><link name="a"')
     with pytest.raises(rd.URDFError, match=r"broken\.urdf: <robot>: not well-formed XML"):
         rd.load_urdf(path)
+    path.write_text("<robot><link/></robot>")  # ur3.urdf of example-robot-data is such a stub
+    with pytest.raises(rd.URDFError, match="a required attribute is missing: 'name'"):
+        rd.load_urdf(path)
 
 
 def test_triangle_inequality_is_a_warning_not_a_fix(tmp_path):
