@@ -67,7 +67,8 @@ def _finish(stem: Path, proc: subprocess.Popen | None, reason: str | None) -> di
         report["arrays"] = dict(np.load(npz)) if npz.is_file() else {}
         return report
     if reason is None:
-        err = (proc.stderr.read() if proc and proc.stderr else b"").decode(errors="replace").strip().splitlines()
+        log = Path(f"{stem}.stderr.log")
+        err = log.read_text(errors="replace").strip().splitlines() if log.is_file() else []
         code = proc.returncode if proc else None
         signal = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
         reason = f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
@@ -93,8 +94,11 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
                 _report(progress, done, len(todo), task, results[i], 0.0)
                 continue
             Path(f"{stem}.task.json").write_text(json.dumps(task))
-            proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+            # stderr to a file, not a pipe: an engine that writes a lot (DART warns per link) would
+            # fill a pipe nobody reads before the end, and block
+            with open(f"{stem}.stderr.log", "wb") as log:
+                proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
+                                        stdout=subprocess.DEVNULL, stderr=log, env=env)
             running[i] = (proc, stem, task, time.monotonic())
         time.sleep(0.02)
         for i, (proc, stem, task, t0) in list(running.items()):

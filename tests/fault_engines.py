@@ -1,7 +1,8 @@
 """Adapters that fail on purpose, to test that the runner survives engines that crash or hang.
 
 They wrap the reference (no real engine is imitated): one aborts the process like a segfaulting
-C++ engine, one never returns, one raises on a single quantity. Registered for the worker
+C++ engine, one never returns, one raises on a single quantity, one writes a flood of warnings
+(as DART does for every massless link) but is otherwise correct. Registered for the worker
 processes through ``RBD_HARNESS_ENGINES``.
 """
 
@@ -27,6 +28,14 @@ class HangingEngine(ReferenceEngine):
         time.sleep(3600)
 
 
+class NoisyEngine(ReferenceEngine):
+    name = "noisy"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        os.write(2, b"warning: a link has zero mass\n" * 20000)  # 600 kB, more than any pipe buffer
+
+
 class BiasedEngine(ReferenceEngine):
     """Correct but for a constant added to the bias: the comparison must flag it."""
 
@@ -39,4 +48,4 @@ class BiasedEngine(ReferenceEngine):
         raise RuntimeError("gravity exploded")
 
 
-PLUGINS = ",".join(f"{c.name}=tests.fault_engines:{c.__name__}" for c in (CrashingEngine, HangingEngine, BiasedEngine))
+PLUGINS = ",".join(f"{c.name}=tests.fault_engines:{c.__name__}" for c in (CrashingEngine, HangingEngine, NoisyEngine, BiasedEngine))
