@@ -30,7 +30,10 @@ def _body_causes(ref: dict, eng: dict, engine: str) -> list[str]:
             if dc > COM_TOL:
                 out.append(f"{engine}: body {body!r} centre of mass off by {dc:.2g} m")
             I_ref, I_eng = np.asarray(p["inertia"]), np.asarray(e["inertia"])
-            dI = float(np.abs(I_eng - I_ref).max() / max(np.abs(I_ref).max(), 1e-12))
+            # relative to the inertia about the body origin: I_C is recovered from it by subtracting
+            # m |c|², which leaves rounding of ε m |c|² (icub's point masses have I_C ~ 1e-18)
+            scale = np.abs(I_ref).max() + m_ref * float(np.dot(p["com"], p["com"]))
+            dI = float(np.abs(I_eng - I_ref).max() / max(scale, 1e-300))
             if dI > INERTIA_TOL:
                 off = np.abs(I_ref - np.diag(np.diag(I_ref))).max() / max(np.abs(I_ref).max(), 1e-12)
                 hint = " (the URDF tensor has products of inertia: diagonalized?)" if off > 0 else ""

@@ -9,8 +9,10 @@ implementations of the same rigid-body model can reach, not to make any engine p
   link positions. O(n) recursions in double precision agree to ~1e-14 relative; 1e-9 leaves room
   for the rounding growth on deep trees (talos: ~1e-13) and is far below any modelling difference
   (a wrong mass, axis or frame shows up at 1e-3 or more).
-- ``conditioned`` (1e-7): forward dynamics, which solves M q̈ = τ - b: errors of ~1e-14 in M and b
-  are amplified by cond(M), up to ~1e6 on robots with light distal links.
+- forward dynamics is compared in force space, ``M_ref (q̈_a - q̈_b)`` relative to ``M_ref q̈``
+  (the backward error: which torque error would explain the acceleration difference), at ``exact``:
+  the accelerations themselves differ by up to cond(M) × 1e-16, and cond(M) reaches 1e9 on robots
+  with point-mass links (icub), which says nothing about the engines.
 - orientation (1e-9 rad): the angle of ``R_a R_bᵀ``; q and -q give the same matrix.
 """
 
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-EXACT, CONDITIONED, POSE = 1e-9, 1e-7, 1e-9
+EXACT, POSE = 1e-9, 1e-9
 
 
 @dataclass(frozen=True)
@@ -39,7 +41,7 @@ QUANTITIES = {q.name: q for q in [
     Quantity("bias", EXACT, "RNEA with q̈ = 0"),
     Quantity("gravity", EXACT, "RNEA with q̇ = q̈ = 0"),
     Quantity("inverse_dynamics", EXACT, "RNEA"),
-    Quantity("forward_dynamics", CONDITIONED, "solving M q̈ = τ - b amplifies errors by cond(M)"),
+    Quantity("forward_dynamics", EXACT, "compared as M_ref Δq̈ (backward error): cond(M) would amplify Δq̈"),
     Quantity("kinetic_energy", EXACT, "½ q̇ᵀ M q̇ or a sum over bodies"),
     Quantity("potential_energy", EXACT, "Σ m g h over the moving bodies"),
     Quantity("center_of_mass", EXACT, "mass-weighted body centres, metres relative to the robot's size"),
@@ -91,12 +93,15 @@ def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     return np.arctan2(np.linalg.norm(skew, axis=-1), cos)
 
 
-def errors(name: str, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def errors(name: str, a: np.ndarray, b: np.ndarray, mass_matrix: np.ndarray | None = None):
     """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``.
 
-    Poses are absolute (m, rad) and their "relative" error is the same number.
+    Poses are absolute (m, rad) and their "relative" error is the same number. Forward dynamics is
+    compared as ``M q̈`` when the reference's ``mass_matrix`` samples are given.
     """
     n = a.shape[0]
+    if name == "forward_dynamics" and mass_matrix is not None:
+        a, b = np.einsum("nij,nj->ni", mass_matrix, a), np.einsum("nij,nj->ni", mass_matrix, b)
     if name == "link_orientation":
         err = rotation_angle(a, b).reshape(n, -1).max(axis=1)
         return err, err

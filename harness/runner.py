@@ -151,7 +151,7 @@ def compare(results: list[dict]) -> list[dict]:
                 A, B = by_key[(robot, mode, a)]["arrays"], by_key[(robot, mode, b)]["arrays"]
                 if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
                     continue
-                abs_err, rel_err = errors(qname, A[qname], B[qname])
+                abs_err, rel_err = errors(qname, A[qname], B[qname], (ref or {}).get("arrays", {}).get("mass_matrix"))
                 quantity = QUANTITIES[qname]
                 worst = float(rel_err.max())
                 rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
