@@ -40,44 +40,52 @@ class RunConfig:
 
 
 def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
+    quantities = list(cfg.quantities)
+    if engine == "reference" and "forward_dynamics" in quantities and "mass_matrix" not in quantities:
+        quantities.append("mass_matrix")  # forward dynamics is compared as M_ref Δq̈
     return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
             "engine": engine, "mode": mode, "samples": cfg.samples, "seed": cfg.seed,
-            "quantities": cfg.quantities, "timing": cfg.timing and mode == "aligned"}
+            "quantities": quantities, "timing": cfg.timing and mode == "aligned"}
 
 
-def _stem(cfg: RunConfig, task: dict) -> Path:
+def _code_hash() -> bytes:
+    """The code that computes results (not the report's): a change to it invalidates the cache."""
+    here = Path(__file__).parent
+    src = [here / "worker.py", here / "quantities.py", here / "timing.py", here / "urdf_prep.py",
+           *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
+    return hashlib.sha1("".join(sorted(p.read_text() for p in src)).encode()).digest()
+
+
+def _stem(cfg: RunConfig, task: dict, code: bytes) -> Path:
     try:
         urdf = Path(task["urdf"]).read_bytes()
     except OSError:
         urdf = b""
-    here = Path(__file__).parent  # the code that computes results (not the report's)
-    src = [here / "worker.py", here / "quantities.py", here / "timing.py", here / "urdf_prep.py",
-           *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
-    code = "".join(sorted(p.read_text() for p in src))
-    key = hashlib.sha1(json.dumps(task, sort_keys=True).encode() + urdf + code.encode()).hexdigest()[:12]
+    key = hashlib.sha1(json.dumps(task, sort_keys=True).encode() + urdf + code).hexdigest()[:12]
     return Path(cfg.cache_dir) / f"{task['robot']}__{task['engine']}__{task['mode']}__{key}"
 
 
-def _finish(stem: Path, proc: subprocess.Popen | None, reason: str | None) -> dict:
-    """The task's report, or a report carrying why there is none."""
-    js = Path(f"{stem}.json")
-    if reason is None and js.is_file():
-        report = json.loads(js.read_text())
-        npz = Path(f"{stem}.npz")
-        report["arrays"] = dict(np.load(npz)) if npz.is_file() else {}
-        return report
-    if reason is None:
-        log = Path(f"{stem}.stderr.log")
-        err = log.read_text(errors="replace").strip().splitlines() if log.is_file() else []
-        code = proc.returncode if proc else None
-        signal = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
-        reason = f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
-    return {"fatal": reason, "arrays": {}}
+def _finish(stem: Path, reason: str | None) -> dict:
+    """The task's report (its JSON and arrays), or one carrying why there is none."""
+    if reason is not None:
+        return {"fatal": reason, "arrays": {}}
+    report = json.loads(Path(f"{stem}.json").read_text())
+    npz = Path(f"{stem}.npz")
+    report["arrays"] = dict(np.load(npz)) if npz.is_file() else {}
+    return report
+
+
+def _crash_reason(stem: Path, code: int) -> str:
+    log = Path(f"{stem}.stderr.log")
+    err = log.read_text(errors="replace").strip().splitlines() if log.is_file() else []
+    signal = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+    return f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
 
 
 def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
     """Run every task (``jobs`` at a time), in the order robots × engines × modes."""
     Path(cfg.cache_dir).mkdir(parents=True, exist_ok=True)
+    code = _code_hash()
     todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
     results: dict[int, dict] = {}
     pending = list(enumerate(todo))
@@ -87,9 +95,9 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
     while pending or running:
         while pending and len(running) < max(1, cfg.jobs):
             i, task = pending.pop(0)
-            stem = _stem(cfg, task)
+            stem = _stem(cfg, task, code)
             if cfg.resume and Path(f"{stem}.json").is_file():
-                results[i] = _finish(stem, None, None) | {"task": task, "resumed": True}
+                results[i] = _finish(stem, None) | {"task": task, "resumed": True}
                 done += 1
                 _report(progress, done, len(todo), task, results[i], 0.0)
                 continue
@@ -110,9 +118,12 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
                 proc.kill()
                 proc.wait()
                 reason = f"timed out after {cfg.timeout:.0f} s (the engine hung or is too slow)"
-            elif proc.returncode != 0 or not Path(f"{stem}.json").is_file():
-                reason = _finish(stem, proc, None)["fatal"]
-            results[i] = _finish(stem, proc, reason) | {"task": task}
+            elif not Path(f"{stem}.json").is_file():
+                reason = _crash_reason(stem, proc.returncode)
+            results[i] = _finish(stem, reason) | {"task": task}
+            if reason is None and proc.returncode != 0:  # results written, then a crash at exit
+                results[i]["notes"] = results[i].get("notes", []) + [
+                    f"the worker exited abnormally after writing its results ({_crash_reason(stem, proc.returncode)})"]
             del running[i]
             done += 1
             _report(progress, done, len(todo), task, results[i], elapsed)
@@ -122,7 +133,7 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
 def _report(progress, done, total, task, result, seconds):
     if progress is None:
         return
-    status = result.get("fatal") or result.get("load_error")
+    status = engine_status(result)
     failed = [q for q, s in result.get("quantities", {}).items() if s["status"] == "error"]
     text = "ok" if not status and not failed else (status or f"errors in {', '.join(failed)}")
     resumed = " (cached)" if result.get("resumed") else f" {seconds:.1f} s"
@@ -134,19 +145,20 @@ def engine_status(result: dict) -> str | None:
     return result.get("fatal") or result.get("load_error")
 
 
-def compare(results: list[dict]) -> list[dict]:
-    """One row per robot × mode × quantity × engine pair that both computed it."""
+def compare(results: list[dict], quantities=None) -> list[dict]:
+    """One row per robot × mode × quantity (of ``quantities``, default all) × engine pair that both
+    computed it."""
     by_key: dict[tuple, dict] = {}
     for r in results:
         if not engine_status(r):
             by_key[(r["task"]["robot"], r["task"]["mode"], r["task"]["engine"])] = r
     rows = []
-    robots_modes = sorted({(k[0], k[1]) for k in by_key}, key=lambda k: k)
+    robots_modes = sorted({(k[0], k[1]) for k in by_key})
     for robot, mode in robots_modes:
         loaded = [k[2] for k in by_key if k[:2] == (robot, mode)]
         present = sorted(loaded, key=lambda e: ENGINE_ORDER.index(e) if e in ENGINE_ORDER else len(ENGINE_ORDER))
         ref = by_key.get((robot, mode, "reference"))
-        for qname in QUANTITIES:
+        for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):
                 A, B = by_key[(robot, mode, a)]["arrays"], by_key[(robot, mode, b)]["arrays"]
                 if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
