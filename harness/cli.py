@@ -4,7 +4,7 @@ Every engine is driven through an adapter into one convention (CONVENTIONS.md) a
 quantity by quantity, on seeded random states with the project's reference implementation.
 
   harness report                      the default accuracy + speed report -> reports/latest/
-  harness check my_robot.urdf         verdict for your own URDF (exit 0 agree, 1 disagree, 2 bad input)
+  harness check my_robot.urdf         verdict for your own URDF (exit 0 agree, 1 disagree/failed, 2 bad input)
   harness compare --robots panda ...  a chosen slice, printed as a table
   harness robots | harness engines    what is available
   harness bench                       the reference's speed against Pinocchio (batched and not)
@@ -22,9 +22,8 @@ import time
 import warnings
 from pathlib import Path
 
+from harness.engines.base import MODES
 from harness.quantities import QUANTITIES
-
-MODES = ("aligned", "as_loaded")
 
 
 def _progress(msg: str):
@@ -86,7 +85,7 @@ def _run(args, robots, quantities=None, timing=True):
                     resume=not args.fresh)
     t0 = time.perf_counter()
     results = run_tasks(cfg, progress=None if args.quiet else _progress)
-    rows = compare(results)
+    rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
 
 
@@ -151,7 +150,7 @@ def _verdict_table(rows) -> str:
 
 
 def cmd_check(args) -> int:
-    """Compare every installed engine on your URDF; exit 0 agree, 1 disagree, 2 bad input."""
+    """Compare every installed engine on your URDF; exit 0 agree, 1 disagree or an engine failed, 2 bad input."""
     import reference as rd
     from harness.report import failures
 
@@ -172,9 +171,10 @@ def cmd_check(args) -> int:
     print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {args.samples} states, "
           f"engines: {', '.join(cfg.engines)}, mode {args.modes}")
     print(_verdict_table(rows))
+    failed = [f for f in failures(results) if f["kind"] != "unsupported"]
     for f in failures(results):
         print(f"not compared: {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
-    return 0 if all(r["passed"] for r in rows) else 1
+    return 0 if all(r["passed"] for r in rows) and not failed else 1
 
 
 def cmd_compare(args) -> int:

@@ -63,7 +63,7 @@ def test_crashing_and_hanging_engines_cost_only_their_row(capsys, tmp_path, tree
     monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
     code, out, _ = run(capsys, "check", str(tree_urdf), "--engines", "crashing,hanging,noisy,pinocchio", "--samples", "2",
                        "--timeout", "6", "--cache", str(tmp_path / "c"))
-    assert code == 0  # the engines that ran agree
+    assert code == 1  # the engines that ran agree, but two failed: not a clean verdict
     assert "reference/pinocchio" in out
     assert "not compared: noisy" not in out  # 600 kB on stderr does not block the worker
     assert "not compared: crashing (aligned) *: the worker process crashed (killed by signal 6)" in out
