@@ -186,8 +186,8 @@ def neutral_configuration(model: Model) -> np.ndarray:
 
 
 def random_configuration(model: Model, rng: np.random.Generator, batch: int | None = None) -> np.ndarray:
-    """A valid random q: joints uniform within finite limits (else, or where lower == upper, in
-    [-π, π] or [-1, 1] m), a free base at a random point of the unit cube with a uniformly random
+    """A valid random q: joints uniform within their limits (an infinite bound, or lower == upper,
+    becomes ±π or ±1 m), a free base at a random point of the unit cube with a uniformly random
     unit quaternion."""
     B = 1 if batch is None else batch
     q = np.zeros((B, model.nq))
@@ -198,8 +198,9 @@ def random_configuration(model: Model, rng: np.random.Generator, batch: int | No
             q[:, j.q_index + 3:j.q_index + 7] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
         else:
             span = np.pi if j.type == "revolute" else 1.0
-            lo, hi = max(j.lower, -span), min(j.upper, span)
-            if not lo < hi:  # lower == upper: URDFs write 0 0 for "no limit" (double_pendulum)
+            lo = j.lower if np.isfinite(j.lower) else -span
+            hi = j.upper if np.isfinite(j.upper) else span
+            if j.lower == j.upper:  # URDFs write 0 0 for "no limit" (double_pendulum)
                 lo, hi = -span, span
             q[:, j.q_index] = rng.uniform(lo, hi, B)
     return q[0] if batch is None else q

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from .spatial import inertia_parts, matrix_to_quat, spatial_inertia
+from .spatial import inertia_parts, matrix_to_quat, motion_transform, spatial_inertia
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating")
@@ -339,29 +339,18 @@ def load_urdf(path, floating_base: bool = False) -> Model:
 
     visit(root)
 
-    subtree_mass = np.array([sum(inertias[k][5, 5] for k in range(len(joints)) if i in _path(joints, k))
-                             for i in range(len(joints))])
-    for i in np.flatnonzero(subtree_mass <= 0):
-        warnings.warn(f"{path}: joint {joints[i].name!r}: moves no mass, so M(q) is singular",
-                      URDFWarning, stacklevel=2)
-    mimic = [Mimic(j.name, j.mimic.joint, float(j.mimic.multiplier or 1.0), float(j.mimic.offset or 0.0))
+    mimic = [Mimic(j.name, j.mimic.joint, 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier),
+                   0.0 if j.mimic.offset is None else float(j.mimic.offset))
              for j in robot.joints if j.mimic is not None]
     body_inertia = np.array(inertias) if inertias else np.zeros((0, 6, 6))
-    return Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
-
-
-def _path(joints, k) -> list[int]:
-    """Bodies from the root to body k."""
-    out = []
-    while k >= 0:
-        out.append(k)
-        k = joints[k].parent
-    return out
+    model = Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
+    for i in np.flatnonzero(model.subtree @ model.body_mass <= 0):
+        warnings.warn(f"{path}: joint {joints[i].name!r}: moves no mass, so M(q) is singular",
+                      URDFWarning, stacklevel=2)
+    return model
 
 
 def _transform_inertia(T_body_link: np.ndarray, I_link: np.ndarray) -> np.ndarray:
     """Express a spatial inertia about the link origin as one about the body origin (``Xᵀ I X``)."""
-    from .spatial import motion_transform
-
     X_link_body = motion_transform(T_body_link[:3, :3], T_body_link[:3, 3])
     return X_link_body.T @ I_link @ X_link_body
