@@ -47,8 +47,6 @@ QUANTITIES = {q.name: q for q in [
     Quantity("center_of_mass", EXACT, "mass-weighted body centres, metres relative to the robot's size"),
 ]}
 
-DYNAMICS = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics"]
-
 
 def leaf_links(model) -> list[str]:
     """The links of the leaf bodies (end effectors, feet, fingertips: where Jacobians matter)."""

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.quantities import QUANTITIES
-from harness.runner import ENGINE_ORDER, engine_status
+from harness.runner import engine_status
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
 # a worker report's timings -> their path: the engine's own calls, through the adapter, the reference batched

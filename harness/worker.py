@@ -20,7 +20,7 @@ import numpy as np
 
 import reference as rd
 from harness import engines
-from harness.quantities import QUANTITIES, evaluate, leaf_links
+from harness.quantities import evaluate, leaf_links
 from harness.timing import loop_overhead, time_per_call
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]

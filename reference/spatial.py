@@ -64,7 +64,7 @@ def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """``X_b_a`` for the pose ``(R, p)`` of frame b in frame a (Featherstone's ``plux(Rᵀ, p)``).
 
     ``X_b_a = [[Rᵀ, 0], [-Rᵀ p~, Rᵀ]]``: moves the reference point from a's origin to b's origin
-    (``v_b = v_a + ω × (o_a - o_b)``, the seed's velocity shift) and rotates into b's axes.
+    (``v_b = v_a + ω × (o_b - o_a)``, the seed's velocity shift) and rotates into b's axes.
     """
     Rt = np.swapaxes(R, -1, -2)
     out = np.zeros(np.broadcast_shapes(R.shape[:-2], p.shape[:-1]) + (6, 6))

@@ -81,6 +81,8 @@ def test_hamilton_equations(model, rng):
         M = rd.crba(model, q)
         qd, pd = lagrangian.hamilton_equations(model, q, M @ v, tau)
         assert rel(qd, v) < EXACT
+        H = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)  # H = K + P (slide 13)
+        assert lagrangian.hamiltonian(model, q, M @ v) == pytest.approx(H, rel=EXACT, abs=EXACT)
         # ṗ = d/dt (M_ξ ξ̇) in the chart = Ṁ_ξ v + M (a - Ṫv) (fixed base: Ṁv + Ma)
         a = rd.forward_dynamics(model, q, v, tau)
         expected = lagrangian.mass_matrix_rate(model, q, v) @ v + M @ (a - lagrangian._chart_drift(model, v))

@@ -1,0 +1,61 @@
+"""Spatial algebra (seed slide 4, Featherstone ch. 2): the vector forms against the 6×6 matrices,
+transforms against the velocity-shift rule, quaternions against rotation matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reference import spatial as sp
+
+TOL = 1e-12
+
+
+def test_cross_products_and_their_matrices(rng):
+    a, b = rng.normal(size=(2, 5, 6))
+    np.testing.assert_allclose(sp.cross(a[:, :3], b[:, :3]), np.cross(a[:, :3], b[:, :3]), atol=TOL)
+    np.testing.assert_allclose(sp.skew(a[:, :3]) @ b[:, :3, None], np.cross(a[:, :3], b[:, :3])[..., None], atol=TOL)
+    np.testing.assert_allclose(sp.cross_motion(a, b), (sp.motion_cross(a) @ b[..., None])[..., 0], atol=TOL)
+    np.testing.assert_allclose(sp.cross_force(a, b), (sp.force_cross(a) @ b[..., None])[..., 0], atol=TOL)
+    # crf = -crmᵀ: power is invariant, (a × m) · f + m · (a ×* f) = 0
+    m = rng.normal(size=(5, 6))
+    np.testing.assert_allclose(np.sum(sp.cross_motion(a, m) * b, -1) + np.sum(m * sp.cross_force(a, b), -1), 0, atol=TOL)
+
+
+def test_spatial_inertia_and_its_parts(rng):
+    mass, com = 2.5, rng.normal(size=3)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    I_c = Q @ np.diag([0.1, 0.2, 0.25]) @ Q.T
+    I = sp.spatial_inertia(mass, com, I_c)
+    np.testing.assert_allclose(I, I.T, atol=TOL)
+    m_back, c_back, I_back = sp.inertia_parts(I)
+    assert m_back == mass
+    np.testing.assert_allclose(c_back, com, atol=TOL)
+    np.testing.assert_allclose(I_back, I_c, atol=TOL)
+    x = rng.normal(size=6)
+    I_O = I_c - mass * sp.skew(com) @ sp.skew(com)
+    np.testing.assert_allclose(sp.inertia_times(mass, mass * com, I_O, x), I @ x, atol=TOL)
+
+
+def test_motion_transform_is_the_velocity_shift(rng):
+    """``X_b_a`` moves the reference point (v_b = v_a + ω × (o_b - o_a), o_b - o_a = p) and rotates into b's axes."""
+    R = sp.axis_angle_matrix(np.array([0.0, 0.6, 0.8]), 0.7)
+    p = rng.normal(size=3)
+    w, v = rng.normal(size=(2, 3))
+    out = sp.motion_transform(R, p) @ np.concatenate([w, v])
+    np.testing.assert_allclose(out[:3], R.T @ w, atol=TOL)
+    np.testing.assert_allclose(out[3:], R.T @ (v + np.cross(w, p)), atol=TOL)
+
+
+def test_quaternions(rng):
+    q = rng.normal(size=(20, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    R = sp.quat_to_matrix(q)
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=TOL)
+    back = sp.matrix_to_quat(R)
+    np.testing.assert_allclose(np.abs(np.sum(back * q, -1)), 1, atol=TOL)  # q or -q
+    r = rng.normal(size=(20, 3))
+    np.testing.assert_allclose(sp.quat_rotate(q, r), (R @ r[..., None])[..., 0], atol=TOL)
+    q2 = np.roll(q, 1, axis=0)
+    np.testing.assert_allclose(sp.quat_to_matrix(sp.quat_multiply(q, q2)), R @ sp.quat_to_matrix(q2), atol=TOL)
+    w = rng.normal(size=(20, 3))
+    np.testing.assert_allclose(sp.quat_log(sp.quat_exp(w * 0.5)), w * 0.5, atol=1e-10)
