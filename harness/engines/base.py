@@ -18,6 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 import reference as rd
+from harness.urdf_prep import prepare_urdf
 
 from ..quantities import leaf_links
 
@@ -73,6 +74,13 @@ class Engine:
     @staticmethod
     def version() -> str:
         raise NotImplementedError
+
+    def prepared_urdf(self, **aligned):
+        """The URDF this engine should read (:func:`harness.urdf_prep.prepare_urdf`): in aligned mode
+        cleaned with the defaults plus ``aligned`` options, as loaded only without geometry."""
+        if self.mode == "aligned":
+            return prepare_urdf(self.urdf_path, **aligned)
+        return prepare_urdf(self.urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
 
     def error(self, reason: str, cls=EngineError) -> EngineError:
         return cls(self.name, self.robot, reason)
@@ -147,6 +155,12 @@ class Engine:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's
         link frame) and ``inertia`` (about the com, link axes), for naming causes of disagreement."""
         raise self.unsupported("imported body parameters")
+
+
+def cross3(a, b) -> np.ndarray:
+    """``a × b`` of two 3-vectors at the boundary (``np.cross`` costs ~15 µs a call, more than some
+    engines' whole dynamics call; :func:`reference.spatial.cross` is for stacks)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def free_flyer_split(q, v=None):

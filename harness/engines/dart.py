@@ -28,17 +28,11 @@ from lxml import etree
 from reference.integrators import record
 from reference.spatial import matrix_to_quat
 
-from ..urdf_prep import prepare_urdf
-from .base import Engine, free_flyer_split
+from .base import Engine, cross3, free_flyer_split
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
 JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floating": "FreeJoint"}
-
-
-def cross(a, b):
-    """``a × b`` of two 3-vectors (``np.cross`` costs ~15 µs a call)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 @contextmanager
@@ -74,8 +68,7 @@ class DartEngine(Engine):
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
-        path = prepare_urdf(urdf_path, explicit_massless=True) if mode == "aligned" else prepare_urdf(
-            urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        path = self.prepared_urdf(explicit_massless=True)
         self.sk = self._parse(path)
         self.sk.setGravity(self.model.gravity)
         if mode == "aligned":
@@ -178,7 +171,7 @@ class DartEngine(Engine):
             q_dart[k:k + 6] = dart.dynamics.FreeJoint.convertToPositions(dart.math.Isometry3(R, p))
             T, dTv = self._velocity_map(R), np.zeros(self.nv)
             # Ṫv: d/dt (R v_base) = R v̇_base + R (ω × v_base); d/dt (R ω) = R ω̇ as ω × ω = 0
-            dTv[k + 3:k + 6] = R @ cross(omega, v_base)
+            dTv[k + 3:k + 6] = R @ cross3(omega, v_base)
         self.sk.setPositions(q_dart)
         self.sk.setVelocities(T @ v)
         return T, dTv

@@ -21,7 +21,6 @@ import numpy as np
 
 from reference.integrators import record
 
-from ..urdf_prep import prepare_urdf
 from .base import Engine
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
@@ -105,8 +104,7 @@ class MujocoEngine(Engine):
     # -- building the model
     def _spec(self):
         aligned = self.mode == "aligned"
-        path = prepare_urdf(self.urdf_path) if aligned else prepare_urdf(
-            self.urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        path = self.prepared_urdf()
         try:
             spec = mujoco.MjSpec.from_file(str(path))
         except Exception as exc:  # MuJoCo raises ValueError with the parser's text

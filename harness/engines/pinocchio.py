@@ -13,7 +13,6 @@ import numpy as np
 
 from reference import integrators as schemes  # not to be confused with Engine.integrators
 
-from ..urdf_prep import prepare_urdf
 from .base import Engine
 
 import pinocchio as pin  # noqa: E402  (the adapter imports only its own engine)
@@ -29,8 +28,7 @@ class PinocchioEngine(Engine):
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
-        path = prepare_urdf(urdf_path) if mode == "aligned" else prepare_urdf(
-            urdf_path, strip_geometry=True, strip_joint_dynamics=False, strip_mimic=False)
+        path = self.prepared_urdf()
         try:
             if floating_base:
                 self.pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())

@@ -52,7 +52,7 @@ from reference.integrators import record
 from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to_matrix, skew, spatial_inertia
 
 from ..urdf_prep import prepare_urdf
-from .base import Engine, free_flyer_split
+from .base import Engine, cross3, free_flyer_split
 
 
 
@@ -72,7 +72,6 @@ def _import_quietly():
 
 p = _import_quietly()  # the adapter imports only its own engine
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays below
 
 
@@ -224,14 +223,14 @@ class PybulletEngine(Engine):
         """Gravity in C's axes for the dynamics calls (C is fixed; a floating base's gravity is rotated
         into C at every call)."""
         if not self.floating_base:
-            self._set_gravity(self._R_wc(None).T @ GRAVITY)
+            self._set_gravity(self._R_wc(None).T @ self.model.gravity)
 
     def _u_dot(self, v, a):
         """u̇ = P a, plus the turning of the centre of mass's velocity for a floating base."""
         u_dot = self.P @ np.asarray(a, float)
         if self.floating_base:
             v_lin, w = np.asarray(v[:3], float), np.asarray(v[3:6], float)
-            u_dot[3:6] += self.R_lc[0].T @ _cross(w, v_lin + _cross(w, self.r_lc[0]))
+            u_dot[3:6] += self.R_lc[0].T @ cross3(w, v_lin + cross3(w, self.r_lc[0]))
         return u_dot
 
     def _u(self, v) -> list:
@@ -247,7 +246,7 @@ class PybulletEngine(Engine):
         orientation with gravity rotated into C (gravity None for a fixed base: set once)."""
         if not self.floating_base:
             return None, self._joint_q(q)
-        return (self._R_wc(q).T @ GRAVITY).tolist(), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + self._joint_q(q)
+        return (self._R_wc(q).T @ self.model.gravity).tolist(), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + self._joint_q(q)
 
     def _id(self, gravity, positions, u, u_dot) -> list:
         """PyBullet's inverse dynamics in its own coordinates (a free base's force linear-first)."""
@@ -392,7 +391,7 @@ class PybulletEngine(Engine):
         PyBullet enforces them when stepping; double_pendulum's [0, 0] would lock its joints), the
         velocity clamp (100 rad/s by default) out of reach; then the default velocity motors, which
         hold every joint still, given zero force."""
-        self._set_gravity(GRAVITY)
+        self._set_gravity(self.model.gravity)
         p.setTimeStep(dt, physicsClientId=self.client)
         for link in range(BASE, len(self.joint_info)):
             for setting in ({"linearDamping": 0.0}, {"angularDamping": 0.0}, {"jointLimitForce": 0.0},
@@ -475,6 +474,3 @@ def _inertial_element(mass, com, inertia) -> etree._Element:
     return el
 
 
-def _cross(a, b) -> np.ndarray:
-    """``a × b`` of two 3-vectors (``np.cross`` costs ~15 µs a call, more than PyBullet's dynamics)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
