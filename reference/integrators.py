@@ -96,11 +96,6 @@ def _right_jacobian_inverse(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + 0.5 * W + k * (W @ W)
 
 
-def _free_joints(model: Model) -> list[tuple[int, int]]:
-    """``(q index, v index)`` of each free joint."""
-    return [(j.q_index, j.v_index) for j in model.joints if j.type == "floating"]
-
-
 def chart_rate(model: Model, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``ξ̇`` of the chart ``q(ξ) = q₀ ⊕ ξ`` when the robot moves with velocity v at q(ξ).
 
@@ -108,7 +103,7 @@ def chart_rate(model: Model, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
     ``ξ̇_p = Exp(ξ_ω) v_lin`` and ``ξ̇_ω = J_r⁻¹(ξ_ω) ω``.
     """
     rate = np.array(v, float)
-    for _, c in _free_joints(model):
+    for _, c in model.free_joints:
         w = xi[c + 3:c + 6]
         rate[c:c + 3] = _rotation(w) @ v[c:c + 3]
         rate[c + 3:c + 6] = _right_jacobian_inverse(w) @ v[c + 3:c + 6]
@@ -122,7 +117,7 @@ def difference_jacobians(model: Model, a: np.ndarray, b: np.ndarray) -> tuple[np
     ``∂/∂a = [[-1, ξ_p~], [0, -J_r⁻¹(ξ_ω)ᵀ]]`` and ``∂/∂b = [[Exp(ξ_ω), 0], [0, J_r⁻¹(ξ_ω)]]``.
     """
     Ja, Jb = -np.eye(model.nv), np.eye(model.nv)
-    free = _free_joints(model)
+    free = model.free_joints
     if free:
         xi = difference(model, a, b)
     for _, c in free:
@@ -265,7 +260,7 @@ def configuration_rate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray
     qi = [j.q_index for j in model.joints if j.type != "floating"]
     vi = [j.v_index for j in model.joints if j.type != "floating"]
     rate[qi] = v[vi]
-    for i, c in _free_joints(model):
+    for i, c in model.free_joints:
         quat = q[i + 3:i + 7]
         rate[i:i + 3] = quat_to_matrix(quat) @ v[c:c + 3]
         rate[i + 3:i + 7] = 0.5 * quat_multiply(quat, np.append(v[c + 3:c + 6], 0.0))
@@ -275,7 +270,7 @@ def configuration_rate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray
 def normalize_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
     """q (or a batch) with every free joint's quaternion scaled to unit norm."""
     q = np.array(q, float)
-    for i, _ in _free_joints(model):
+    for i, _ in model.free_joints:
         q[..., i + 3:i + 7] /= np.linalg.norm(q[..., i + 3:i + 7], axis=-1, keepdims=True)
     return q
 

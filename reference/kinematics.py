@@ -133,17 +133,6 @@ def center_of_mass(model: Model, q: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------ configurations on the manifold
 
 
-def _scalar_maps(model: Model):
-    """q and v indices of the one-coordinate joints (for them q̇ = v)."""
-    qi = [j.q_index for j in model.joints if j.type != "floating"]
-    vi = [j.v_index for j in model.joints if j.type != "floating"]
-    return np.array(qi, dtype=int), np.array(vi, dtype=int)
-
-
-def _floating_columns(model: Model):
-    return [(j.q_index, j.v_index) for j in model.joints if j.type == "floating"]
-
-
 @batched
 def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``q ⊕ v``: move q along the velocity v for unit time.
@@ -153,9 +142,8 @@ def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     order: the same tangent as the convention's v, which is what finite differences need).
     """
     out = q.copy()
-    qi, vi = _scalar_maps(model)
-    out[:, qi] += v[:, vi]
-    for q0, v0 in _floating_columns(model):
+    out[:, model.scalar_q] += v[:, model.scalar_v]
+    for q0, v0 in model.free_joints:
         quat = q[:, q0 + 3:q0 + 7]
         out[:, q0:q0 + 3] += quat_rotate(quat, v[:, v0:v0 + 3])
         new = quat_multiply(quat, quat_exp(v[:, v0 + 3:v0 + 6]))
@@ -167,9 +155,8 @@ def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
 def difference(model: Model, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """``q1 ⊖ q0``: the v with ``integrate(q0, v) == q1`` (inverse of :func:`integrate`)."""
     out = np.zeros((q0.shape[0], model.nv))
-    qi, vi = _scalar_maps(model)
-    out[:, vi] = q1[:, qi] - q0[:, qi]
-    for qs, vs in _floating_columns(model):
+    out[:, model.scalar_v] = q1[:, model.scalar_q] - q0[:, model.scalar_q]
+    for qs, vs in model.free_joints:
         quat0, quat1 = q0[:, qs + 3:qs + 7], q1[:, qs + 3:qs + 7]
         inv0 = quat0 * np.array([-1.0, -1.0, -1.0, 1.0])
         out[:, vs:vs + 3] = quat_rotate(inv0, q1[:, qs:qs + 3] - q0[:, qs:qs + 3])
@@ -180,7 +167,7 @@ def difference(model: Model, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
 def neutral_configuration(model: Model) -> np.ndarray:
     """q with every joint at 0 and the base at the world origin, identity orientation."""
     q = np.zeros(model.nq)
-    for q0, _ in _floating_columns(model):
+    for q0, _ in model.free_joints:
         q[q0 + 6] = 1.0
     return q
 

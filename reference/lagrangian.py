@@ -46,10 +46,6 @@ def _at(batched: Callable[[np.ndarray], np.ndarray], q: np.ndarray) -> np.ndarra
     return batched(np.asarray(q, float)[None])[0]
 
 
-def _free_blocks(model: Model):
-    return [j.v_index for j in model.joints if j.type == "floating"]
-
-
 def _right_jacobian(phi: np.ndarray) -> np.ndarray:
     """``J_r(φ) = 1 - (1-cos θ)/θ² φ~ + (θ - sin θ)/θ³ φ~²``: body angular velocity = J_r(φ) φ̇.
 
@@ -67,7 +63,7 @@ def _right_jacobian(phi: np.ndarray) -> np.ndarray:
 def chart_tangent(model: Model, xi: np.ndarray) -> np.ndarray:
     """``T(ξ)`` with ``v = T(ξ) ξ̇`` (batch, nv, nv): identity but for free-joint blocks."""
     T = np.broadcast_to(np.eye(model.nv), xi.shape[:-1] + (model.nv, model.nv)).copy()
-    for v0 in _free_blocks(model):
+    for _, v0 in model.free_joints:
         phi = xi[..., v0 + 3:v0 + 6]
         angle = np.linalg.norm(phi, axis=-1)
         axis = phi / np.where(angle > 0, angle, 1.0)[..., None]
@@ -108,7 +104,7 @@ def christoffel_symbols(model: Model, q: np.ndarray, h: float = FD_STEP, mass_ma
 def _chart_drift(model: Model, v: np.ndarray) -> np.ndarray:
     """``Ṫ(0) ξ̇`` for ``ξ̇ = v``: ``-ω × v_lin`` in each free joint's linear block, zero elsewhere."""
     out = np.zeros(model.nv)
-    for v0 in _free_blocks(model):
+    for _, v0 in model.free_joints:
         out[v0:v0 + 3] = -np.cross(v[v0 + 3:v0 + 6], v[v0:v0 + 3])
     return out
 

@@ -117,7 +117,11 @@ class Model:
         self.col_body = np.concatenate([np.full(j.nv, i) for i, j in enumerate(self.joints)]).astype(int) \
             if n else np.zeros(0, dtype=int)
         self.S_cols = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
-        self.col_ancestor = ancestor[:, self.col_body].astype(float)  # (n, nv): column c moves body i
+        self.col_ancestor = ancestor[:, self.col_body].astype(float)
+        # (q index, v index) of each free joint; q and v indices of the one-coordinate joints (q̇ = v)
+        self.free_joints = [(j.q_index, j.v_index) for j in self.joints if j.type == "floating"]
+        self.scalar_q = np.array([j.q_index for j in self.joints if j.type != "floating"], dtype=int)
+        self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)  # (n, nv): column c moves body i
         # col_support[c, d]: body of c is an ancestor (or the body) of d's body
         self.col_support = ancestor[self.col_body][:, self.col_body].T
         depth = np.array([len(np.flatnonzero(a)) - 1 for a in ancestor], dtype=int)
