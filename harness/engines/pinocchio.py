@@ -38,6 +38,7 @@ class PinocchioEngine(Engine):
             raise self.error(f"cannot load: {' '.join(str(exc).split())}") from exc
         self.pd = self.pm.createData()
         self._map_joints()
+        self._frames = {link: self.pm.getFrameId(link, pin.BODY) for link in self.link_names}
 
     def _map_joints(self):
         self.v_perm = np.zeros(self.nv, dtype=int)  # project column c -> Pinocchio v index
@@ -98,7 +99,7 @@ class PinocchioEngine(Engine):
         return {name: self.pd.oMf[self._frame(name)].homogeneous.copy() for name in self.link_names}
 
     def _frame(self, link):
-        fid = self.pm.getFrameId(link, pin.BODY)
+        fid = self._frames.get(link, self.pm.nframes)
         if fid >= self.pm.nframes:
             raise self.error(f"link {link!r} has no Pinocchio BODY frame")
         return fid
