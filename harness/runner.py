@@ -182,9 +182,10 @@ def _attribute(rows: list[dict], ref: dict, results: dict[str, dict]) -> None:
     robot, mode = ref["task"]["robot"], ref["task"]["mode"]
     mine = [r for r in rows if r["robot"] == robot and r["mode"] == mode]
     off = {(r["quantity"], r["engine_b"]) for r in mine if r["engine_a"] == "reference" and not r["passed"]}
+    causes = {e: diagnose(ref, result) for e, result in results.items()}  # once per engine, not per row
     for r in mine:
         if r["passed"]:
             continue
         culprits = [e for e in (r["engine_a"], r["engine_b"]) if (r["quantity"], e) in off] or \
             [e for e in (r["engine_a"], r["engine_b"]) if e != "reference"]
-        r["causes"] = [c for e in culprits for c in diagnose(ref, results[e])]
+        r["causes"] = [c for e in culprits for c in causes[e]]
