@@ -157,6 +157,12 @@ class Model:
     def body_names(self) -> list[str]:
         return [j.child_link for j in self.joints]
 
+    @property
+    def leaf_links(self) -> list[str]:
+        """The links of the leaf bodies (end effectors, feet, fingertips: where Jacobians matter)."""
+        parents = set(self.parents.tolist())
+        return [j.child_link for i, j in enumerate(self.joints) if i not in parents]
+
     def joint(self, name: str) -> Joint:
         for j in self.joints:
             if j.name == name:
