@@ -7,7 +7,8 @@ from .dynamics import (bias, coriolis, crba, forward_dynamics, gravity, kinetic_
                        potential_energy, rnea)
 from .kinematics import (center_of_mass, difference, integrate, jacobian, link_poses, neutral_configuration,
                          random_configuration, random_velocity)
-from .model import GRAVITY, Joint, Mimic, Model, URDFError, URDFWarning, load_urdf
+from .model import GRAVITY, Joint, Mimic, Model
+from .urdf import URDFError, URDFWarning, load_urdf
 
 __all__ = [
     "GRAVITY", "Joint", "Mimic", "Model", "URDFError", "URDFWarning", "bias", "center_of_mass", "coriolis",

@@ -1,4 +1,4 @@
-"""The kinematic tree read from a URDF (with yourdfpy), in the project's convention (CONVENTIONS.md).
+"""The kinematic tree in the project's convention (CONVENTIONS.md), as plain data; :mod:`reference.urdf` reads it.
 
 A *body* is what the dynamics algorithms see: one per movable joint (plus the root link when the
 base floats), with every link welded to it by `fixed` joints fused in. Every URDF *link* stays
@@ -10,32 +10,14 @@ transform from a to b coordinates (see :mod:`reference.spatial`).
 
 from __future__ import annotations
 
-import io
 import math
-import warnings
-from contextlib import redirect_stdout
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-from lxml import etree
 
-from .spatial import inertia_parts, matrix_to_quat, motion_transform, spatial_inertia
+from .spatial import inertia_parts, matrix_to_quat
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
-JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating")
-
-
-class URDFError(ValueError):
-    """A URDF this project cannot model; the message names the file, the element and the reason."""
-
-    def __init__(self, path, element: str, reason: str):
-        self.path, self.element, self.reason = str(path), element, reason
-        super().__init__(f"{self.path}: {element}: {reason}")
-
-
-class URDFWarning(UserWarning):
-    """Something in a URDF that is kept as written but that a user (or an engine) may not expect."""
 
 
 @dataclass(frozen=True)
@@ -175,192 +157,10 @@ class Model:
         return float(self.body_inertia[:, 5, 5].sum())
 
 
-# ------------------------------------------------------------------------------------ URDF reading
+def __getattr__(name):
+    """``from reference.model import URDFError`` keeps working: the reader moved to :mod:`reference.urdf`."""
+    if name in ("URDFError", "URDFWarning"):
+        from . import urdf
 
-
-def _finite(path, element, name, value):
-    if not np.all(np.isfinite(value)):
-        raise URDFError(path, element, f"{name} is not finite: {np.asarray(value).tolist()}")
-
-
-def _read_robot(path: Path):
-    import yourdfpy
-
-    if not path.is_file():
-        raise URDFError(path, "<robot>", "cannot read: no such file")
-    try:  # yourdfpy recovers from broken XML silently: check well-formedness first
-        etree.parse(str(path), etree.XMLParser(recover=False))
-    except (etree.XMLSyntaxError, OSError) as exc:
-        raise URDFError(path, "<robot>", f"not well-formed XML: {exc}") from exc
-    try:
-        with redirect_stdout(io.StringIO()):  # yourdfpy prints parser fallbacks
-            urdf = yourdfpy.URDF.load(
-                str(path), build_scene_graph=False, build_collision_scene_graph=False,
-                load_meshes=False, load_collision_meshes=False,
-            )
-    except KeyError as exc:  # yourdfpy's way of saying that an element lacks an attribute
-        raise URDFError(path, "<robot>", f"cannot parse: a required attribute is missing: {exc}") from exc
-    except Exception as exc:  # yourdfpy raises bare ValueError and XML errors
-        reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise URDFError(path, "<robot>", f"cannot parse: {reason}") from exc
-    return urdf.robot
-
-
-def _link_inertia(path, link) -> np.ndarray:
-    """Spatial inertia of one URDF link about the link origin (zero for a link with no <inertial>)."""
-    element = f"link {link.name!r} <inertial>"
-    inertial = link.inertial
-    if inertial is None:
-        return np.zeros((6, 6))
-    mass = 0.0 if inertial.mass is None else float(inertial.mass)
-    inertia = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia, float)
-    T = np.eye(4) if inertial.origin is None else np.asarray(inertial.origin, float)
-    _finite(path, element, "mass", mass)
-    _finite(path, element, "inertia", inertia)
-    _finite(path, element, "origin", T)
-    if mass < 0:
-        raise URDFError(path, element, f"negative mass {mass}")
-    eig = np.linalg.eigvalsh(inertia)
-    scale = max(1.0, float(np.abs(eig).max()))
-    if eig.min() < -1e-12 * scale:
-        raise URDFError(path, element, f"inertia is not positive semi-definite (eigenvalues {eig.tolist()})")
-    if eig.min() >= 0 and eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-        warnings.warn(
-            f"{path}: {element}: principal moments {eig.tolist()} break the triangle inequality "
-            "(no rigid body has them); kept as written, some engines refuse or change them",
-            URDFWarning, stacklevel=4,
-        )
-    R, c = T[:3, :3], T[:3, 3]
-    return spatial_inertia(mass, c, R @ inertia @ R.T)
-
-
-def _check_tree(path, robot) -> str:
-    """Validate the link/joint graph; return the root link's name."""
-    links = [link.name for link in robot.links]
-    if len(set(links)) != len(links):
-        dup = next(n for n in links if links.count(n) > 1)
-        raise URDFError(path, f"link {dup!r}", "defined twice")
-    if not links:
-        raise URDFError(path, "<robot>", "no <link> elements")
-    parent_joint: dict[str, str] = {}
-    for j in robot.joints:
-        element = f"joint {j.name!r}"
-        if j.type not in JOINT_TYPES:
-            raise URDFError(path, element, f"unknown joint type {j.type!r} (supported: {', '.join(JOINT_TYPES)})")
-        for role, name in (("parent", j.parent), ("child", j.child)):
-            if name not in links:
-                raise URDFError(path, element, f"{role} link {name!r} is not defined")
-        if j.child in parent_joint:
-            raise URDFError(path, element, f"link {j.child!r} is already the child of joint "
-                            f"{parent_joint[j.child]!r} (a URDF is a tree: one parent per link)")
-        parent_joint[j.child] = j.name
-    roots = [n for n in links if n not in parent_joint]
-    if not roots:
-        raise URDFError(path, "<robot>", "no root link: the joints form a cycle")
-    if len(roots) > 1:
-        raise URDFError(path, "<robot>", f"{len(roots)} root links {roots[:4]}; a URDF tree has one")
-    # links not reachable from the root sit on a cycle
-    children: dict[str, list] = {}
-    for j in robot.joints:
-        children.setdefault(j.parent, []).append(j.child)
-    seen, stack = set(), [roots[0]]
-    while stack:
-        n = stack.pop()
-        seen.add(n)
-        stack.extend(children.get(n, []))
-    if len(seen) != len(links):
-        cycle = sorted(set(links) - seen)
-        raise URDFError(path, f"link {cycle[0]!r}", f"on a kinematic cycle with {cycle[1:4]}")
-    return roots[0]
-
-
-def _joint_axis(path, j) -> np.ndarray:
-    element = f"joint {j.name!r} <axis>"
-    axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, float)
-    _finite(path, element, "axis", axis)
-    n = np.linalg.norm(axis)
-    if n < 1e-12:
-        raise URDFError(path, element, f"axis {axis.tolist()} has zero length")
-    if abs(n - 1.0) > 1e-6:
-        warnings.warn(f"{path}: {element}: axis {axis.tolist()} is not unit length; normalized",
-                      URDFWarning, stacklevel=4)
-    return axis / n
-
-
-def load_urdf(path, floating_base: bool = False) -> Model:
-    """Read a URDF into a :class:`Model` (joint order, free joint, fusion: see CONVENTIONS.md).
-
-    Raises :class:`URDFError` naming the file, the element and the reason for a malformed URDF.
-    Geometry (meshes, ``package://`` URIs) is not read: dynamics needs none of it.
-    """
-    path = Path(path)
-    robot = _read_robot(path)
-    root = _check_tree(path, robot)
-    link_by_name = {link.name: link for link in robot.links}
-    children: dict[str, list] = {}
-    for j in robot.joints:  # document order
-        children.setdefault(j.parent, []).append(j)
-
-    joints: list[Joint] = []
-    inertias: list[np.ndarray] = []
-    links: dict[str, tuple[int, np.ndarray]] = {}
-    counts = {"q": 0, "v": 0}
-
-    def add_joint(name, jtype, urdf_type, parent, child, T, axis, lower=-math.inf, upper=math.inf):
-        joint = Joint(name, jtype, urdf_type, parent, child, T, axis, counts["q"], counts["v"], lower, upper)
-        joints.append(joint)
-        inertias.append(np.zeros((6, 6)))
-        counts["q"] += joint.nq
-        counts["v"] += joint.nv
-        return len(joints) - 1
-
-    def attach(link_name, body, T_body_link):
-        links[link_name] = (body, T_body_link)
-        if body >= 0:  # links welded to the world do not move: no dynamics
-            inertias[body] += _transform_inertia(T_body_link, _link_inertia(path, link_by_name[link_name]))
-        else:
-            _link_inertia(path, link_by_name[link_name])  # still validated
-
-    if floating_base:
-        base = add_joint("root_joint", "floating", "floating", -1, root, np.eye(4), np.zeros(3))
-        attach(root, base, np.eye(4))
-    else:
-        attach(root, -1, np.eye(4))
-
-    def visit(link_name):  # depth first, children in document order
-        body, T_body_link = links[link_name]
-        for j in children.get(link_name, []):
-            element = f"joint {j.name!r} <origin>"
-            T_link_joint = np.eye(4) if j.origin is None else np.asarray(j.origin, float)
-            _finite(path, element, "origin", T_link_joint)
-            T_body_joint = T_body_link @ T_link_joint
-            if j.type == "fixed":
-                attach(j.child, body, T_body_joint)
-            else:
-                jtype = {"continuous": "revolute"}.get(j.type, j.type)
-                axis = np.zeros(3) if jtype == "floating" else _joint_axis(path, j)
-                lower, upper = -math.inf, math.inf
-                if j.type in ("revolute", "prismatic") and j.limit is not None:
-                    lower = -math.inf if j.limit.lower is None else float(j.limit.lower)
-                    upper = math.inf if j.limit.upper is None else float(j.limit.upper)
-                k = add_joint(j.name, jtype, j.type, body, j.child, T_body_joint, axis, lower, upper)
-                attach(j.child, k, np.eye(4))
-            visit(j.child)
-
-    visit(root)
-
-    mimic = [Mimic(j.name, j.mimic.joint, 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier),
-                   0.0 if j.mimic.offset is None else float(j.mimic.offset))
-             for j in robot.joints if j.mimic is not None]
-    body_inertia = np.array(inertias) if inertias else np.zeros((0, 6, 6))
-    model = Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
-    for i in np.flatnonzero(model.subtree @ model.body_mass <= 0):
-        warnings.warn(f"{path}: joint {joints[i].name!r}: moves no mass, so M(q) is singular",
-                      URDFWarning, stacklevel=2)
-    return model
-
-
-def _transform_inertia(T_body_link: np.ndarray, I_link: np.ndarray) -> np.ndarray:
-    """Express a spatial inertia about the link origin as one about the body origin (``Xᵀ I X``)."""
-    X_link_body = motion_transform(T_body_link[:3, :3], T_body_link[:3, 3])
-    return X_link_body.T @ I_link @ X_link_body
+        return getattr(urdf, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -63,7 +63,7 @@ def test_unreadable_and_malformed_files(tmp_path):
     with pytest.raises(rd.URDFError, match=r"broken\.urdf: <robot>: not well-formed XML"):
         rd.load_urdf(path)
     path.write_text("<robot><link/></robot>")  # ur3.urdf of example-robot-data is such a stub
-    with pytest.raises(rd.URDFError, match="a required attribute is missing: 'name'"):
+    with pytest.raises(rd.URDFError, match="<robot>: required attribute 'name' is missing"):
         rd.load_urdf(path)
 
 
