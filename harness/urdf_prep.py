@@ -66,7 +66,7 @@ def prepare_urdf(src, *, strip_geometry: bool = True, strip_joint_dynamics: bool
     if dst.is_file():
         return dst
     try:
-        root = etree.fromstring(data, parser=etree.XMLParser(remove_comments=True))
+        root = etree.fromstring(data, parser=etree.XMLParser(remove_comments=True, huge_tree=True))
     except etree.XMLSyntaxError as exc:
         raise URDFError(src, "<robot>", f"not well-formed XML: {exc}") from exc
     roots = package_roots(package_dirs) + [src.parent]
