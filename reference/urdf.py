@@ -22,12 +22,10 @@ Frames in names: ``T_a_b`` is the 4×4 pose of frame b in frame a (see :mod:`ref
 from __future__ import annotations
 
 import errno
-import io
 import math
 import os
 import stat
 import warnings
-from contextlib import redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -78,15 +76,17 @@ class URDFWarning(UserWarning):
 def _check_path(path: Path) -> None:
     """Refuse a path that is not a readable regular file, saying what it is or what the OS said."""
     try:
-        mode = os.stat(path).st_mode
+        st = os.stat(path)
     except OSError as exc:
         reason = os.strerror(exc.errno).lower() if exc.errno else str(exc)
         if exc.errno == errno.EACCES:
             reason += " (a folder on the path lacks search permission)"
         raise URDFError(path, "<robot>", f"cannot read: {reason}") from exc
     for is_type, reason in FILE_TYPES.items():
-        if is_type(mode):
+        if is_type(st.st_mode):
             raise URDFError(path, "<robot>", reason)
+    if st.st_size == 0:
+        raise URDFError(path, "<robot>", "the file is empty")
     if not os.access(path, os.R_OK):
         raise URDFError(path, "<robot>", "cannot read: permission denied")
     if path.suffix == ".xacro":
@@ -213,12 +213,18 @@ def _check_mimic(path: Path, joints: dict) -> None:
         if target not in joints:
             raise URDFError(path, _describe(mimic), f"mimics joint {target!r}, which is not defined")
         mimicked[name] = target
+    done: set[str] = set()  # joints whose chain of mimics ends at a joint that mimics none
     for start in mimicked:
-        chain = [start]
-        while chain[-1] in mimicked and mimicked[chain[-1]] not in chain:
-            chain.append(mimicked[chain[-1]])
-        if chain[-1] in mimicked and mimicked[chain[-1]] == start:
-            raise URDFError(path, f"joint {start!r} <mimic>", "a mimic cycle: " + " -> ".join(chain + [start]))
+        chain, position, name = [], {}, start
+        while name in mimicked and name not in done and name not in position:
+            position[name] = len(chain)
+            chain.append(name)
+            name = mimicked[name]
+        if name in position:
+            cycle = chain[position[name]:]
+            shown = cycle if len(cycle) <= 6 else cycle[:3] + [f"({len(cycle) - 4} more)"] + cycle[-1:]
+            raise URDFError(path, f"joint {cycle[0]!r} <mimic>", "a mimic cycle: " + " -> ".join(shown + cycle[:1]))
+        done.update(chain)
 
 
 def _check_document(path: Path, root) -> None:
@@ -230,23 +236,21 @@ def _check_document(path: Path, root) -> None:
 
 
 def _read_robot(path: Path):
-    """yourdfpy's objects for a URDF that passed the path and document checks."""
+    """yourdfpy's objects (``yourdfpy.Robot``) for a URDF that passed the path and document checks.
+
+    yourdfpy turns the strictly parsed tree into objects (``URDF._parse_robot``): its ``URDF.load``
+    would parse the file again without ``huge_tree`` and fall back, with log lines, to a recovering
+    parser."""
     import yourdfpy
 
     _check_path(path)
     root = _parse_document(path)
     _check_document(path, root)
-    text = etree.tostring(root)  # without comments: yourdfpy's own parser refuses huge ones
     try:
-        with redirect_stdout(io.StringIO()):  # yourdfpy prints parser fallbacks
-            urdf = yourdfpy.URDF.load(
-                io.BytesIO(text), build_scene_graph=False, build_collision_scene_graph=False,
-                load_meshes=False, load_collision_meshes=False,
-            )
+        return yourdfpy.URDF._parse_robot(xml_element=root)
     except Exception as exc:  # what the document checks did not foresee, still in one line
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise URDFError(path, "<robot>", f"cannot parse: {reason}") from exc
-    return urdf.robot
 
 
 # ------------------------------------------------------------------------------------ the tree

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 import reference as rd
+from models import synthetic
 
 HOSTILE = Path(__file__).parent / "data" / "hostile"
 CORPUS = sorted(p for p in HOSTILE.rglob("*") if p.is_file())
@@ -24,7 +25,7 @@ SETPRIV = ["setpriv", "--bounding-set=-dac_override,-dac_read_search", "--inh-ca
 
 
 def expected(path: Path) -> tuple[str, str]:
-    match = EXPECT.search(path.read_text())
+    match = EXPECT.search(path.read_text(errors="replace"))
     assert match, f"{path} states no <!-- expect: element | reason -->"
     return match[1], match[2]
 
@@ -54,6 +55,7 @@ PATHS = {
     "fifo": (_fifo, "is a FIFO, not a file"),  # opening it would block: it must not be opened
     "device": (lambda tmp: Path(os.devnull), "is a character device, not a file"),
     "missing": (lambda tmp: tmp / "nope.urdf", "cannot read: no such file or directory"),
+    "empty file": (lambda tmp: synthetic.write("", tmp / "empty.urdf"), "the file is empty"),
     "name too long": (lambda tmp: tmp / ("x" * 300 + ".urdf"), "cannot read: file name too long"),
     "under a file": (lambda tmp: Path(__file__) / "robot.urdf", "cannot read: not a directory"),
     "symlink loop": (_symlink_loop, "cannot read: too many levels of symbolic links"),
@@ -122,3 +124,13 @@ def test_harness_check_exits_2_with_one_line_naming_file_and_element(tmp_path, c
     assert out.returncode == 2, out.stdout + out.stderr
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr + out.stdout, out.stderr
     assert f"{path}: {element}: " in out.stderr
+
+
+def test_a_long_mimic_cycle_is_named_in_one_short_line(tmp_path):
+    n = 2000  # every joint mimics the next, the last the first
+    links = "".join(f'<link name="l{i}"/>' for i in range(n + 1))
+    joints = "".join(f'<joint name="j{i}" type="continuous"><parent link="l{i - 1}"/><child link="l{i}"/>'
+                     f'<mimic joint="j{i % n + 1}"/></joint>' for i in range(1, n + 1))
+    path = synthetic.write(f'<robot name="ring">{links}{joints}</robot>', tmp_path / "ring.urdf")
+    message = _load_error(path)
+    assert message == f"{path}: joint 'j1' <mimic>: a mimic cycle: j1 -> j2 -> j3 -> ({n - 4} more) -> j{n} -> j1"

@@ -18,15 +18,16 @@ from models.catalog import catalog, get
 DATA = Path(__file__).parent / "data"
 
 
-def test_a_20_mb_comment_loads_as_the_same_robot(tmp_path):
+def test_a_20_mb_comment_and_text_node_load_as_the_same_robot_silently(tmp_path, capfd):
     text = synthetic.serial_chain_urdf(3)
     padded = text.replace("<robot ", f"<!-- {'x' * 20_000_000} -->\n<robot ", 1)
-    padded = padded.replace('<link name="link0"/>', f'<link name="link0"><!-- {"y" * 20_000_000} --></link>', 1)
+    padded = padded.replace("</robot>", f"<gazebo><plugin>{'y' * 20_000_000}</plugin></gazebo></robot>", 1)
     path = synthetic.write(padded, tmp_path / "padded.urdf")
-    assert path.stat().st_size > 40e6  # above libxml2's default limit of 10 MB for one text node
+    assert path.stat().st_size > 40e6  # each above libxml2's default limit of 10 MB for one text node
     model, plain = rd.load_urdf(path), rd.load_urdf(synthetic.write(text, tmp_path / "plain.urdf"))
     assert model.joint_names == plain.joint_names == ["joint1", "joint2", "joint3"]
     np.testing.assert_array_equal(model.body_inertia, plain.body_inertia)
+    assert capfd.readouterr() == ("", "")  # no parser fallback, no log line
 
 
 def test_a_chain_deeper_than_the_recursion_limit_loads_in_order(tmp_path):
