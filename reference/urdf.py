@@ -53,6 +53,9 @@ NUMBERS = {
 }
 # (element, attribute) the URDF specification requires, where yourdfpy would put a default in silently
 REQUIRED = {"mass": ("value",), "inertia": NUMBERS["inertia"], "parent": ("link",), "child": ("link",)}
+# element -> the children it has at most once (the URDF specification); yourdfpy would take the first
+AT_MOST_ONCE = {"link": ("inertial",), "inertial": ("origin", "mass", "inertia"),
+                "joint": ("parent", "child", "origin", "axis", "limit", "mimic", "dynamics")}
 FILE_TYPES = {stat.S_ISDIR: "is a directory", stat.S_ISFIFO: "is a FIFO, not a file",
               stat.S_ISCHR: "is a character device, not a file", stat.S_ISBLK: "is a block device, not a file",
               stat.S_ISSOCK: "is a socket, not a file"}
@@ -180,11 +183,12 @@ def _check_names(path: Path, root) -> dict[str, etree._Element]:
 
 def _check_elements(path: Path, root) -> None:
     """What the URDF specification requires, where yourdfpy would default or fail without a name."""
-    for link in root.iterchildren("link"):
-        inertials = link.findall("inertial")
-        if len(inertials) > 1:
-            raise URDFError(path, f"link {link.get('name')!r}", f"{len(inertials)} <inertial> elements; "
-                            "a link has at most one")
+    for top in root.iterchildren("link", "joint"):
+        for el in top.iter(*AT_MOST_ONCE):
+            for tag in AT_MOST_ONCE[el.tag]:
+                if len(found := el.findall(tag)) > 1:
+                    raise URDFError(path, _describe(el), f"{len(found)} <{tag}> elements; a{'n' * (el.tag[0] in 'aeiou')} "
+                                    f"<{el.tag}> has at most one (which one is meant is not for the reader to guess)")
     for joint in root.iterchildren("joint"):
         if joint.get("type") is None:
             raise URDFError(path, _describe(joint), "required attribute 'type' is missing")
