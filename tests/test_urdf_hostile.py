@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +39,19 @@ def _locked_folder(tmp_path):
     return folder / "robot.urdf"
 
 
+def _unreadable_file(tmp_path):
+    path = tmp_path / "robot.urdf"
+    shutil.copy(HOSTILE.parent / "one_link.urdf", path)
+    path.chmod(0o200)
+    return path
+
+
+def _socket(tmp_path):
+    server = socket.socket(socket.AF_UNIX)
+    server.bind(str(tmp_path / "s"))
+    return tmp_path / "s"
+
+
 def _symlink_loop(tmp_path):
     (tmp_path / "a.urdf").symlink_to(tmp_path / "b.urdf")
     (tmp_path / "b.urdf").symlink_to(tmp_path / "a.urdf")
@@ -61,7 +75,10 @@ PATHS = {
     "symlink loop": (_symlink_loop, "cannot read: too many levels of symbolic links"),
     "folder without search permission": (_locked_folder, "cannot read: permission denied (a folder on the path "
                                          "lacks search permission)"),
+    "unreadable file": (_unreadable_file, "cannot read: permission denied"),
+    "socket": (_socket, "is a socket, not a file"),
 }
+AS_USER = {"folder without search permission", "unreadable file"}  # root would read them
 
 
 def _unprivileged() -> list[str]:
@@ -76,7 +93,7 @@ def _unprivileged() -> list[str]:
 def _load_error(path: Path, case: str = "") -> str:
     """The message of the URDFError that ``rd.load_urdf(path)`` raises (in a child where the case needs
     a user's file permissions)."""
-    if case == "folder without search permission":
+    if case in AS_USER:
         code = "import sys, reference as rd\ntry:\n    rd.load_urdf(sys.argv[1])\nexcept rd.URDFError as e:\n    print(e)"
         out = subprocess.run([*_unprivileged(), sys.executable, "-c", code, str(path)], cwd=ROOT,
                              capture_output=True, text=True, timeout=60)
@@ -119,7 +136,7 @@ def test_harness_check_exits_2_with_one_line_naming_file_and_element(tmp_path, c
         element, _ = expected(path)
     else:
         path, element = PATHS[case][0](tmp_path), "<robot>"
-        prefix = _unprivileged() if case == "folder without search permission" else ()
+        prefix = _unprivileged() if case in AS_USER else ()
     out = _check(path, prefix)
     assert out.returncode == 2, out.stdout + out.stderr
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr + out.stdout, out.stderr
