@@ -4,12 +4,14 @@ expects in an ``<!-- expect: element | reason -->`` comment), and hostile paths 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -59,8 +61,17 @@ def _symlink_loop(tmp_path):
 
 
 def _fifo(tmp_path):
-    os.mkfifo(tmp_path / "robot.urdf")
-    return tmp_path / "robot.urdf"
+    path = tmp_path / "robot.urdf"
+    os.mkfifo(path)
+
+    def unblock():  # should a regression open the FIFO, this writer ends its wait: a failure, not a hang
+        with contextlib.suppress(OSError):
+            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+
+    timer = threading.Timer(10, unblock)
+    timer.daemon = True
+    timer.start()
+    return path
 
 
 # case -> (make the path in tmp_path, the reason); the element is <robot> (the file as a whole)
