@@ -429,6 +429,9 @@ def load_urdf(path, floating_base: bool = False) -> Model:
     mimic = [Mimic(j.name, j.mimic.joint, 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier),
                    0.0 if j.mimic.offset is None else float(j.mimic.offset))
              for j in robot.joints if j.mimic is not None]
+    for m in mimic:
+        _finite(path, f"joint {m.joint!r} <mimic>", "multiplier", m.multiplier)
+        _finite(path, f"joint {m.joint!r} <mimic>", "offset", m.offset)
     body_inertia = np.array(inertias) if inertias else np.zeros((0, 6, 6))
     _warn_massless_subtrees(path, joints, body_inertia)
     return Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
