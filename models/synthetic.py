@@ -165,7 +165,8 @@ def two_arms_urdf(spacing=0.5, left=((0.4, 0.35), (0.3, 1.2, 0.9)), right=((0.45
 def serial_chain_urdf(n_joints: int, length: float = 0.1, mass: float = 0.5, name: str = "serial_chain") -> str:
     """A serial chain of ``n_joints`` revolute joints (a deep tree for the reader: ``link0`` is the
     root, joint i about z for even i and y for odd i, ``length`` apart), each link a thin rod."""
-    links = ['<link name="link0"/>'] + [f'<link name="link{i}">{_rod(mass, length)}</link>' for i in range(1, n_joints + 1)]
+    links = ['<link name="link0"/>'] + [f'<link name="link{i}">{_rod(mass, length)}</link>'
+                                        for i in range(1, n_joints + 1)]
     joints = [_joint(f"joint{i}", "revolute", f"link{i - 1}", f"link{i}", xyz=(length if i > 1 else 0, 0, 0),
                      axis=(0, i % 2, 1 - i % 2), limits=(-3, 3)) for i in range(1, n_joints + 1)]
     return _robot(name, links, joints)

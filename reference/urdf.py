@@ -174,7 +174,8 @@ def _check_names(path: Path, root) -> dict[str, etree._Element]:
             if name is None:
                 raise URDFError(path, f"<{kind}> number {i}", "required attribute 'name' is missing")
             if name in named[kind]:
-                raise URDFError(path, f"{kind} {name!r}", "defined twice" + " (joints are matched by name)" * (kind == "joint"))
+                raise URDFError(path, f"{kind} {name!r}",
+                                "defined twice" + " (joints are matched by name)" * (kind == "joint"))
             named[kind][name] = el
     if not named["link"]:
         raise URDFError(path, "<robot>", "no <link> elements")
@@ -187,8 +188,9 @@ def _check_elements(path: Path, root) -> None:
         for el in top.iter(*AT_MOST_ONCE):
             for tag in AT_MOST_ONCE[el.tag]:
                 if len(found := el.findall(tag)) > 1:
-                    raise URDFError(path, _describe(el), f"{len(found)} <{tag}> elements; a{'n' * (el.tag[0] in 'aeiou')} "
-                                    f"<{el.tag}> has at most one (which one is meant is not for the reader to guess)")
+                    article = "an" if el.tag[0] in "aeiou" else "a"
+                    raise URDFError(path, _describe(el), f"{len(found)} <{tag}> elements; {article} <{el.tag}> has "
+                                    "at most one (which one is meant is not for the reader to guess)")
     for joint in root.iterchildren("joint"):
         if joint.get("type") is None:
             raise URDFError(path, _describe(joint), "required attribute 'type' is missing")
@@ -232,6 +234,7 @@ def _check_mimic(path: Path, joints: dict) -> None:
 
 
 def _check_document(path: Path, root) -> None:
+    """Refuse a document that is not a URDF, or a URDF that yourdfpy would read wrongly or vaguely."""
     _check_format(path, root)
     joints = _check_names(path, root)
     _check_elements(path, root)
