@@ -4,15 +4,18 @@ the four-bar linkage and the two arms holding hands, then each engine's constrai
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib.util
 import json
 import warnings
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import reference as rd
-from harness import loops
+from harness import engines, loops
 from reference.constraints import constrained_dynamics, project_configuration, project_velocity
 
 
@@ -83,8 +86,8 @@ def test_energy_is_conserved_without_stabilization(case):
     dt = 1 ms over 0.2 s is 2e-12 J (four-bar, K ≤ 0.03 J) and 6e-9 J (two arms, K ≤ 4 J):
     1e-8 of the kinetic energy scale leaves ≥ 7× margin."""
     m, zero = case.model, np.zeros(case.model.nv)
-    Q, V = loops.rk4_trajectory(lambda q, v: constrained_dynamics(m, q, v, zero, case.constraint)[0],
-                                case.q0, case.v0, 200)
+    Q, V = engines.load("reference", case.path).simulate_closed(case.q0, case.v0, zero, loops.DT, 200,
+                                                                case.constraint, integrator="rk4")
     K = rd.kinetic_energy(m, Q, V)
     E = K + rd.potential_energy(m, Q)
     assert np.abs(E - E[0]).max() <= 1e-8 * K.max()
@@ -93,15 +96,12 @@ def test_energy_is_conserved_without_stabilization(case):
 def test_baumgarte_stabilization_pulls_the_state_back_onto_the_constraint(case):
     """Started 1e-3 off φ = 0: without stabilization φ̈ = 0 keeps the error; with it,
     φ̈ + 2α φ̇ + β² φ = 0 (α = β = 20 /s) decays it to e^{-6}·7 ≈ 1.7 % after 0.3 s."""
-    m, zero = case.model, np.zeros(case.model.nv)
-    gains = np.array([(0.0, 0.0), loops.BAUMGARTE]).T
-
-    def accel(q, v):
-        return constrained_dynamics(m, q, v, zero, case.constraint, *gains)[0]
-
-    Q, _ = loops.rk4_trajectory(accel, np.stack([case.q0 + 1e-3] * 2), np.stack([case.v0] * 2), 300)
-    plain, stabilized = np.abs(case.constraint.residual(m, Q[-1])).max(axis=-1)
-    start = np.abs(case.constraint.residual(m, Q[0, 0])).max()
+    m, zero, ref = case.model, np.zeros(case.model.nv), engines.load("reference", case.path)
+    plain, stabilized = (
+        np.abs(case.constraint.residual(m, ref.simulate_closed(case.q0 + 1e-3, case.v0, zero, loops.DT, 300,
+                                                               case.constraint, gains, integrator="rk4")[0][-1])).max()
+        for gains in (None, loops.BAUMGARTE))
+    start = np.abs(case.constraint.residual(m, case.q0 + 1e-3)).max()
     assert plain >= 0.5 * start
     assert stabilized <= 0.03 * plain
 
@@ -123,7 +123,7 @@ def relative(x, ref):
 def test_pinocchio_constraint_dynamics_agrees(case):
     """Both solve the same KKT system in double precision: ~1e-15 relative measured."""
     qdd, qdd_rest = reference_qdd(case)
-    (pin,) = loops._pinocchio(case)
+    (pin,) = loops.measure(engines.load("pinocchio", case.path), case)
     assert relative(pin.qdd, qdd) <= 1e-9
     assert relative(pin.qdd_rest, qdd_rest) <= 1e-9
 
@@ -136,7 +136,7 @@ def test_mujoco_soft_constraint_error_is_bounded(case):
     solref/solimp 0.89 and 0.035. Over one second of mj_step (Euler) the loop opens by 1.0e-4 and
     1.5e-4 m. The bounds leave ~2.5× margin and also assert that the softness is there."""
     qdd, qdd_rest = reference_qdd(case)
-    measured = {m.engine: m for m in loops._mujoco(case)}
+    measured = {m.engine: m for m in loops.measure(engines.load("mujoco", case.path), case)}
     stiff, default = measured["mujoco_stiff"], measured["mujoco"]
     assert 1e-6 <= relative(stiff.qdd, qdd) <= 3e-3
     assert 1e-6 <= relative(stiff.qdd_rest, qdd_rest) <= 3e-3
@@ -152,7 +152,11 @@ def test_velocity_level_constraints_miss_the_drift_term(case, engine):
     J q̈ = 0 instead of -J̇q̇."""
     pytest.importorskip({"dart": "dartpy", "pybullet": "pybullet"}[engine])
     _, qdd_rest = reference_qdd(case)
-    (measured,) = getattr(loops, f"_{engine}")(case)
+    eng = engines.load(engine, case.path)
+    try:
+        (measured,) = loops.measure(eng, case)
+    finally:
+        eng.close()
     J = case.constraint.jacobian(case.model, case.q0)
     assert relative(measured.qdd_rest, qdd_rest) <= 1e-7
     assert np.abs(J @ measured.qdd).max() <= 1e-6 * np.abs(measured.qdd).max()
@@ -175,5 +179,20 @@ def test_loops_command_writes_its_rows(tmp_path, monkeypatch, capsys):
     engines_run = {(r["model"], r["engine"]) for r in result["rows"] if r["quantity"] != "not_run"}
     assert {(loop.name, "reference") for loop in loops.LOOPS} <= engines_run
     assert [r["note"] for r in result["rows"] if r["engine"] == "dart"] == ["not installed"] * len(loops.LOOPS)
-    assert "| four_bar | reference | qdd |" in loops.summary_markdown(result)
+    frame = pd.read_csv(tmp_path / "loops.csv")
+    frame.attrs = {key: value for key, value in result.items() if key != "rows"}
+    assert "| four_bar | reference | qdd |" in loops.summary_markdown(frame)
     assert "drift_1s_baumgarte" in capsys.readouterr().out
+
+
+def test_loops_use_only_the_engine_interface():
+    """Every engine call lives in its adapter (issue 7): ``harness/loops.py`` imports no engine package
+    and reads no underscore attribute of another object."""
+    tree = ast.parse(Path(loops.__file__).read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert not imported & {"pinocchio", "mujoco", "pybullet", "dartpy"}
+    private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
+               and node.attr.startswith("_") and not node.attr.startswith("__")]
+    assert private == []

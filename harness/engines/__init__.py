@@ -7,7 +7,7 @@ import importlib
 import importlib.util
 import os
 
-from .base import MODES, Engine, EngineError, Unsupported
+from .base import GRAVITY, MODES, Engine, EngineError, Unsupported, one_line
 
 # name -> (module, class, the engine's Python package)
 ENGINES = {
@@ -61,5 +61,5 @@ def load(name: str, urdf_path, floating_base: bool = False, mode: str = "aligned
     return engine_class(name)(urdf_path, floating_base=floating_base, mode=mode, robot=robot)
 
 
-__all__ = ["ENGINES", "MODES", "Engine", "EngineError", "Unsupported", "available", "engine_class", "load",
-           "registry"]
+__all__ = ["ENGINES", "GRAVITY", "MODES", "Engine", "EngineError", "Unsupported", "available", "engine_class", "load",
+           "one_line", "registry"]

@@ -13,7 +13,13 @@ Two import modes:
 
 from __future__ import annotations
 
+import ctypes
+import os
+import re
+import sys
+import tempfile
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -23,6 +29,8 @@ from harness.urdf_prep import prepare_urdf
 from ..quantities import leaf_links
 
 MODES = ("aligned", "as_loaded")
+# m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
+GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
 class EngineError(RuntimeError):
@@ -133,6 +141,62 @@ class Engine:
                              f"{', '.join(self.integrators) or 'none'})", Unsupported)
         return name
 
+    # -- kinematic loops (seed slide 9): two links held together, φ(q) = p_a(q) - p_b(q) = 0
+    # the ways this adapter can close a loop, {option: what it does}, its default first (none: unsupported)
+    closure_options: dict[str, str] = {}
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option: str | None = None,
+                                     dt: float | None = None):
+        """q̈ at ``(q, v, tau)`` with the loop ``closure`` held by the engine, gravity :data:`GRAVITY`.
+
+        ``closure`` names the two links whose frame origins must coincide (a ball joint): anything with
+        ``link_a``, ``link_b`` and ``axes`` (the world components constrained), such as
+        :class:`reference.constraints.LoopClosure`. An exact solver gives slide 9's
+        ``M q̈ + b = τ + Jᵀλ, J q̈ + J̇q̇ = -2α J q̇ - β² φ``, with ``baumgarte = (α, β)`` in 1/s (None: no
+        stabilization; Unsupported where the engine has no such terms). ``option``: one of
+        :attr:`closure_options` (None: the first). ``dt``: the time step the engine's constraint is tuned
+        for; an engine that constrains velocities once per step (impulses) returns the ``(v⁺ - v) / dt``
+        of one step of ``dt``. None: the engine's default."""
+        raise self.unsupported("constrained forward dynamics")
+
+    def simulate_closed(self, q0, v0, tau, dt: float, steps: int, closure, baumgarte=None, option: str | None = None,
+                        integrator: str | None = None):
+        """:meth:`simulate` (the same ``integrator`` names) with the loop ``closure`` held by the engine
+        (arguments as in :meth:`constrained_forward_dynamics`). ``(q0, v0)`` must satisfy the closure:
+        some engines keep the links' offset at the start as the joint's."""
+        raise self.unsupported("time stepping with a loop closure")
+
+    def closure_note(self, closure, option: str | None = None) -> str:
+        """How this engine holds ``closure`` with ``option``, in words, for the report."""
+        return self.closure_options[self._closure_option(option)]
+
+    def _closure_option(self, option: str | None) -> str:
+        """``option`` or the default; Unsupported if the engine has no such way of closing a loop."""
+        name = option or next(iter(self.closure_options), None)
+        if name not in self.closure_options:
+            raise self.error(f"loop closure option {name!r} is not available (this engine has: "
+                             f"{', '.join(self.closure_options) or 'none'})", Unsupported)
+        return name
+
+    def _refuse_baumgarte(self, baumgarte, instead: str) -> None:
+        """Unsupported if Baumgarte gains are asked of an engine that corrects constraint errors ``instead``."""
+        if baumgarte is not None:
+            raise self.error(f"Baumgarte terms are not available ({instead})", Unsupported)
+
+    def close(self) -> None:
+        """Release what the engine holds outside Python (a connection, a native world); the default: nothing."""
+
+    def check_links(self, *links: str) -> None:
+        """EngineError naming the first of ``links`` that is not a link of this robot's URDF."""
+        for link in links:
+            if link not in self.model.links:
+                raise self.error(f"no link {link!r}")
+
+    def to_engine_state(self, q, v):
+        """``(q, v)`` of the convention converted into the engine's own coordinates, as the engine's
+        functions take them (for timing the engine's own calls, e.g. ``benchmarks/``)."""
+        raise self.unsupported("the engine's own coordinates")
+
     def native_calls(self, q, v, a, tau, link: str | None = None) -> dict[str, Callable[[], object]]:
         """Zero-argument closures that compute each quantity at ``(q, v, a, tau)`` (the project's
         convention) by the engine's own API only: the state is converted into the engine's format once,
@@ -171,3 +235,33 @@ def free_flyer_split(q, v=None):
         return out
     v = np.asarray(v, float)
     return out + (v[:3], v[3:6])
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (engines' messages span lines), for an EngineError's reason."""
+    return " ".join(str(exc).split())
+
+
+@contextmanager
+def native_output(lines: list[str] | None = None):
+    """Silence what native code writes to stdout and stderr (file descriptors 1 and 2) inside the block;
+    with ``lines``, collect it there, one message a line, colour codes removed (DART's and urdfdom's
+    messages, PyBullet's build banner)."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as sink:
+        saved = [os.dup(fd) for fd in (1, 2)]
+        for fd in (1, 2):
+            os.dup2(sink.fileno(), fd)
+        try:
+            yield
+        finally:
+            libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
+            for fd, copy in zip((1, 2), saved):
+                os.dup2(copy, fd)
+                os.close(copy)
+            if lines is not None:
+                sink.seek(0)
+                text = re.sub(r"\x1b\[[0-9;]*m", "", sink.read().decode(errors="replace"))
+                lines += [" ".join(line.split()) for line in text.splitlines() if line.strip()]

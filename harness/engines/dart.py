@@ -15,47 +15,17 @@ Jacobians and spatial vectors are already angular-first.
 
 from __future__ import annotations
 
-import ctypes
-import os
-import re
-import sys
-import tempfile
-from contextlib import contextmanager
-
 import numpy as np
 from lxml import etree
 
 from reference.integrators import record
 from reference.spatial import matrix_to_quat
 
-from .base import Engine, cross3, free_flyer_split
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
 JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floating": "FreeJoint"}
-
-
-@contextmanager
-def captured_output(lines: list[str]):
-    """Collect what native code writes to stdout and stderr (DART's and urdfdom's messages) into
-    ``lines``, one message a line, colour codes removed."""
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    with tempfile.TemporaryFile() as sink:
-        saved = [os.dup(fd) for fd in (1, 2)]
-        for fd in (1, 2):
-            os.dup2(sink.fileno(), fd)
-        try:
-            yield
-        finally:
-            libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
-            for fd, copy in zip((1, 2), saved):
-                os.dup2(copy, fd)
-                os.close(copy)
-            sink.seek(0)
-            text = re.sub(r"\x1b\[[0-9;]*m", "", sink.read().decode(errors="replace"))
-            lines += [" ".join(line.split()) for line in text.splitlines() if line.strip()]
 
 
 class DartEngine(Engine):
@@ -70,7 +40,7 @@ class DartEngine(Engine):
         super().__init__(urdf_path, floating_base, mode, robot)
         path = self.prepared_urdf(explicit_massless=True)
         self.sk = self._parse(path)
-        self.sk.setGravity(self.model.gravity)
+        self.sk.setGravity(GRAVITY)
         if mode == "aligned":
             self._make_rigid()
         self._map_joints()
@@ -87,7 +57,7 @@ class DartEngine(Engine):
             dart.utils.DartLoaderRootJointType.FIXED
         loader.setOptions(dart.utils.DartLoaderOptions(defaultRootJointType=root))
         messages: list[str] = []
-        with captured_output(messages):
+        with native_output(messages):
             sk = loader.parseSkeleton(str(path))
         if sk is None:  # DartLoader does not raise: the reason is in what urdfdom and DART printed
             errors = [m.removeprefix("Error:").strip() for m in messages if m.startswith("Error:")]
@@ -210,15 +180,23 @@ class DartEngine(Engine):
         forward dynamics, velocities, constraints (none: no collision shapes, joint limits not
         enforced), then positions with the new velocities: semi-implicit Euler. τ is set before each
         step (the step resets the commands), through the current base orientation."""
+        return self._step_world(q0, v0, tau, dt, steps, integrator)
+
+    def _step_world(self, q0, v0, tau, dt, steps, integrator, closure=None):
+        """:meth:`simulate`, with ``closure``'s BallJointConstraint in the world's constraint solver."""
         self._integrator(integrator)
         world = dart.simulation.World()
-        world.setGravity(self.model.gravity)
+        world.setGravity(GRAVITY)
         world.setTimeStep(dt)
         for joint in self.sk.getJoints():
             joint.setLimitEnforcement(False)  # DartLoader leaves them off; stepping must not meet one
         world.addSkeleton(self.sk)
         tau = np.asarray(tau, float)
         self._set(q0, v0)
+        if closure is not None:  # it keeps each body's offset from the anchor as it is now, at q0
+            body_a, body_b = self._body_node(closure.link_a), self._body_node(closure.link_b)
+            constraint = dart.constraint.BallJointConstraint(body_a, body_b, body_a.getWorldTransform().translation())
+            world.getConstraintSolver().addConstraint(constraint)
 
         def advance(*_):  # the state lives in the skeleton
             if np.any(tau):
@@ -230,6 +208,35 @@ class DartEngine(Engine):
             return record(q0, v0, steps, advance)
         finally:
             world.removeSkeleton(self.sk)
+
+    def _body_node(self, link):
+        self.check_links(link)
+        node = self.nodes[link]
+        if not isinstance(node, dart.dynamics.BodyNode):
+            raise self.error(f"link {link!r} is DART's world frame: no constraint can hold it", Unsupported)
+        return node
+
+    # -- kinematic loops
+    closure_options = {"default": "BallJointConstraint in the world's constraint solver"}
+
+    def closure_note(self, closure, option=None):
+        return (f"{super().closure_note(closure, option)} (velocity-level impulses: J v⁺ = 0, no J̇q̇ term; ERP "
+                f"{dart.constraint.BallJointConstraint.getErrorReductionParameter():g}, CFM "
+                f"{dart.constraint.BallJointConstraint.getConstraintForceMixing():g}); q̈ = (v⁺ - v)/dt of one step")
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``(v⁺ - v) / dt`` of one :meth:`simulate_closed` step (``dt`` default: DART's 1 ms): DART
+        constrains velocities once per step."""
+        dt = dart.simulation.World().getTimeStep() if dt is None else dt
+        _, V = self.simulate_closed(q, v, tau, dt, 1, closure, baumgarte, option)
+        return (V[1] - V[0]) / dt
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """:meth:`simulate` with a ``BallJointConstraint`` between the two links, anchored at link a's
+        origin at ``q0`` (its error correction is DART's ERP/CFM, no Baumgarte terms: Unsupported)."""
+        self._closure_option(option)
+        self._refuse_baumgarte(baumgarte, "DART's joint constraints correct errors by their ERP instead")
+        return self._step_world(q0, v0, tau, dt, steps, integrator, closure)
 
     # -- quantities (T is orthogonal: T⁻ᵀ = T)
     def mass_matrix(self, q):
@@ -332,7 +339,7 @@ class DartEngine(Engine):
 
     def potential_energy(self, q):
         self._set(q)
-        return float(sum(n.computePotentialEnergy(self.model.gravity) for n in self.moving))
+        return float(sum(n.computePotentialEnergy(GRAVITY) for n in self.moving))
 
     def center_of_mass(self, q):
         self._set(q)

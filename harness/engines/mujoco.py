@@ -17,11 +17,13 @@ says so). A moving body without mass or inertia is refused by MuJoCo; that is re
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from reference.integrators import record
 
-from .base import Engine
+from .base import GRAVITY, Engine, Unsupported, one_line
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
 
@@ -32,9 +34,14 @@ INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco
 BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
              "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
 
-
-def _one_line(exc) -> str:
-    return " ".join(str(exc).split())
+# simulate_closed()'s connect equality: option -> (solref of the time step, solimp). MuJoCo's defaults,
+# and the stiffest it allows: solimp's impedance is clamped to mjMAXIMP = 0.9999, and solref's time
+# constant to 2 dt ("refsafe"); stiffer direct values, solref = (-1e6, -2e3), make mj_step diverge
+# within 50 ms on both of harness.loops' loops
+CLOSURE_SOFTNESS = {
+    "default": (lambda dt: (0.02, 1.0), (0.9, 0.95, 0.001, 0.5, 2.0)),
+    "stiff": (lambda dt: (2 * dt, 1.0), (0.9999, 0.9999, 0.001, 0.5, 2.0)),
+}
 
 
 def _rotation(quat_wxyz) -> np.ndarray:
@@ -100,6 +107,7 @@ class MujocoEngine(Engine):
         self._M = np.zeros((self.mm.nv, self.mm.nv))
         self._M_perm = np.ix_(self.v_perm, self.v_perm)
         self._res = np.zeros(self.mm.nv)
+        self._closures = {}  # (link_a, link_b, option, dt) -> (MjModel, MjData), see _closed
 
     # -- building the model
     def _spec(self):
@@ -108,7 +116,7 @@ class MujocoEngine(Engine):
         try:
             spec = mujoco.MjSpec.from_file(str(path))
         except Exception as exc:  # MuJoCo raises ValueError with the parser's text
-            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+            raise self.error(f"cannot load: {one_line(exc)}") from exc
         if self.floating_base:
             root = spec.body(self.model.root_link)
             if root is None or root == spec.worldbody:
@@ -117,7 +125,7 @@ class MujocoEngine(Engine):
         if aligned:
             spec.compiler.fusestatic = False
             spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-            spec.option.gravity = self.model.gravity
+            spec.option.gravity = GRAVITY
             spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
             for joint in spec.joints:
                 joint.damping = joint.stiffness = np.zeros_like(joint.damping)
@@ -129,13 +137,13 @@ class MujocoEngine(Engine):
             return spec.compile()
         except Exception as exc:
             if self.mode != "aligned":
-                raise self.error(f"cannot load: {_one_line(exc)}") from exc
-            refused = _one_line(exc)
+                raise self.error(f"cannot load: {one_line(exc)}") from exc
+            refused = one_line(exc)
         self._fuse_link_inertias(spec)
         try:
             model = spec.compile()
         except Exception as exc:
-            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+            raise self.error(f"cannot load: {one_line(exc)}") from exc
         self.notes.append(f"MuJoCo refused the link inertias as written ({refused}); each body's links' "
                           "inertias were summed onto its first link (the reference's fused body: "
                           "dynamics unchanged, links welded to the world made massless)")
@@ -300,8 +308,7 @@ class MujocoEngine(Engine):
     def jacobian(self, q, link, frame="world"):
         if frame not in ("world", "local"):
             raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
-        if link not in self.link_body:
-            raise self.error(f"no link {link!r}")
+        self.check_links(link)
         R = self._positions(q)
         T = self._link_pose(link)
         jacp, jacr = np.zeros((3, self.mm.nv)), np.zeros((3, self.mm.nv))
@@ -426,6 +433,52 @@ class MujocoEngine(Engine):
             raise self.error(f"mj_step found a bad {' and '.join(bad)} (the motion diverged at dt = {dt:g} s) "
                              "and reset the state")
         return out
+
+    # -- kinematic loops
+    closure_options = {"default": "connect equality; MuJoCo's default solref/solimp",
+                       "stiff": "connect equality; solref (2 dt, 1), solimp 0.9999: as stiff as MuJoCo allows"}
+
+    @contextmanager
+    def _closed(self, closure, option, dt):
+        """The adapter's model and data swapped, inside the block, for the aligned model with constraints
+        enabled, ``timestep = dt`` and a ``connect`` equality between the two links' bodies at their
+        origins (compiled once per closure, option and dt; same joints and dofs: the maps hold)."""
+        option = self._closure_option(option)
+        key = (closure.link_a, closure.link_b, option, dt)
+        if key not in self._closures:
+            self.check_links(closure.link_a, closure.link_b)
+            spec = self._spec()
+            for link in (closure.link_a, closure.link_b):
+                if spec.body(link) is None:
+                    raise self.error(f"link {link!r} has no MuJoCo body of its own (fused by the importer)",
+                                     Unsupported)
+            spec.option.disableflags = int(spec.option.disableflags) & ~int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+            spec.option.timestep = dt = spec.option.timestep if dt is None else dt
+            solref, solimp = CLOSURE_SOFTNESS[option]
+            spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY, name1=closure.link_a,
+                              name2=closure.link_b, data=[0.0] * 12, solref=list(solref(dt)), solimp=list(solimp))
+            model = self._compile(spec)
+            model.eq_data[0, 3:6] = 0.0  # the compiler puts body 2's anchor where body 1's is at qpos0: its origin
+            self._closures[key] = model, mujoco.MjData(model)
+        saved = self.mm, self.md
+        self.mm, self.md = self._closures[key]
+        try:
+            yield
+        finally:
+            self.mm, self.md = saved
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``mj_forward``'s qacc with the ``connect`` equality (:meth:`_closed`): a soft constraint by
+        design, its softness the option's solref/solimp (no Baumgarte terms: Unsupported)."""
+        self._refuse_baumgarte(baumgarte, "MuJoCo's constraints are soft (solref/solimp) instead")
+        with self._closed(closure, option, dt):
+            return self.forward_dynamics(q, v, tau)
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """:meth:`simulate` (``mj_step``) with the ``connect`` equality (:meth:`_closed`)."""
+        self._refuse_baumgarte(baumgarte, "MuJoCo's constraints are soft (solref/solimp) instead")
+        with self._closed(closure, option, dt):
+            return self.simulate(q0, v0, tau, dt, steps, integrator)
 
     def body_parameters(self):
         m = self.mm

@@ -13,7 +13,7 @@ import numpy as np
 
 from reference import integrators as schemes  # not to be confused with Engine.integrators
 
-from .base import Engine
+from .base import Engine, one_line
 
 import pinocchio as pin  # noqa: E402  (the adapter imports only its own engine)
 
@@ -35,7 +35,7 @@ class PinocchioEngine(Engine):
             else:
                 self.pm = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser's text
-            raise self.error(f"cannot load: {' '.join(str(exc).split())}") from exc
+            raise self.error(f"cannot load: {one_line(exc)}") from exc
         self.pd = self.pm.createData()
         self._map_joints()
         self._frames = {link: self.pm.getFrameId(link, pin.BODY) for link in self.link_names}
@@ -108,6 +108,54 @@ class PinocchioEngine(Engine):
         ref = {"world": pin.LOCAL_WORLD_ALIGNED, "local": pin.LOCAL}[frame]
         J = pin.computeFrameJacobian(self.pm, self.pd, self._q(q), self._frame(link), ref)
         return np.vstack([J[3:], J[:3]])[:, self.v_perm]  # linear-first -> angular-first
+
+    def to_engine_state(self, q, v):
+        """Pinocchio's own ``(q, v)``: its joint order, (cos θ, sin θ) for a continuous joint."""
+        return self._q(q), self._v(v)
+
+    # -- kinematic loops
+    closure_options = {"default": "constraintDynamics, CONTACT_3D, LOCAL_WORLD_ALIGNED"}
+
+    def closure_note(self, closure, option=None):
+        note = super().closure_note(closure, option)
+        if len(closure.axes) < 3:
+            note += "; it keeps the out-of-plane row (J row = 0), which its proximal solver resolves"
+        return note
+
+    def _closed_dynamics(self, closure, baumgarte):
+        """``(q, v, tau) -> q̈`` by ``constraintDynamics`` with one CONTACT_3D RigidConstraintModel between
+        the two link frames, its Baumgarte corrector ``Kp = β²``, ``Kd = 2α``; proximal iterations, so a
+        redundant row (a planar loop's) is fine."""
+        self.check_links(closure.link_a, closure.link_b)
+        frames = [self.pm.frames[self._frame(link)] for link in (closure.link_a, closure.link_b)]
+        cm = pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, self.pm, frames[0].parentJoint, frames[0].placement,
+                                      frames[1].parentJoint, frames[1].placement, pin.LOCAL_WORLD_ALIGNED)
+        alpha, beta = (0.0, 0.0) if baumgarte is None else baumgarte
+        gains = cm.m_baumgarte_parameters
+        gains.Kp, gains.Kd = beta**2, 2 * alpha
+        cm.m_baumgarte_parameters = gains
+        models, datas, pd = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData(), self.pm.createData()
+        models.append(cm)
+        datas.append(cm.createData())
+        pin.initConstraintDynamics(self.pm, pd, models, datas)
+        prox = pin.ProximalSettings(1e-14, 1e-10, 100)
+
+        def dynamics(q, v, tau):
+            return self._tau(pin.constraintDynamics(self.pm, pd, self._q(q), self._v(v), self._v(tau), models, datas,
+                                                    prox))
+
+        return dynamics
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``constraintDynamics`` (:meth:`_closed_dynamics`); ``dt`` plays no part (an exact solve)."""
+        self._closure_option(option)
+        return self._closed_dynamics(closure, baumgarte)(q, v, tau)
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """Pinocchio has no time stepping of its own: the project's integrators over the constrained q̈."""
+        self._closure_option(option)
+        system = schemes.System(self.model, self._closed_dynamics(closure, baumgarte), np.asarray(tau, float))
+        return schemes.simulate(system, q0, v0, dt, steps, self._integrator(integrator))
 
     def native_calls(self, q, v, a, tau, link=None):
         """Pinocchio's algorithms on its own q, v (converted once): ``crba`` (upper triangle only),

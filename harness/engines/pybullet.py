@@ -39,10 +39,6 @@ Quirks converted here (see ENGINE-NOTES; each checked on pybullet 3.2.7):
 
 from __future__ import annotations
 
-import ctypes
-import importlib
-import os
-import sys
 from importlib.metadata import version as _dist_version
 
 import numpy as np
@@ -52,27 +48,15 @@ from reference.integrators import record
 from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to_matrix, skew, spatial_inertia
 
 from ..urdf_prep import prepare_urdf
-from .base import Engine, cross3, free_flyer_split
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
 
 
-
-def _import_quietly():
-    """``import pybullet``, whose C code prints its build time on stdout (noise in ``harness check``)."""
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    try:
-        return importlib.import_module("pybullet")
-    finally:
-        ctypes.CDLL(None).fflush(None)  # C's stdio buffer goes to /dev/null too
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
-p = _import_quietly()  # the adapter imports only its own engine
+with native_output():  # its C code prints its build time on stdout (noise in ``harness check``)
+    import pybullet as p  # noqa: E402  (the adapter imports only its own engine)
 
 BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays below
+CLOSURE_SOLVER_ITERATIONS = 10_000  # PGS sweeps a step with a loop closure (simulate_closed)
+CLOSURE_MAX_FORCE = 1e12  # N, a loop closure's force cap (PyBullet's default 500 N holds no robot arm)
 
 
 class PybulletEngine(Engine):
@@ -223,7 +207,7 @@ class PybulletEngine(Engine):
         """Gravity in C's axes for the dynamics calls (C is fixed; a floating base's gravity is rotated
         into C at every call)."""
         if not self.floating_base:
-            self._set_gravity(self._R_wc(None).T @ self.model.gravity)
+            self._set_gravity(self._R_wc(None).T @ GRAVITY)
 
     def _u_dot(self, v, a):
         """u̇ = P a, plus the turning of the centre of mass's velocity for a floating base."""
@@ -246,7 +230,7 @@ class PybulletEngine(Engine):
         orientation with gravity rotated into C (gravity None for a fixed base: set once)."""
         if not self.floating_base:
             return None, self._joint_q(q)
-        return (self._R_wc(q).T @ self.model.gravity).tolist(), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + self._joint_q(q)
+        return (self._R_wc(q).T @ GRAVITY).tolist(), [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + self._joint_q(q)
 
     def _id(self, gravity, positions, u, u_dot) -> list:
         """PyBullet's inverse dynamics in its own coordinates (a free base's force linear-first)."""
@@ -324,8 +308,7 @@ class PybulletEngine(Engine):
     def jacobian(self, q, link, frame="world"):
         if frame not in ("world", "local"):
             raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
-        if link not in self.link_index:
-            raise self.error(f"no link {link!r}")
+        self.check_links(link)
         lin, ang = self._call(p.calculateJacobian, *self._jacobian_inputs(q, link))
         R = self._R_wc(q)  # C's axes -> world
         if frame == "local":
@@ -374,15 +357,64 @@ class PybulletEngine(Engine):
         velocities, then the positions with the new velocities: semi-implicit Euler (measured equal to
         ``reference.integrators.semi_implicit_euler`` to 1e-15 on double_pendulum). See
         :meth:`_prepare_stepping` for what is switched off; the aligned URDF has no collision shapes."""
+        return self._step_many(q0, v0, tau, dt, steps, integrator)
+
+    def _step_many(self, q0, v0, tau, dt, steps, integrator, closure=None):
+        """:meth:`simulate`, with ``closure`` held by a JOINT_POINT2POINT constraint (:meth:`simulate_closed`)."""
         self._integrator(integrator)
         self._prepare_stepping(dt)
-        P_inv = np.linalg.inv(self.P)
-        tau_u = self._tau_u(tau)
+        cid = None if closure is None else self._point_to_point(closure)
+        P_inv, tau_u = np.linalg.inv(self.P), self._tau_u(tau)
         self._set_state(q0, v0)
         try:
             return record(q0, v0, steps, lambda *_: self._step(tau_u, P_inv))
         finally:
+            if cid is not None:
+                p.removeConstraint(cid, physicsClientId=self.client)
             self._set_dynamics_gravity()
+
+    # -- kinematic loops
+    closure_options = {"default": f"JOINT_POINT2POINT (maxForce raised from 500 N to {CLOSURE_MAX_FORCE:g} N, "
+                                  f"{CLOSURE_SOLVER_ITERATIONS} PGS iterations)"}
+
+    def closure_note(self, closure, option=None):
+        return (f"{super().closure_note(closure, option)}; velocity-level impulses, no J̇q̇ term; damping and "
+                "motors off; q̈ = (v⁺ - v)/dt of one step")
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``(v⁺ - v) / dt`` of one :meth:`simulate_closed` step (``dt`` default: PyBullet's 1/240 s):
+        PyBullet constrains velocities once per step."""
+        dt = 1 / 240 if dt is None else dt
+        _, V = self.simulate_closed(q, v, tau, dt, 1, closure, baumgarte, option)
+        return (V[1] - V[0]) / dt
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """:meth:`simulate` with ``createConstraint(JOINT_POINT2POINT)`` between the two links' origins
+        (pivots in each link's inertial frame, where PyBullet wants them), its force cap
+        (``maxForce``, 500 N by default) raised, ``CLOSURE_SOLVER_ITERATIONS`` PGS sweeps a step
+        (PyBullet's default 50 leaves 3e-3 relative in q̈) and no early exit; the constraint is removed
+        afterwards (the solver settings stay: they act on constraints only). PyBullet's constraint
+        correction is its own (no Baumgarte terms: Unsupported)."""
+        self._closure_option(option)
+        self._refuse_baumgarte(baumgarte, "PyBullet's constraint solver corrects errors its own way")
+        self.check_links(closure.link_a, closure.link_b)
+        return self._step_many(q0, v0, tau, dt, steps, integrator, closure)
+
+    def _point_to_point(self, closure) -> int:
+        """A JOINT_POINT2POINT constraint between the two links' origins (pivots in each link's inertial
+        frame, where PyBullet wants them), and the solver settings it needs; its id."""
+
+        def pivot(link):
+            k = self.link_index[link] + 1
+            return (-self.R_lc[k].T @ self.r_lc[k]).tolist()
+
+        p.setPhysicsEngineParameter(numSolverIterations=CLOSURE_SOLVER_ITERATIONS, solverResidualThreshold=0.0,
+                                    physicsClientId=self.client)
+        a, b = closure.link_a, closure.link_b
+        cid = p.createConstraint(self.body, self.link_index[a], self.body, self.link_index[b], p.JOINT_POINT2POINT,
+                                 [0, 0, 0], pivot(a), pivot(b), physicsClientId=self.client)
+        p.changeConstraint(cid, maxForce=CLOSURE_MAX_FORCE, physicsClientId=self.client)
+        return cid
 
     def _prepare_stepping(self, dt):
         """World gravity and the time step; per link, one ``changeDynamics`` setting a call (pybullet
@@ -391,7 +423,7 @@ class PybulletEngine(Engine):
         PyBullet enforces them when stepping; double_pendulum's [0, 0] would lock its joints), the
         velocity clamp (100 rad/s by default) out of reach; then the default velocity motors, which
         hold every joint still, given zero force."""
-        self._set_gravity(self.model.gravity)
+        self._set_gravity(GRAVITY)
         p.setTimeStep(dt, physicsClientId=self.client)
         for link in range(BASE, len(self.joint_info)):
             for setting in ({"linearDamping": 0.0}, {"angularDamping": 0.0}, {"jointLimitForce": 0.0},

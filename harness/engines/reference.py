@@ -6,6 +6,7 @@ import numpy as np
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
+from reference.constraints import constrained_dynamics
 
 from .base import Engine
 
@@ -54,6 +55,28 @@ class ReferenceEngine(Engine):
             "link_poses": lambda: rd.link_poses(m, q),
             "jacobian": lambda: rd.jacobian(m, q, link, frame="world"),
         }
+
+    def to_engine_state(self, q, v):
+        return np.asarray(q, float), np.asarray(v, float)
+
+    # -- kinematic loops
+    closure_options = {"kkt": "KKT solve (slide 9), J̇q̇ from the RNEA forward pass"}
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """:func:`reference.constraints.constrained_dynamics`' q̈ (slide 9); ``dt`` plays no part."""
+        self._closure_option(option)
+        self.check_links(closure.link_a, closure.link_b)
+        return constrained_dynamics(self.model, q, v, tau, closure, *((0.0, 0.0) if baumgarte is None else baumgarte))[0]
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """The project's integrators over the KKT q̈ (Störmer–Verlet needs M and ∂L/∂q: not available here)."""
+        self._closure_option(option)
+
+        def dynamics(q, v, tau):
+            return self.constrained_forward_dynamics(q, v, tau, closure, baumgarte)
+
+        system = schemes.System(self.model, dynamics, np.asarray(tau, float))
+        return schemes.simulate(system, q0, v0, dt, steps, self._integrator(integrator))
 
     def kinetic_energy(self, q, v):
         return float(rd.kinetic_energy(self.model, q, v))
