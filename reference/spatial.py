@@ -99,6 +99,17 @@ def inertia_times(mass, h, I_O, m_vec: np.ndarray) -> np.ndarray:
     return np.concatenate([n, np.asarray(mass)[..., None] * v - cross(h, w)], axis=-1)
 
 
+def fused_inertia(T_frame_part: np.ndarray, mass, com: np.ndarray, inertia_com: np.ndarray):
+    """``(mass, com, inertia about the com)`` in one frame of rigidly joined parts, each given (stacked
+    on the first axis) by its pose ``T_frame_part`` (4×4), mass, centre of mass in its own frame and
+    rotational inertia about it in its own axes: the parts' :func:`spatial_inertia` in the frame,
+    summed (the parallel-axis theorem), then :func:`inertia_parts`. No mass: zero com and inertia."""
+    R, p = np.asarray(T_frame_part, float)[..., :3, :3], np.asarray(T_frame_part, float)[..., :3, 3]
+    com_frame = np.einsum("...ij,...j->...i", R, com) + p
+    total = spatial_inertia(mass, com_frame, R @ inertia_com @ np.swapaxes(R, -1, -2)).sum(axis=0)
+    return inertia_parts(total)
+
+
 def inertia_parts(I_O: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Invert :func:`spatial_inertia`: ``(mass, com, inertia about the com)`` of a 6×6 ``Î_O``."""
     mass = I_O[..., 5, 5]

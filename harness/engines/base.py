@@ -25,8 +25,7 @@ import numpy as np
 
 import reference as rd
 from harness.urdf_prep import prepare_urdf
-
-from ..quantities import leaf_links
+from reference.spatial import fused_inertia
 
 MODES = ("aligned", "as_loaded")
 # m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
@@ -51,6 +50,8 @@ class Engine:
     name = "?"
     # the time-stepping schemes ``simulate`` accepts, its default first (none: it is unsupported)
     integrators: tuple[str, ...] = ()
+    # what the adapter converts into the convention, one sentence each (the report lists them)
+    converts: tuple[str, ...] = ()
 
     def __init__(self, urdf_path, floating_base: bool = False, mode: str = "aligned", robot: str | None = None):
         if mode not in MODES:
@@ -213,7 +214,7 @@ class Engine:
 
     def _native_link(self, link: str | None) -> str:
         """The Jacobian's link of :meth:`native_calls`: ``link``, or the first leaf link."""
-        return leaf_links(self.model)[0] if link is None else link
+        return self.model.leaf_links[0] if link is None else link
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's
@@ -235,6 +236,50 @@ def free_flyer_split(q, v=None):
         return out
     v = np.asarray(v, float)
     return out + (v[:3], v[3:6])
+
+
+def fuse(parts) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(mass, com, inertia about the com)`` in one frame of rigidly joined parts given as a list of
+    ``(T_frame_part, mass, com in the part's frame, inertia about that com in the part's axes)``
+    (:func:`reference.spatial.fused_inertia`)."""
+    mass, com, inertia = fused_inertia(*(np.array(x, float) for x in zip(*parts))) if parts else (0.0, np.zeros(3),
+                                                                                                 np.zeros((3, 3)))
+    return float(mass), com, inertia
+
+
+def urdf_rigid_bodies(path, root: str) -> dict[str, tuple[str, np.ndarray, tuple]]:
+    """What a URDF itself says about its rigid bodies, read with yourdfpy (not through the reference's
+    model, so that no computed physics is shared): ``{link: (head, T_head_link, (mass, com, inertia))}``
+    with ``head`` the link the ``fixed`` joints weld it to (the nearest ancestor, or itself, whose parent
+    joint moves; ``root`` for the root's group), ``T_head_link`` the composed fixed-joint origins and the
+    link's ``<inertial>`` in its own frame (com, inertia about it in link axes; zeros if absent)."""
+    import yourdfpy
+
+    with native_output():  # yourdfpy prints its parser's fallbacks
+        robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, build_collision_scene_graph=False,
+                                   load_meshes=False, load_collision_meshes=False).robot
+    children: dict[str, list] = {}
+    for joint in robot.joints:
+        children.setdefault(joint.parent, []).append(joint)
+    links, out = {link.name: link for link in robot.links}, {}
+
+    def inertial(link):
+        el = link.inertial
+        if el is None:
+            return 0.0, np.zeros(3), np.zeros((3, 3))
+        T = np.eye(4) if el.origin is None else np.asarray(el.origin, float)
+        I = np.zeros((3, 3)) if el.inertia is None else np.asarray(el.inertia, float)
+        return float(el.mass or 0.0), T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T
+
+    stack = [(root, root, np.eye(4))]
+    while stack:
+        name, head, T = stack.pop()
+        out[name] = (head, T, inertial(links[name]))
+        for joint in children.get(name, []):
+            origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, float)
+            stack.append((joint.child, head, T @ origin) if joint.type == "fixed" else (joint.child, joint.child,
+                                                                                         np.eye(4)))
+    return out
 
 
 def one_line(exc: BaseException) -> str:

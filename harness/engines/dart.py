@@ -1,6 +1,6 @@
 """DART adapter (dartpy).
 
-Quirks converted here (see ENGINE-NOTES): ``DartLoader`` gives every URDF a floating root joint
+Quirks converted here (checked on dartpy 6.20): ``DartLoader`` gives every URDF a floating root joint
 unless its options say FIXED, makes a root link named ``world`` the world frame, and returns None on
 failure (the reason only goes to stdout/stderr: captured here); a link without ``<inertial>`` gets
 1 kg and unit inertia (aligned mode writes explicit zeros, which DART accepts with a warning);
@@ -10,7 +10,11 @@ damping and springs enter ``computeForwardDynamics`` and a MIMIC actuator drops 
 v_dart = T(q) v with T orthogonal, τ = Tᵀ τ_dart, M = Tᵀ M_dart T and a_dart = T a + Ṫ v; fixed
 joints become WeldJoints whose body nodes DART keeps apart (fused here for ``body_parameters``);
 ``computePotentialEnergy`` and ``getCOM`` count the bodies welded to the world (left out here).
-Jacobians and spatial vectors are already angular-first.
+Jacobians and spatial vectors are already angular-first. Gravity is set explicitly from
+:data:`~harness.engines.base.GRAVITY`. A loop closure is a ``BallJointConstraint`` in a world's
+constraint solver: it keeps each body's offset from the anchor as it is when created (so the state
+must already close the loop) and imposes ``J v⁺ = 0`` by an impulse each step (no ``J̇q̇`` term),
+correcting position errors by its ERP; forward dynamics with it is one step's ``(v⁺ - v) / dt``.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from lxml import etree
 from reference.integrators import record
 from reference.spatial import matrix_to_quat
 
-from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, fuse, native_output
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
@@ -35,6 +39,16 @@ class DartEngine(Engine):
     @staticmethod
     def version() -> str:
         return dart.__version__
+
+    converts = (
+        "Root joint set to FIXED for a fixed base (DartLoader's default is FLOATING).",
+        "DoFs mapped by joint name.",
+        "Free-joint coordinates from [rotation vector, p] to (p, quaternion xyzw).",
+        "Free-joint velocities from world axes to the base frame (M = Tᵀ M_dart T, plus Ṫv).",
+        "Bodies welded to the world left out of potential energy and centre of mass.",
+        "Aligned mode: explicit zero inertia for links without <inertial> (DART would give 1 kg), "
+        "damping, springs and friction zeroed, every actuator FORCE.",
+    )
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
@@ -351,17 +365,10 @@ class DartEngine(Engine):
 
     def _fused(self, body):
         """Mass, com and inertia about the com (body axes) of ``body`` and the nodes welded to it."""
-        parts = [n for n in self.bodies if self._body_of(n).getName() == body.getName()]
-        masses = np.array([n.getMass() for n in parts])
-        poses = [n.getTransform(body).matrix() for n in parts]
-        coms = np.array([X[:3, :3] @ n.getLocalCOM() + X[:3, 3] for n, X in zip(parts, poses)])
-        mass = masses.sum()
-        com = masses @ coms / mass if mass > 0 else np.zeros(3)
-        inertia = np.zeros((3, 3))
-        for m, X, c, n in zip(masses, poses, coms, parts):
-            d = c - com  # parallel axis theorem, about the fused com
-            inertia += X[:3, :3] @ n.getInertia().getMoment() @ X[:3, :3].T + m * (d @ d * np.eye(3) - np.outer(d, d))
-        return {"mass": float(mass), "com": com, "inertia": inertia}
+        parts = [(n.getTransform(body).matrix(), n.getMass(), n.getLocalCOM(), n.getInertia().getMoment())
+                 for n in self.bodies if self._body_of(n).getName() == body.getName()]
+        mass, com, inertia = fuse(parts)
+        return {"mass": mass, "com": com, "inertia": inertia}
 
     @staticmethod
     def _body_of(node):

@@ -1,6 +1,6 @@
 """MuJoCo adapter (URDF through ``MjSpec.from_file``).
 
-Quirks converted here (see ENGINE-NOTES): joint and dof order is MuJoCo's body order, so
+Quirks converted here (checked on mujoco 4.0): joint and dof order is MuJoCo's body order, so
 coordinates are mapped by joint name; the importer creates no free joint (one is added to the root
 body); a free joint's qpos quaternion is (w, x, y, z) and its qvel is [linear velocity in world,
 angular velocity in the body frame], i.e. ``v_mj = T(q) v`` with ``T = diag(R, I)``, so
@@ -12,7 +12,11 @@ zeroed and constraints (limits, contacts) disabled. MuJoCo refuses singular or n
 inertias even where the links welded together form a valid body (HyQ's 1e-6 placeholders); then each
 body's links' inertias are summed onto its first link, which leaves the dynamics unchanged (a note
 says so). A moving body without mass or inertia is refused by MuJoCo; that is reported, not fixed.
-``<mimic>`` is ignored by MuJoCo.
+``<mimic>`` is ignored by MuJoCo. Gravity is set explicitly from :data:`~harness.engines.base.GRAVITY`.
+A loop closure is a ``connect`` equality between the two links' bodies (the compiler puts body 2's
+anchor where body 1's is at qpos0: reset to its origin), a soft constraint by design: solimp's
+impedance is clamped to 0.9999 and solref's time constant to 2 dt, so even the stiffest setting
+leaves ~1e-3 relative in a closed loop's q̈; constraints are enabled only in that model.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 
 from reference.integrators import record
 
-from .base import GRAVITY, Engine, Unsupported, one_line
+from .base import GRAVITY, Engine, Unsupported, fuse, one_line, urdf_rigid_bodies
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
 
@@ -56,17 +60,6 @@ def _body_pose(d, bid) -> np.ndarray:
     return T
 
 
-def _combine(parts):
-    """``(mass, com, inertia about com)`` in one frame of rigidly joined parts given as
-    ``(T_frame_part, mass, com in part frame, inertia about com in part axes)``."""
-    moved = [(m, T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T) for T, m, c, I in parts]
-    mass = sum(m for m, _, _ in moved)
-    com = sum(m * c for m, c, _ in moved) / mass if mass > 0 else np.zeros(3)
-    inertia = sum(I + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com))
-                  for m, c, I in moved)
-    return float(mass), com, np.asarray(inertia, float)
-
-
 def _spec_inertia(body):
     """A spec body's ``(mass, com, inertia about com in body axes)`` as the importer wrote it."""
     if body.mass == 0:  # no <inertial>: the spec leaves ipos/fullinertia as NaN sentinels
@@ -95,6 +88,17 @@ class MujocoEngine(Engine):
     @staticmethod
     def version() -> str:
         return mujoco.__version__
+
+    converts = (
+        "Joints and dofs mapped by name from MuJoCo's body order.",
+        "A free joint's quaternion from (w, x, y, z) to (x, y, z, w).",
+        "A free joint's velocity from [v in world, ω in body] to both in the base frame (M = Tᵀ M_mj T).",
+        "The base's turning (Ṫv) added to accelerations in inverse and forward dynamics.",
+        "Separate jacp/jacr Jacobian blocks stacked angular-first.",
+        "Bodies welded to the world left out of mj_energyPos.",
+        "Aligned mode: damping, armature, friction and stiffness zeroed, contacts and limits disabled, "
+        "no inertia from geometry, every link a body (fusestatic off).",
+    )
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
@@ -150,17 +154,19 @@ class MujocoEngine(Engine):
         return model
 
     def _fuse_link_inertias(self, spec):
-        """Give each body's first link the total inertia of the links welded into it, the others none."""
-        groups: dict[int, list] = {}
-        for link, (body, T_body_link) in self.model.links.items():
+        """Give each body's first link the total inertia of the links welded into it (read from the
+        URDF: :func:`~harness.engines.base.urdf_rigid_bodies`), the others none; links welded to the
+        world (a fixed base's root group) none."""
+        groups: dict[str, list] = {}
+        for link, (head, T_head_link, _) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
             if spec.body(link) != spec.worldbody:
-                groups.setdefault(body, []).append((link, T_body_link))
-        for body, links in groups.items():
-            total = _combine([(T, *_spec_inertia(spec.body(link))) for link, T in links])
+                groups.setdefault(head, []).append((link, T_head_link))
+        for head, links in groups.items():
+            total = fuse([(T, *_spec_inertia(spec.body(link))) for link, T in links])
             for link, _ in links:
                 _set_spec_inertia(spec.body(link), 0.0, np.zeros(3), np.zeros((3, 3)))
-            if body >= 0:
-                _set_spec_inertia(spec.body(self.model.body_names[body]), *total)
+            if head != self.model.root_link or self.floating_base:
+                _set_spec_inertia(spec.body(head), *total)
 
     def _map_joints(self):
         m = self.mm
@@ -191,12 +197,12 @@ class MujocoEngine(Engine):
         ids = {link: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link) for link in self.link_names}
         self.own_body = {link: bid for link, bid in ids.items() if bid >= 0}
         self.link_body = {}
-        for link, (body, T_body_link) in self.model.links.items():
+        for link, (head, T_head_link, _) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
             if link in self.own_body:
                 self.link_body[link] = (self.own_body[link], np.eye(4))
-            else:
-                head = 0 if body < 0 else self.own_body[self.model.body_names[body]]
-                self.link_body[link] = (head, T_body_link)
+            else:  # a fixed base's root group is welded to the world, whose frame is the root link's
+                world = head == self.model.root_link and not self.floating_base
+                self.link_body[link] = (0 if world else self.own_body[head], T_head_link)
         moving = m.body_weldid != 0
         # bodies welded to the world: their (constant) share of mj_energyPos is not the convention's
         mujoco.mj_kinematics(m, self.md)
@@ -494,6 +500,6 @@ class MujocoEngine(Engine):
                     R = _rotation(m.body_iquat[b])
                     parts.append((T_head_world @ _body_pose(d, b), m.body_mass[b], m.body_ipos[b],
                                   R @ np.diag(m.body_inertia[b]) @ R.T))
-            mass, com, inertia = _combine(parts)
+            mass, com, inertia = fuse(parts)
             out[head] = {"mass": mass, "com": com, "inertia": inertia}
         return out

@@ -1,10 +1,14 @@
 """Pinocchio adapter.
 
-Quirks converted here (see ENGINE-NOTES): joint order is Pinocchio's own depth-first order
+Quirks converted here (checked on pin 4.1): joint order is Pinocchio's own depth-first order
 (different from the URDF's on HyQ, Talos, branching trees), so coordinates are mapped by joint
 name; a continuous joint has nq = 2, (cos θ, sin θ); ``crba`` fills only the upper triangle;
 Jacobians and spatial vectors are linear-first. The free flyer already matches the convention
-(p, quaternion xyzw; v = [v, ω] in the base frame). ``mimic`` is not applied (the default).
+(p, quaternion xyzw; v = [v, ω] in the base frame). ``mimic`` is not applied (the default). Pinocchio has no time stepping: ``simulate`` and
+``simulate_closed`` run the project's integrators on ``aba`` / ``constraintDynamics``. A loop
+closure is a ``CONTACT_3D`` ``RigidConstraintModel`` between the two link frames, solved with
+proximal iterations (a planar loop's redundant out-of-plane row is then harmless), its Baumgarte
+corrector ``Kp = β²``, ``Kd = 2α``.
 """
 
 from __future__ import annotations
@@ -25,6 +29,13 @@ class PinocchioEngine(Engine):
     @staticmethod
     def version() -> str:
         return pin.__version__
+
+    converts = (
+        "Joints mapped by name from Pinocchio's own depth-first order.",
+        "A continuous joint's (cos θ, sin θ) pair to one angle.",
+        "crba's upper triangle to the full symmetric mass matrix.",
+        "Jacobians from linear-first to angular-first rows.",
+    )
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)

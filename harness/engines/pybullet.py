@@ -1,6 +1,6 @@
 """PyBullet adapter.
 
-Quirks converted here (see ENGINE-NOTES; each checked on pybullet 3.2.7):
+Quirks converted here (each checked on pybullet 3.2.7):
 - one DIRECT client per adapter, ``physicsClientId`` on every call; gravity is set explicitly
   (PyBullet's default is 0);
 - aligned mode loads with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise a link with collision geometry
@@ -34,7 +34,11 @@ Quirks converted here (see ENGINE-NOTES; each checked on pybullet 3.2.7):
 - PyBullet silently fixes a floating base whose root link is massless: aligned mode gives the root
   link the base body's inertia (its welded links none: the same rigid body), as_loaded mode refuses;
 - no energies: ``kinetic_energy`` and ``potential_energy`` are unsupported; ``center_of_mass``
-  uses PyBullet's own masses and centre-of-mass positions.
+  uses PyBullet's own masses and centre-of-mass positions;
+- a loop closure is ``createConstraint(JOINT_POINT2POINT)`` between the two links, pivots given in
+  each link's inertial frame; its force is capped at 500 N by default (raised) and its PGS solver
+  stops after 50 sweeps (raised: 50 leave 3e-3 relative in q̈); it imposes ``J v⁺ = 0`` by an impulse
+  each step (no ``J̇q̇`` term), so forward dynamics with it is one step's ``(v⁺ - v) / dt``.
 """
 
 from __future__ import annotations
@@ -45,10 +49,10 @@ import numpy as np
 from lxml import etree
 
 from reference.integrators import record
-from reference.spatial import inertia_parts, quat_multiply, quat_rotate, quat_to_matrix, skew, spatial_inertia
+from reference.spatial import quat_multiply, quat_rotate, quat_to_matrix, skew
 
 from ..urdf_prep import prepare_urdf
-from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
+from .base import GRAVITY, Engine, cross3, free_flyer_split, fuse, native_output, urdf_rigid_bodies
 
 
 with native_output():  # its C code prints its build time on stdout (noise in ``harness check``)
@@ -66,6 +70,19 @@ class PybulletEngine(Engine):
     @staticmethod
     def version() -> str:
         return _dist_version("pybullet")
+
+    converts = (
+        "Joints mapped by name from PyBullet's joint-index order.",
+        "The base pose and velocity from its centre-of-mass frame C to the base link frame (u = P v).",
+        "Gravity and Jacobians from C's axes, where its dynamics calls root the tree, to world.",
+        "A floating base's inverse dynamics at identity orientation with gravity rotated (its base "
+        "rotation is composed in the wrong order).",
+        "Inverse dynamics' base force from linear-first to [torque, force].",
+        "Link frames composed in double from the inertial frames (getLinkState's are float32).",
+        "Forward dynamics solved from its M and bias (no such call).",
+        "Aligned mode: inertia from the file, explicit zero masses, a massless floating root given its "
+        "base body's inertia (read from the URDF).",
+    )
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
@@ -105,13 +122,13 @@ class PybulletEngine(Engine):
         mass = links[self.model.root_link].find("inertial/mass")
         if mass is None or float(mass.get("value", "nan")) != 0:  # a malformed one is PyBullet's to refuse
             return path
-        base_body = self.model.body_inertia[0]
-        for name, (body, _) in self.model.links.items():
-            if body == 0:
-                link = links[name]
-                link.remove(link.find("inertial"))
-                link.append(_inertial_element(*inertia_parts(base_body if name == self.model.root_link
-                                                             else np.zeros((6, 6)))))
+        base_group = {name: (T, *inertial) for name, (head, T, inertial)
+                      in urdf_rigid_bodies(path, self.model.root_link).items() if head == self.model.root_link}
+        total, none = fuse(list(base_group.values())), (0.0, np.zeros(3), np.zeros((3, 3)))  # the URDF's, fused
+        for name in base_group:
+            link = links[name]
+            link.remove(link.find("inertial"))
+            link.append(_inertial_element(*(total if name == self.model.root_link else none)))
         welded = path.with_name(f"{path.stem}.pybullet-base{path.suffix}")  # beside the cached copy
         if not welded.is_file():
             tmp = welded.with_suffix(".tmp")
@@ -477,16 +494,16 @@ class PybulletEngine(Engine):
     def body_parameters(self):
         """PyBullet's imported links (mass, centre of mass, principal inertia) fused into bodies as the
         reference fuses them; links welded to the world are left out."""
-        inertia = np.zeros((self.model.n_bodies, 6, 6))
-        for name, (body, T_body_link) in self.model.links.items():
-            if body >= 0:
-                k = self.link_index[name] + 1
-                R_bc = T_body_link[:3, :3] @ self.R_lc[k]
-                com = T_body_link[:3, :3] @ self.r_lc[k] + T_body_link[:3, 3]
-                inertia[body] += spatial_inertia(self.mass[k], com, R_bc @ np.diag(self.dyn[k][2]) @ R_bc.T)
-        mass, com, inertia_com = inertia_parts(inertia)
-        return {name: {"mass": float(mass[i]), "com": com[i], "inertia": inertia_com[i]}
-                for i, name in enumerate(self.model.body_names)}
+        groups: dict[str, list] = {}
+        for name, (head, T_head_link, _) in urdf_rigid_bodies(self.urdf_path, self.model.root_link).items():
+            k = self.link_index[name] + 1
+            groups.setdefault(head, []).append((T_head_link, self.mass[k], self.r_lc[k],
+                                                self.R_lc[k] @ np.diag(self.dyn[k][2]) @ self.R_lc[k].T))
+        out = {}
+        for head in self.model.body_names:
+            mass, com, inertia = fuse(groups[head])
+            out[head] = {"mass": mass, "com": com, "inertia": inertia}
+        return out
 
 
 def _links_with_inertia(path) -> set[str]:

@@ -21,6 +21,8 @@ class ReferenceEngine(Engine):
 
         return version("rbd-harness")
 
+    converts = ("Nothing: the reference computes in the project's convention.",)
+
     def mass_matrix(self, q):
         return rd.crba(self.model, q)
 
