@@ -99,15 +99,16 @@ def inertia_times(mass, h, I_O, m_vec: np.ndarray) -> np.ndarray:
     return np.concatenate([n, np.asarray(mass)[..., None] * v - cross(h, w)], axis=-1)
 
 
-def fused_inertia(T_frame_part: np.ndarray, mass, com: np.ndarray, inertia_com: np.ndarray):
-    """``(mass, com, inertia about the com)`` in one frame of rigidly joined parts, each given (stacked
-    on the first axis) by its pose ``T_frame_part`` (4×4), mass, centre of mass in its own frame and
-    rotational inertia about it in its own axes: the parts' :func:`spatial_inertia` in the frame,
-    summed (the parallel-axis theorem), then :func:`inertia_parts`. No mass: zero com and inertia."""
-    R, p = np.asarray(T_frame_part, float)[..., :3, :3], np.asarray(T_frame_part, float)[..., :3, 3]
-    com_frame = np.einsum("...ij,...j->...i", R, com) + p
-    total = spatial_inertia(mass, com_frame, R @ inertia_com @ np.swapaxes(R, -1, -2)).sum(axis=0)
-    return inertia_parts(total)
+def fused_inertia(parts) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(mass, com, inertia about the com)`` in one frame of rigidly joined parts, given as
+    ``(T_frame_part (4×4), mass, com in the part's frame, inertia about that com in the part's axes)``:
+    ``m = Σ m_k``, ``c = Σ m_k c_k / m``, ``I_C = Σ R_k I_k R_kᵀ + m_k (|d_k|² 1 - d_k d_kᵀ)`` with
+    ``d_k = c_k - c`` (the parallel-axis theorem about the fused com). No mass: zero com."""
+    moved = [(m, T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T) for T, m, c, I in parts]
+    mass = sum(m for m, _, _ in moved)
+    com = sum(m * c for m, c, _ in moved) / mass if mass > 0 else np.zeros(3)
+    inertia = sum(I + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com)) for m, c, I in moved)
+    return float(mass), np.asarray(com, float), np.asarray(inertia, float) if moved else np.zeros((3, 3))
 
 
 def inertia_parts(I_O: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

@@ -13,6 +13,7 @@ import pytest
 
 import reference as rd
 from harness import engines
+from harness.engines.base import urdf_rigid_bodies
 from models.catalog import get
 
 INSTALLED = [e for e, v in engines.available().items() if v]
@@ -78,7 +79,7 @@ def test_potential_energy_rises_with_height(solo):
     try:
         P0 = solo.potential_energy(q)
     except engines.Unsupported:
-        pytest.skip(f"{solo.name} has no potential energy")
+        pytest.skip(f"{solo.name} has no potential energy (PyBullet has no energy call)")
     q[2] += 0.1
     assert solo.potential_energy(q) - P0 == pytest.approx(solo.model.mass * 9.81 * 0.1, rel=TOL)
 
@@ -93,9 +94,61 @@ def test_continuous_joint_is_one_angle(engine):
 
 
 @pytest.mark.parametrize("engine", INSTALLED)
-def test_every_link_has_a_pose(engine):
+def test_every_link_has_a_pose_including_fused_ones(engine):
+    """panda's link8 and hand links are welded by fixed joints: each URDF link's pose is its body's
+    pose composed with the URDF's fixed-joint origins (read from the URDF, not the reference)."""
     eng = load(engine, "panda")
-    assert set(eng.link_poses(rd.neutral_configuration(eng.model))) == set(eng.model.link_names)
+    poses = eng.link_poses(rd.random_configuration(eng.model, np.random.default_rng(7)))
+    assert set(poses) == set(eng.model.link_names)
+    frames = urdf_rigid_bodies(get("panda").path, eng.model.root_link)
+    fused = [link for link, (head, _, _) in frames.items() if head != link]
+    assert len(fused) >= 3  # link8, hand, and the fingers' parent frames: the rule is exercised
+    for link, (head, T_head_link, _) in frames.items():
+        np.testing.assert_allclose(poses[link], poses[head] @ T_head_link, atol=TOL, err_msg=link)
+
+
+def test_local_jacobian_is_the_world_one_in_link_axes(solo):
+    """``frame="local"``: [ω; v] of the link origin in its own axes, i.e. Rᵀ on both halves of the
+    world-axes Jacobian (R the link's orientation)."""
+    rng = np.random.default_rng(11)
+    q = rd.random_configuration(solo.model, rng)
+    link = solo.model.leaf_links[0]
+    try:
+        world, local = solo.jacobian(q, link, "world"), solo.jacobian(q, link, "local")
+    except engines.Unsupported:
+        pytest.skip(f"{solo.name} has no Jacobian")
+    R = solo.link_poses(q)[link][:3, :3]
+    np.testing.assert_allclose(local, np.vstack([R.T @ world[:3], R.T @ world[3:]]), atol=TOL)
+
+
+def test_minus_quaternion_is_the_same_rotation(solo):
+    """``q`` and ``-q`` are the same base orientation: same poses and mass matrix."""
+    q, _ = rotated_base_state(solo)
+    q[3:7] = [0.1, -0.3, 0.5, 0.8] / np.linalg.norm([0.1, -0.3, 0.5, 0.8])
+    flipped = q.copy()
+    flipped[3:7] *= -1
+    P, Pf = solo.link_poses(q), solo.link_poses(flipped)
+    assert max(np.abs(P[k] - Pf[k]).max() for k in P) < TOL
+    np.testing.assert_allclose(solo.mass_matrix(flipped), solo.mass_matrix(q), atol=TOL)
+
+
+def test_kinetic_energy_is_half_v_M_v(solo):
+    """``kinetic_energy = ½ q̇ᵀ M q̇`` with the engine's own M (an energy in another velocity frame,
+    e.g. world axes for the base, would differ on a turned, moving base)."""
+    rng = np.random.default_rng(13)
+    q, v = rd.random_configuration(solo.model, rng), rng.normal(size=solo.nv)
+    try:
+        K = solo.kinetic_energy(q, v)
+    except engines.Unsupported:
+        pytest.skip(f"{solo.name} has no kinetic energy (PyBullet has no energy call)")
+    assert K == pytest.approx(0.5 * v @ solo.mass_matrix(q) @ v, rel=TOL)
+
+
+@pytest.mark.parametrize("engine", INSTALLED)
+def test_every_adapter_says_what_it_converts(engine):
+    """The report's "what each adapter converts" reads ``converts``: one sentence each."""
+    converts = engines.engine_class(engine).converts
+    assert converts and all(isinstance(c, str) and c.endswith(".") for c in converts)
 
 
 @pytest.mark.parametrize("engine", INSTALLED)

@@ -109,8 +109,11 @@ def test_as_loaded_panda():
     assert not np.allclose(dart.forward_dynamics(q, v, tau), ref.forward_dynamics(q, v, tau))
 
 
-def test_version():
-    assert engines.available()["dart"] == engines.engine_class("dart").version()
+def test_version_is_the_installed_distribution():
+    """The adapter reports dartpy's own version string, the one pip installed."""
+    from importlib.metadata import version
+
+    assert engines.engine_class("dart").version() == version("dartpy")
 
 
 @pytest.mark.parametrize("text", [None, "<robot name='x'><link name='a'></robot>"], ids=["missing", "malformed"])

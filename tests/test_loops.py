@@ -58,27 +58,44 @@ def test_drift_term_is_the_time_derivative_of_the_jacobian(case, rng):
         assert np.abs(c.drift(m, q, v) - numeric).max() <= 1e-8 * max(1.0, np.abs(numeric).max())
 
 
-def test_kkt_solution_keeps_the_constraint_and_the_equations_of_motion(case):
-    """Slide 9: J q̈ + J̇ q̇ = 0 and M q̈ + b = τ + Jᵀλ, to rounding."""
+def allowed_motion(case, q, rng, h=1e-6):
+    """A random u with φ(q + h u) = φ(q) to first order, from central differences of φ itself (not
+    from the constraint's analytic Jacobian)."""
     m, c = case.model, case.constraint
+    J = np.stack([(c.residual(m, q + h * e) - c.residual(m, q - h * e)) / (2 * h) for e in np.eye(m.nv)], axis=-1)
+    u = rng.normal(size=m.nv)
+    return u - np.linalg.lstsq(J, J @ u, rcond=None)[0]
+
+
+def test_kkt_acceleration_keeps_the_loop_closed_to_second_order(case):
+    """Slide 9's J q̈ + J̇ q̇ = 0 means φ̈ = 0: along q(t) = q + t v + t²/2 q̈ the second central
+    difference of φ (link positions only: no J, no J̇q̇) vanishes to O(h²) + rounding/h²: measured
+    2.7e-8 of max |q̈| (a dropped J̇q̇ would leave O(|q̇|² L) ≈ 1); 1e-6 leaves 37×."""
+    m, c, h = case.model, case.constraint, 1e-4
     for q, v in consistent_states(case):
-        tau = np.random.default_rng(1).normal(size=m.nv)
-        qdd, lam = constrained_dynamics(m, q, v, tau, c)
-        J = c.jacobian(m, q)
-        M, b = rd.mass_and_bias(m, q, v)
-        assert np.abs(J @ qdd + c.drift(m, q, v)).max() <= 1e-12 * max(1.0, np.abs(qdd).max())
-        assert np.abs(M @ qdd + b - tau - J.T @ lam).max() <= 1e-12 * max(1.0, np.abs(b).max())
+        qdd, _ = constrained_dynamics(m, q, v, np.random.default_rng(1).normal(size=m.nv), c)
+
+        def phi(t):
+            return c.residual(m, q + t * v + t * t / 2 * qdd)
+
+        phi_dd = (phi(h) - 2 * phi(0.0) + phi(-h)) / h**2
+        assert np.abs(phi_dd).max() <= 1e-6 * max(1.0, np.abs(qdd).max())
 
 
 def test_constraint_force_does_no_work_on_allowed_motions(case):
-    """Jᵀλ lies in the row space of J, so it is orthogonal to every u with J u = 0 (slide 5)."""
+    """The force the KKT q̈ needs beyond τ, ``rnea(q, v, q̈) - τ`` (inverse dynamics: not the KKT's M
+    and b), is a constraint force: it does no work on any motion the loop allows (slide 5), the
+    allowed motions taken from differences of φ. Measured 1.7e-10 relative (the differences' error);
+    1e-8 leaves 57×."""
     m, c = case.model, case.constraint
     rng = np.random.default_rng(2)
     for q, v in consistent_states(case):
-        _, lam = constrained_dynamics(m, q, v, np.zeros(m.nv), c)
-        force = c.jacobian(m, q).T @ lam
-        for u in (v, project_velocity(m, c, q, rng.normal(size=m.nv))):
-            assert abs(u @ force) <= 1e-12 * np.linalg.norm(u) * np.linalg.norm(force)
+        tau = rng.normal(size=m.nv)
+        qdd, _ = constrained_dynamics(m, q, v, tau, c)
+        force = rd.rnea(m, q, v, qdd) - tau
+        for _ in range(2):
+            u = allowed_motion(case, q, rng)
+            assert abs(u @ force) <= 1e-8 * np.linalg.norm(u) * np.linalg.norm(force)
 
 
 def test_energy_is_conserved_without_stabilization(case):
@@ -196,3 +213,28 @@ def test_loops_use_only_the_engine_interface():
     private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
                and node.attr.startswith("_") and not node.attr.startswith("__")]
     assert private == []
+
+
+@pytest.mark.parametrize("engine", loops.ENGINES)
+def test_closure_refusals_name_the_reason(engine, tmp_path):
+    """An unknown link is an EngineError naming it; an unknown closure option, or Baumgarte gains asked
+    of an engine whose constraint corrects errors its own way, is Unsupported, saying so."""
+    if not engines.available().get(engine):
+        pytest.skip(f"{engine} is not installed")
+    loop = loops.LOOPS[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rd.URDFWarning)
+        case = loops.prepare(loop, tmp_path)
+    eng = engines.load(engine, case.path)
+    zero = np.zeros(eng.nv)
+    try:
+        with pytest.raises(engines.EngineError, match="no link 'nowhere'"):
+            eng.constrained_forward_dynamics(case.q0, zero, zero, type(case.constraint)("left_hand", "nowhere"),
+                                             dt=loops.DT)
+        with pytest.raises(engines.Unsupported, match="option 'nonsense' is not available"):
+            eng.constrained_forward_dynamics(case.q0, zero, zero, case.constraint, option="nonsense", dt=loops.DT)
+        if engine in ("mujoco", "dart", "pybullet"):  # soft or impulse-based constraints
+            with pytest.raises(engines.Unsupported, match="Baumgarte"):
+                eng.constrained_forward_dynamics(case.q0, zero, zero, case.constraint, loops.BAUMGARTE, dt=loops.DT)
+    finally:
+        eng.close()

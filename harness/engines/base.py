@@ -9,6 +9,15 @@ Two import modes:
 - ``aligned``: every engine gets the same dynamic parameters (the URDF's inertias, massless links
   explicit, no damping/armature/friction/mimic, geometry stripped), so differences are algorithmic;
 - ``as_loaded``: the URDF loaded the way the engine's documentation suggests a user would.
+
+Physics reaches an engine from the URDF (its own importer, or :func:`urdf_rigid_bodies`) and from
+:data:`GRAVITY`, never from the reference's computed model, which adapters use for names and order
+only (joint and link names, the convention's joint order): a mistake in the reference then shows as
+a disagreement. Beyond the quantities, :class:`Engine` offers loop closures
+(:meth:`~Engine.constrained_forward_dynamics`, :meth:`~Engine.simulate_closed`), the engine's own
+coordinates (:meth:`~Engine.to_engine_state`), one link-name check and ``close``; the helpers every
+adapter shares live here once: :func:`one_line`, :func:`native_output`, :func:`cross3`,
+:func:`free_flyer_split`.
 """
 
 from __future__ import annotations
@@ -25,7 +34,6 @@ import numpy as np
 
 import reference as rd
 from harness.urdf_prep import prepare_urdf
-from reference.spatial import fused_inertia
 
 MODES = ("aligned", "as_loaded")
 # m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
@@ -236,15 +244,6 @@ def free_flyer_split(q, v=None):
         return out
     v = np.asarray(v, float)
     return out + (v[:3], v[3:6])
-
-
-def fuse(parts) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(mass, com, inertia about the com)`` in one frame of rigidly joined parts given as a list of
-    ``(T_frame_part, mass, com in the part's frame, inertia about that com in the part's axes)``
-    (:func:`reference.spatial.fused_inertia`)."""
-    mass, com, inertia = fused_inertia(*(np.array(x, float) for x in zip(*parts))) if parts else (0.0, np.zeros(3),
-                                                                                                 np.zeros((3, 3)))
-    return float(mass), com, inertia
 
 
 def urdf_rigid_bodies(path, root: str) -> dict[str, tuple[str, np.ndarray, tuple]]:

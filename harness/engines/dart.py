@@ -23,9 +23,9 @@ import numpy as np
 from lxml import etree
 
 from reference.integrators import record
-from reference.spatial import matrix_to_quat
+from reference.spatial import fused_inertia, matrix_to_quat
 
-from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, fuse, native_output
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
@@ -367,7 +367,7 @@ class DartEngine(Engine):
         """Mass, com and inertia about the com (body axes) of ``body`` and the nodes welded to it."""
         parts = [(n.getTransform(body).matrix(), n.getMass(), n.getLocalCOM(), n.getInertia().getMoment())
                  for n in self.bodies if self._body_of(n).getName() == body.getName()]
-        mass, com, inertia = fuse(parts)
+        mass, com, inertia = fused_inertia(parts)
         return {"mass": mass, "com": com, "inertia": inertia}
 
     @staticmethod

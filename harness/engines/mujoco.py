@@ -26,8 +26,9 @@ from contextlib import contextmanager
 import numpy as np
 
 from reference.integrators import record
+from reference.spatial import fused_inertia
 
-from .base import GRAVITY, Engine, Unsupported, fuse, one_line, urdf_rigid_bodies
+from .base import GRAVITY, Engine, Unsupported, one_line, urdf_rigid_bodies
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
 
@@ -162,7 +163,7 @@ class MujocoEngine(Engine):
             if spec.body(link) != spec.worldbody:
                 groups.setdefault(head, []).append((link, T_head_link))
         for head, links in groups.items():
-            total = fuse([(T, *_spec_inertia(spec.body(link))) for link, T in links])
+            total = fused_inertia([(T, *_spec_inertia(spec.body(link))) for link, T in links])
             for link, _ in links:
                 _set_spec_inertia(spec.body(link), 0.0, np.zeros(3), np.zeros((3, 3)))
             if head != self.model.root_link or self.floating_base:
@@ -500,6 +501,6 @@ class MujocoEngine(Engine):
                     R = _rotation(m.body_iquat[b])
                     parts.append((T_head_world @ _body_pose(d, b), m.body_mass[b], m.body_ipos[b],
                                   R @ np.diag(m.body_inertia[b]) @ R.T))
-            mass, com, inertia = fuse(parts)
+            mass, com, inertia = fused_inertia(parts)
             out[head] = {"mass": mass, "com": com, "inertia": inertia}
         return out

@@ -49,10 +49,10 @@ import numpy as np
 from lxml import etree
 
 from reference.integrators import record
-from reference.spatial import quat_multiply, quat_rotate, quat_to_matrix, skew
+from reference.spatial import fused_inertia, quat_multiply, quat_rotate, quat_to_matrix, skew
 
 from ..urdf_prep import prepare_urdf
-from .base import GRAVITY, Engine, cross3, free_flyer_split, fuse, native_output, urdf_rigid_bodies
+from .base import GRAVITY, Engine, cross3, free_flyer_split, native_output, urdf_rigid_bodies
 
 
 with native_output():  # its C code prints its build time on stdout (noise in ``harness check``)
@@ -124,7 +124,7 @@ class PybulletEngine(Engine):
             return path
         base_group = {name: (T, *inertial) for name, (head, T, inertial)
                       in urdf_rigid_bodies(path, self.model.root_link).items() if head == self.model.root_link}
-        total, none = fuse(list(base_group.values())), (0.0, np.zeros(3), np.zeros((3, 3)))  # the URDF's, fused
+        total, none = fused_inertia(base_group.values()), (0.0, np.zeros(3), np.zeros((3, 3)))  # the URDF's
         for name in base_group:
             link = links[name]
             link.remove(link.find("inertial"))
@@ -501,7 +501,7 @@ class PybulletEngine(Engine):
                                                 self.R_lc[k] @ np.diag(self.dyn[k][2]) @ self.R_lc[k].T))
         out = {}
         for head in self.model.body_names:
-            mass, com, inertia = fuse(groups[head])
+            mass, com, inertia = fused_inertia(groups[head])
             out[head] = {"mass": mass, "com": com, "inertia": inertia}
         return out
 
