@@ -301,6 +301,8 @@ def native_output(lines: list[str] | None = None):
         try:
             yield
         finally:
+            sys.stdout.flush()  # Python's buffered writes of the block go to the sink too
+            sys.stderr.flush()
             libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
             for fd, copy in zip((1, 2), saved):
                 os.dup2(copy, fd)
