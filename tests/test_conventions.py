@@ -18,6 +18,8 @@ from models.catalog import get
 
 INSTALLED = [e for e, v in engines.available().items() if v]
 TOL = 1e-9  # exact statements about O(1) numbers, through double-precision engines
+# engines without an energy call (the rules on energies cannot be checked on them)
+NO_ENERGY = {"pybullet": "PyBullet has no call for kinetic or potential energy"}
 
 
 def load(engine, robot):
@@ -33,6 +35,24 @@ def rotated_base_state(eng):
     q[:3] = [0.3, -0.2, 0.5]
     q[3:7] = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
     return q, np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def skip_without_energies(eng):
+    if eng.name in NO_ENERGY:
+        pytest.skip(NO_ENERGY[eng.name])
+
+
+@pytest.mark.parametrize("engine", sorted(NO_ENERGY))
+def test_engines_without_energies_still_say_so(engine):
+    """The energy skips' reason is true today: the adapter refuses both energies as unsupported."""
+    if engine not in INSTALLED:
+        pytest.skip(f"{engine} is not installed")
+    eng = load(engine, "panda")
+    q = rd.neutral_configuration(eng.model)
+    with pytest.raises(engines.Unsupported):
+        eng.kinetic_energy(q, np.zeros(eng.nv))
+    with pytest.raises(engines.Unsupported):
+        eng.potential_energy(q)
 
 
 @pytest.fixture(scope="module", params=INSTALLED)
@@ -57,10 +77,7 @@ def test_base_velocity_in_base_frame_and_jacobian_angular_first(solo):
     """v[:3] moves the base origin along R v (base frame), v[3:6] turns it about R ω: the world
     Jacobian of the base link has R in its linear rows for v[:3] and in its angular rows for v[3:6]."""
     q, R = rotated_base_state(solo)
-    try:
-        J = solo.jacobian(q, solo.model.root_link, "world")
-    except engines.Unsupported:
-        pytest.skip(f"{solo.name} has no Jacobian")
+    J = solo.jacobian(q, solo.model.root_link, "world")
     np.testing.assert_allclose(J[3:, :3], R, atol=TOL)  # rows [ω; v]: v rows last
     np.testing.assert_allclose(J[:3, 3:6], R, atol=TOL)
     np.testing.assert_allclose(J[:3, :3], 0, atol=TOL)
@@ -76,10 +93,8 @@ def test_gravity_and_its_generalized_force_on_the_base(solo):
 
 def test_potential_energy_rises_with_height(solo):
     q, _ = rotated_base_state(solo)
-    try:
-        P0 = solo.potential_energy(q)
-    except engines.Unsupported:
-        pytest.skip(f"{solo.name} has no potential energy (PyBullet has no energy call)")
+    skip_without_energies(solo)
+    P0 = solo.potential_energy(q)
     q[2] += 0.1
     assert solo.potential_energy(q) - P0 == pytest.approx(solo.model.mass * 9.81 * 0.1, rel=TOL)
 
@@ -113,10 +128,7 @@ def test_local_jacobian_is_the_world_one_in_link_axes(solo):
     rng = np.random.default_rng(11)
     q = rd.random_configuration(solo.model, rng)
     link = solo.model.leaf_links[0]
-    try:
-        world, local = solo.jacobian(q, link, "world"), solo.jacobian(q, link, "local")
-    except engines.Unsupported:
-        pytest.skip(f"{solo.name} has no Jacobian")
+    world, local = solo.jacobian(q, link, "world"), solo.jacobian(q, link, "local")
     R = solo.link_poses(q)[link][:3, :3]
     np.testing.assert_allclose(local, np.vstack([R.T @ world[:3], R.T @ world[3:]]), atol=TOL)
 
@@ -137,10 +149,8 @@ def test_kinetic_energy_is_half_v_M_v(solo):
     e.g. world axes for the base, would differ on a turned, moving base)."""
     rng = np.random.default_rng(13)
     q, v = rd.random_configuration(solo.model, rng), rng.normal(size=solo.nv)
-    try:
-        K = solo.kinetic_energy(q, v)
-    except engines.Unsupported:
-        pytest.skip(f"{solo.name} has no kinetic energy (PyBullet has no energy call)")
+    skip_without_energies(solo)
+    K = solo.kinetic_energy(q, v)
     assert K == pytest.approx(0.5 * v @ solo.mass_matrix(q) @ v, rel=TOL)
 
 
@@ -170,9 +180,6 @@ def test_links_without_inertial_are_massless(engine):
     """g1's imu and camera links have no <inertial>: the engine's imported body masses match the URDF's."""
     eng = load(engine, "g1_29dof_rev_1_0")
     ref = load("reference", "g1_29dof_rev_1_0").body_parameters()
-    try:
-        mine = eng.body_parameters()
-    except engines.Unsupported:
-        pytest.skip(f"{engine} does not report imported parameters")
+    mine = eng.body_parameters()
     for body, p in ref.items():
         assert mine[body]["mass"] == pytest.approx(p["mass"], rel=1e-12, abs=1e-12), body

@@ -42,12 +42,10 @@ def _load(name, path, floating_base, **kwargs):
 
 @pytest.fixture(scope="module", params=ROBOTS)
 def pair(request):
-    """``(mujoco, reference, states)`` for one robot; skipped with MuJoCo's reason if it refuses."""
+    """``(mujoco, reference, states)`` for one robot; every robot here loads today (anymal_c and hyq
+    through the inertia fusion), so a refusal fails the test rather than skipping it."""
     robot = get(request.param)
-    try:
-        mj = _load("mujoco", robot.path, robot.floating_base, robot=robot.name)
-    except EngineError as exc:
-        pytest.skip(str(exc))
+    mj = _load("mujoco", robot.path, robot.floating_base, robot=robot.name)
     ref = _load("reference", robot.path, robot.floating_base, robot=robot.name)
     rng = np.random.default_rng(20261213)
     states = [(rd.random_configuration(ref.model, rng), *rng.normal(size=(3, ref.nv))) for _ in range(N_STATES)]
