@@ -238,3 +238,19 @@ def test_closure_refusals_name_the_reason(engine, tmp_path):
                 eng.constrained_forward_dynamics(case.q0, zero, zero, case.constraint, loops.BAUMGARTE, dt=loops.DT)
     finally:
         eng.close()
+
+
+def test_run_loops_returns_a_frame_of_rows(monkeypatch):
+    """One row per loop × engine (setting) × quantity, the CSV's columns; the drift series and the
+    settings in ``attrs``; for the reference: q̈ identical to itself, its two trajectories' φ and E."""
+    monkeypatch.setattr(loops, "STEPS", 5)
+    frame = loops.run_loops(["reference"])
+    assert isinstance(frame, pd.DataFrame) and list(frame.columns) == loops.COLUMNS
+    quantities = ["qdd", "qdd_rest", "constraint_acc", "drift_1s", "energy_1s", "drift_1s_baumgarte",
+                  "energy_1s_baumgarte"]
+    for loop in loops.LOOPS:
+        rows = frame[(frame.model == loop.name) & (frame.engine == "reference")]
+        assert list(rows.quantity) == quantities
+        assert (rows.set_index("quantity").loc[["qdd", "qdd_rest"], "vs_reference"] == 0).all()
+        assert len(frame.attrs["series"][loop.name]["reference drift_1s"]["phi"]) == 1  # steps 0 (every 10th of 6)
+    assert frame.attrs["settings"]["dt"] == loops.DT
