@@ -4,15 +4,18 @@ the four-bar linkage and the two arms holding hands, then each engine's constrai
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib.util
 import json
 import warnings
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import reference as rd
-from harness import loops
+from harness import engines, loops
 from reference.constraints import constrained_dynamics, project_configuration, project_velocity
 
 
@@ -55,27 +58,44 @@ def test_drift_term_is_the_time_derivative_of_the_jacobian(case, rng):
         assert np.abs(c.drift(m, q, v) - numeric).max() <= 1e-8 * max(1.0, np.abs(numeric).max())
 
 
-def test_kkt_solution_keeps_the_constraint_and_the_equations_of_motion(case):
-    """Slide 9: J q̈ + J̇ q̇ = 0 and M q̈ + b = τ + Jᵀλ, to rounding."""
+def allowed_motion(case, q, rng, h=1e-6):
+    """A random u with φ(q + h u) = φ(q) to first order, from central differences of φ itself (not
+    from the constraint's analytic Jacobian)."""
     m, c = case.model, case.constraint
+    J = np.stack([(c.residual(m, q + h * e) - c.residual(m, q - h * e)) / (2 * h) for e in np.eye(m.nv)], axis=-1)
+    u = rng.normal(size=m.nv)
+    return u - np.linalg.lstsq(J, J @ u, rcond=None)[0]
+
+
+def test_kkt_acceleration_keeps_the_loop_closed_to_second_order(case):
+    """Slide 9's J q̈ + J̇ q̇ = 0 means φ̈ = 0: along q(t) = q + t v + t²/2 q̈ the second central
+    difference of φ (link positions only: no J, no J̇q̇) vanishes to O(h²) + rounding/h²: measured
+    2.7e-8 of max |q̈| (a dropped J̇q̇ would leave O(|q̇|² L) ≈ 1); 1e-6 leaves 37×."""
+    m, c, h = case.model, case.constraint, 1e-4
     for q, v in consistent_states(case):
-        tau = np.random.default_rng(1).normal(size=m.nv)
-        qdd, lam = constrained_dynamics(m, q, v, tau, c)
-        J = c.jacobian(m, q)
-        M, b = rd.mass_and_bias(m, q, v)
-        assert np.abs(J @ qdd + c.drift(m, q, v)).max() <= 1e-12 * max(1.0, np.abs(qdd).max())
-        assert np.abs(M @ qdd + b - tau - J.T @ lam).max() <= 1e-12 * max(1.0, np.abs(b).max())
+        qdd, _ = constrained_dynamics(m, q, v, np.random.default_rng(1).normal(size=m.nv), c)
+
+        def phi(t):
+            return c.residual(m, q + t * v + t * t / 2 * qdd)
+
+        phi_dd = (phi(h) - 2 * phi(0.0) + phi(-h)) / h**2
+        assert np.abs(phi_dd).max() <= 1e-6 * max(1.0, np.abs(qdd).max())
 
 
 def test_constraint_force_does_no_work_on_allowed_motions(case):
-    """Jᵀλ lies in the row space of J, so it is orthogonal to every u with J u = 0 (slide 5)."""
+    """The force the KKT q̈ needs beyond τ, ``rnea(q, v, q̈) - τ`` (inverse dynamics: not the KKT's M
+    and b), is a constraint force: it does no work on any motion the loop allows (slide 5), the
+    allowed motions taken from differences of φ. Measured 1.7e-10 relative (the differences' error);
+    1e-8 leaves 57×."""
     m, c = case.model, case.constraint
     rng = np.random.default_rng(2)
     for q, v in consistent_states(case):
-        _, lam = constrained_dynamics(m, q, v, np.zeros(m.nv), c)
-        force = c.jacobian(m, q).T @ lam
-        for u in (v, project_velocity(m, c, q, rng.normal(size=m.nv))):
-            assert abs(u @ force) <= 1e-12 * np.linalg.norm(u) * np.linalg.norm(force)
+        tau = rng.normal(size=m.nv)
+        qdd, _ = constrained_dynamics(m, q, v, tau, c)
+        force = rd.rnea(m, q, v, qdd) - tau
+        for _ in range(2):
+            u = allowed_motion(case, q, rng)
+            assert abs(u @ force) <= 1e-8 * np.linalg.norm(u) * np.linalg.norm(force)
 
 
 def test_energy_is_conserved_without_stabilization(case):
@@ -83,8 +103,8 @@ def test_energy_is_conserved_without_stabilization(case):
     dt = 1 ms over 0.2 s is 2e-12 J (four-bar, K ≤ 0.03 J) and 6e-9 J (two arms, K ≤ 4 J):
     1e-8 of the kinetic energy scale leaves ≥ 7× margin."""
     m, zero = case.model, np.zeros(case.model.nv)
-    Q, V = loops.rk4_trajectory(lambda q, v: constrained_dynamics(m, q, v, zero, case.constraint)[0],
-                                case.q0, case.v0, 200)
+    Q, V = engines.load("reference", case.path).simulate_closed(case.q0, case.v0, zero, loops.DT, 200,
+                                                                case.constraint, integrator="rk4")
     K = rd.kinetic_energy(m, Q, V)
     E = K + rd.potential_energy(m, Q)
     assert np.abs(E - E[0]).max() <= 1e-8 * K.max()
@@ -93,15 +113,12 @@ def test_energy_is_conserved_without_stabilization(case):
 def test_baumgarte_stabilization_pulls_the_state_back_onto_the_constraint(case):
     """Started 1e-3 off φ = 0: without stabilization φ̈ = 0 keeps the error; with it,
     φ̈ + 2α φ̇ + β² φ = 0 (α = β = 20 /s) decays it to e^{-6}·7 ≈ 1.7 % after 0.3 s."""
-    m, zero = case.model, np.zeros(case.model.nv)
-    gains = np.array([(0.0, 0.0), loops.BAUMGARTE]).T
-
-    def accel(q, v):
-        return constrained_dynamics(m, q, v, zero, case.constraint, *gains)[0]
-
-    Q, _ = loops.rk4_trajectory(accel, np.stack([case.q0 + 1e-3] * 2), np.stack([case.v0] * 2), 300)
-    plain, stabilized = np.abs(case.constraint.residual(m, Q[-1])).max(axis=-1)
-    start = np.abs(case.constraint.residual(m, Q[0, 0])).max()
+    m, zero, ref = case.model, np.zeros(case.model.nv), engines.load("reference", case.path)
+    plain, stabilized = (
+        np.abs(case.constraint.residual(m, ref.simulate_closed(case.q0 + 1e-3, case.v0, zero, loops.DT, 300,
+                                                               case.constraint, gains, integrator="rk4")[0][-1])).max()
+        for gains in (None, loops.BAUMGARTE))
+    start = np.abs(case.constraint.residual(m, case.q0 + 1e-3)).max()
     assert plain >= 0.5 * start
     assert stabilized <= 0.03 * plain
 
@@ -123,7 +140,7 @@ def relative(x, ref):
 def test_pinocchio_constraint_dynamics_agrees(case):
     """Both solve the same KKT system in double precision: ~1e-15 relative measured."""
     qdd, qdd_rest = reference_qdd(case)
-    (pin,) = loops._pinocchio(case)
+    (pin,) = loops.measure(engines.load("pinocchio", case.path), case)
     assert relative(pin.qdd, qdd) <= 1e-9
     assert relative(pin.qdd_rest, qdd_rest) <= 1e-9
 
@@ -136,7 +153,7 @@ def test_mujoco_soft_constraint_error_is_bounded(case):
     solref/solimp 0.89 and 0.035. Over one second of mj_step (Euler) the loop opens by 1.0e-4 and
     1.5e-4 m. The bounds leave ~2.5× margin and also assert that the softness is there."""
     qdd, qdd_rest = reference_qdd(case)
-    measured = {m.engine: m for m in loops._mujoco(case)}
+    measured = {m.engine: m for m in loops.measure(engines.load("mujoco", case.path), case)}
     stiff, default = measured["mujoco_stiff"], measured["mujoco"]
     assert 1e-6 <= relative(stiff.qdd, qdd) <= 3e-3
     assert 1e-6 <= relative(stiff.qdd_rest, qdd_rest) <= 3e-3
@@ -152,7 +169,11 @@ def test_velocity_level_constraints_miss_the_drift_term(case, engine):
     J q̈ = 0 instead of -J̇q̇."""
     pytest.importorskip({"dart": "dartpy", "pybullet": "pybullet"}[engine])
     _, qdd_rest = reference_qdd(case)
-    (measured,) = getattr(loops, f"_{engine}")(case)
+    eng = engines.load(engine, case.path)
+    try:
+        (measured,) = loops.measure(eng, case)
+    finally:
+        eng.close()
     J = case.constraint.jacobian(case.model, case.q0)
     assert relative(measured.qdd_rest, qdd_rest) <= 1e-7
     assert np.abs(J @ measured.qdd).max() <= 1e-6 * np.abs(measured.qdd).max()
@@ -175,5 +196,61 @@ def test_loops_command_writes_its_rows(tmp_path, monkeypatch, capsys):
     engines_run = {(r["model"], r["engine"]) for r in result["rows"] if r["quantity"] != "not_run"}
     assert {(loop.name, "reference") for loop in loops.LOOPS} <= engines_run
     assert [r["note"] for r in result["rows"] if r["engine"] == "dart"] == ["not installed"] * len(loops.LOOPS)
-    assert "| four_bar | reference | qdd |" in loops.summary_markdown(result)
+    frame = pd.read_csv(tmp_path / "loops.csv")
+    frame.attrs = {key: value for key, value in result.items() if key != "rows"}
+    assert "| four_bar | reference | qdd |" in loops.summary_markdown(frame)
     assert "drift_1s_baumgarte" in capsys.readouterr().out
+
+
+def test_loops_use_only_the_engine_interface():
+    """Every engine call lives in its adapter (issue 7): ``harness/loops.py`` imports no engine package
+    and reads no underscore attribute of another object."""
+    tree = ast.parse(Path(loops.__file__).read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert not imported & {"pinocchio", "mujoco", "pybullet", "dartpy"}
+    private = [node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
+               and node.attr.startswith("_") and not node.attr.startswith("__")]
+    assert private == []
+
+
+@pytest.mark.parametrize("engine", loops.ENGINES)
+def test_closure_refusals_name_the_reason(engine, tmp_path):
+    """An unknown link is an EngineError naming it; an unknown closure option, or Baumgarte gains asked
+    of an engine whose constraint corrects errors its own way, is Unsupported, saying so."""
+    if not engines.available().get(engine):
+        pytest.skip(f"{engine} is not installed")
+    loop = loops.LOOPS[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rd.URDFWarning)
+        case = loops.prepare(loop, tmp_path)
+    eng = engines.load(engine, case.path)
+    zero = np.zeros(eng.nv)
+    try:
+        with pytest.raises(engines.EngineError, match="no link 'nowhere'"):
+            eng.constrained_forward_dynamics(case.q0, zero, zero, type(case.constraint)("left_hand", "nowhere"),
+                                             dt=loops.DT)
+        with pytest.raises(engines.Unsupported, match="option 'nonsense' is not available"):
+            eng.constrained_forward_dynamics(case.q0, zero, zero, case.constraint, option="nonsense", dt=loops.DT)
+        if engine in ("mujoco", "dart", "pybullet"):  # soft or impulse-based constraints
+            with pytest.raises(engines.Unsupported, match="Baumgarte"):
+                eng.constrained_forward_dynamics(case.q0, zero, zero, case.constraint, loops.BAUMGARTE, dt=loops.DT)
+    finally:
+        eng.close()
+
+
+def test_run_loops_returns_a_frame_of_rows(monkeypatch):
+    """One row per loop × engine (setting) × quantity, the CSV's columns; the drift series and the
+    settings in ``attrs``; for the reference: q̈ identical to itself, its two trajectories' φ and E."""
+    monkeypatch.setattr(loops, "STEPS", 5)
+    frame = loops.run_loops(["reference"])
+    assert isinstance(frame, pd.DataFrame) and list(frame.columns) == loops.COLUMNS
+    quantities = ["qdd", "qdd_rest", "constraint_acc", "drift_1s", "energy_1s", "drift_1s_baumgarte",
+                  "energy_1s_baumgarte"]
+    for loop in loops.LOOPS:
+        rows = frame[(frame.model == loop.name) & (frame.engine == "reference")]
+        assert list(rows.quantity) == quantities
+        assert (rows.set_index("quantity").loc[["qdd", "qdd_rest"], "vs_reference"] == 0).all()
+        assert len(frame.attrs["series"][loop.name]["reference drift_1s"]["phi"]) == 1  # steps 0 (every 10th of 6)
+    assert frame.attrs["settings"]["dt"] == loops.DT

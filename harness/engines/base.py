@@ -9,20 +9,35 @@ Two import modes:
 - ``aligned``: every engine gets the same dynamic parameters (the URDF's inertias, massless links
   explicit, no damping/armature/friction/mimic, geometry stripped), so differences are algorithmic;
 - ``as_loaded``: the URDF loaded the way the engine's documentation suggests a user would.
+
+Physics reaches an engine from the URDF (its own importer, or :func:`urdf_rigid_bodies`) and from
+:data:`GRAVITY`, never from the reference's computed model, which adapters use for names and order
+only (joint and link names, the convention's joint order): a mistake in the reference then shows as
+a disagreement. Beyond the quantities, :class:`Engine` offers loop closures
+(:meth:`~Engine.constrained_forward_dynamics`, :meth:`~Engine.simulate_closed`), the engine's own
+coordinates (:meth:`~Engine.to_engine_state`), one link-name check and ``close``; the helpers every
+adapter shares live here once: :func:`one_line`, :func:`native_output`, :func:`cross3`,
+:func:`free_flyer_split`.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
+import re
+import sys
+import tempfile
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import numpy as np
 
 import reference as rd
 from harness.urdf_prep import prepare_urdf
 
-from ..quantities import leaf_links
-
 MODES = ("aligned", "as_loaded")
+# m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
+GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
 class EngineError(RuntimeError):
@@ -43,6 +58,8 @@ class Engine:
     name = "?"
     # the time-stepping schemes ``simulate`` accepts, its default first (none: it is unsupported)
     integrators: tuple[str, ...] = ()
+    # what the adapter converts into the convention, one sentence each (the report lists them)
+    converts: tuple[str, ...] = ()
 
     def __init__(self, urdf_path, floating_base: bool = False, mode: str = "aligned", robot: str | None = None):
         if mode not in MODES:
@@ -133,6 +150,62 @@ class Engine:
                              f"{', '.join(self.integrators) or 'none'})", Unsupported)
         return name
 
+    # -- kinematic loops (seed slide 9): two links held together, φ(q) = p_a(q) - p_b(q) = 0
+    # the ways this adapter can close a loop, {option: what it does}, its default first (none: unsupported)
+    closure_options: dict[str, str] = {}
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option: str | None = None,
+                                     dt: float | None = None):
+        """q̈ at ``(q, v, tau)`` with the loop ``closure`` held by the engine, gravity :data:`GRAVITY`.
+
+        ``closure`` names the two links whose frame origins must coincide (a ball joint): anything with
+        ``link_a``, ``link_b`` and ``axes`` (the world components constrained), such as
+        :class:`reference.constraints.LoopClosure`. An exact solver gives slide 9's
+        ``M q̈ + b = τ + Jᵀλ, J q̈ + J̇q̇ = -2α J q̇ - β² φ``, with ``baumgarte = (α, β)`` in 1/s (None: no
+        stabilization; Unsupported where the engine has no such terms). ``option``: one of
+        :attr:`closure_options` (None: the first). ``dt``: the time step the engine's constraint is tuned
+        for; an engine that constrains velocities once per step (impulses) returns the ``(v⁺ - v) / dt``
+        of one step of ``dt``. None: the engine's default."""
+        raise self.unsupported("constrained forward dynamics")
+
+    def simulate_closed(self, q0, v0, tau, dt: float, steps: int, closure, baumgarte=None, option: str | None = None,
+                        integrator: str | None = None):
+        """:meth:`simulate` (the same ``integrator`` names) with the loop ``closure`` held by the engine
+        (arguments as in :meth:`constrained_forward_dynamics`). ``(q0, v0)`` must satisfy the closure:
+        some engines keep the links' offset at the start as the joint's."""
+        raise self.unsupported("time stepping with a loop closure")
+
+    def closure_note(self, closure, option: str | None = None) -> str:
+        """How this engine holds ``closure`` with ``option``, in words, for the report."""
+        return self.closure_options[self._closure_option(option)]
+
+    def _closure_option(self, option: str | None) -> str:
+        """``option`` or the default; Unsupported if the engine has no such way of closing a loop."""
+        name = option or next(iter(self.closure_options), None)
+        if name not in self.closure_options:
+            raise self.error(f"loop closure option {name!r} is not available (this engine has: "
+                             f"{', '.join(self.closure_options) or 'none'})", Unsupported)
+        return name
+
+    def _refuse_baumgarte(self, baumgarte, instead: str) -> None:
+        """Unsupported if Baumgarte gains are asked of an engine that corrects constraint errors ``instead``."""
+        if baumgarte is not None:
+            raise self.error(f"Baumgarte terms are not available ({instead})", Unsupported)
+
+    def close(self) -> None:
+        """Release what the engine holds outside Python (a connection, a native world); the default: nothing."""
+
+    def check_links(self, *links: str) -> None:
+        """EngineError naming the first of ``links`` that is not a link of this robot's URDF."""
+        for link in links:
+            if link not in self.model.links:
+                raise self.error(f"no link {link!r}")
+
+    def to_engine_state(self, q, v):
+        """``(q, v)`` of the convention converted into the engine's own coordinates, as the engine's
+        functions take them (for timing the engine's own calls, e.g. ``benchmarks/``)."""
+        raise self.unsupported("the engine's own coordinates")
+
     def native_calls(self, q, v, a, tau, link: str | None = None) -> dict[str, Callable[[], object]]:
         """Zero-argument closures that compute each quantity at ``(q, v, a, tau)`` (the project's
         convention) by the engine's own API only: the state is converted into the engine's format once,
@@ -149,7 +222,7 @@ class Engine:
 
     def _native_link(self, link: str | None) -> str:
         """The Jacobian's link of :meth:`native_calls`: ``link``, or the first leaf link."""
-        return leaf_links(self.model)[0] if link is None else link
+        return self.model.leaf_links[0] if link is None else link
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's
@@ -171,3 +244,70 @@ def free_flyer_split(q, v=None):
         return out
     v = np.asarray(v, float)
     return out + (v[:3], v[3:6])
+
+
+def urdf_rigid_bodies(path, root: str) -> dict[str, tuple[str, np.ndarray, tuple]]:
+    """What a URDF itself says about its rigid bodies, read with yourdfpy (not through the reference's
+    model, so that no computed physics is shared): ``{link: (head, T_head_link, (mass, com, inertia))}``
+    with ``head`` the link the ``fixed`` joints weld it to (the nearest ancestor, or itself, whose parent
+    joint moves; ``root`` for the root's group), ``T_head_link`` the composed fixed-joint origins and the
+    link's ``<inertial>`` in its own frame (com, inertia about it in link axes; zeros if absent)."""
+    import yourdfpy
+
+    with native_output():  # yourdfpy prints its parser's fallbacks
+        robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, build_collision_scene_graph=False,
+                                   load_meshes=False, load_collision_meshes=False).robot
+    children: dict[str, list] = {}
+    for joint in robot.joints:
+        children.setdefault(joint.parent, []).append(joint)
+    links, out = {link.name: link for link in robot.links}, {}
+
+    def inertial(link):
+        el = link.inertial
+        if el is None:
+            return 0.0, np.zeros(3), np.zeros((3, 3))
+        T = np.eye(4) if el.origin is None else np.asarray(el.origin, float)
+        I = np.zeros((3, 3)) if el.inertia is None else np.asarray(el.inertia, float)
+        return float(el.mass or 0.0), T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T
+
+    stack = [(root, root, np.eye(4))]
+    while stack:
+        name, head, T = stack.pop()
+        out[name] = (head, T, inertial(links[name]))
+        for joint in children.get(name, []):
+            origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, float)
+            stack.append((joint.child, head, T @ origin) if joint.type == "fixed" else (joint.child, joint.child,
+                                                                                         np.eye(4)))
+    return out
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (engines' messages span lines), for an EngineError's reason."""
+    return " ".join(str(exc).split())
+
+
+@contextmanager
+def native_output(lines: list[str] | None = None):
+    """Silence what native code writes to stdout and stderr (file descriptors 1 and 2) inside the block;
+    with ``lines``, collect it there, one message a line, colour codes removed (DART's and urdfdom's
+    messages, PyBullet's build banner)."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as sink:
+        saved = [os.dup(fd) for fd in (1, 2)]
+        for fd in (1, 2):
+            os.dup2(sink.fileno(), fd)
+        try:
+            yield
+        finally:
+            sys.stdout.flush()  # Python's buffered writes of the block go to the sink too
+            sys.stderr.flush()
+            libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
+            for fd, copy in zip((1, 2), saved):
+                os.dup2(copy, fd)
+                os.close(copy)
+            if lines is not None:
+                sink.seek(0)
+                text = re.sub(r"\x1b\[[0-9;]*m", "", sink.read().decode(errors="replace"))
+                lines += [" ".join(line.split()) for line in text.splitlines() if line.strip()]

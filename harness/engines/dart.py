@@ -1,6 +1,6 @@
 """DART adapter (dartpy).
 
-Quirks converted here (see ENGINE-NOTES): ``DartLoader`` gives every URDF a floating root joint
+Quirks converted here (checked on dartpy 6.20): ``DartLoader`` gives every URDF a floating root joint
 unless its options say FIXED, makes a root link named ``world`` the world frame, and returns None on
 failure (the reason only goes to stdout/stderr: captured here); a link without ``<inertial>`` gets
 1 kg and unit inertia (aligned mode writes explicit zeros, which DART accepts with a warning);
@@ -10,52 +10,26 @@ damping and springs enter ``computeForwardDynamics`` and a MIMIC actuator drops 
 v_dart = T(q) v with T orthogonal, τ = Tᵀ τ_dart, M = Tᵀ M_dart T and a_dart = T a + Ṫ v; fixed
 joints become WeldJoints whose body nodes DART keeps apart (fused here for ``body_parameters``);
 ``computePotentialEnergy`` and ``getCOM`` count the bodies welded to the world (left out here).
-Jacobians and spatial vectors are already angular-first.
+Jacobians and spatial vectors are already angular-first. Gravity is set explicitly from
+:data:`~harness.engines.base.GRAVITY`. A loop closure is a ``BallJointConstraint`` in a world's
+constraint solver: it keeps each body's offset from the anchor as it is when created (so the state
+must already close the loop) and imposes ``J v⁺ = 0`` by an impulse each step (no ``J̇q̇`` term),
+correcting position errors by its ERP; forward dynamics with it is one step's ``(v⁺ - v) / dt``.
 """
 
 from __future__ import annotations
-
-import ctypes
-import os
-import re
-import sys
-import tempfile
-from contextlib import contextmanager
 
 import numpy as np
 from lxml import etree
 
 from reference.integrators import record
-from reference.spatial import matrix_to_quat
+from reference.spatial import fused_inertia, matrix_to_quat
 
-from .base import Engine, cross3, free_flyer_split
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
 JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floating": "FreeJoint"}
-
-
-@contextmanager
-def captured_output(lines: list[str]):
-    """Collect what native code writes to stdout and stderr (DART's and urdfdom's messages) into
-    ``lines``, one message a line, colour codes removed."""
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    with tempfile.TemporaryFile() as sink:
-        saved = [os.dup(fd) for fd in (1, 2)]
-        for fd in (1, 2):
-            os.dup2(sink.fileno(), fd)
-        try:
-            yield
-        finally:
-            libc.fflush(None)  # C stdio buffers stdout when it is not a terminal
-            for fd, copy in zip((1, 2), saved):
-                os.dup2(copy, fd)
-                os.close(copy)
-            sink.seek(0)
-            text = re.sub(r"\x1b\[[0-9;]*m", "", sink.read().decode(errors="replace"))
-            lines += [" ".join(line.split()) for line in text.splitlines() if line.strip()]
 
 
 class DartEngine(Engine):
@@ -66,11 +40,21 @@ class DartEngine(Engine):
     def version() -> str:
         return dart.__version__
 
+    converts = (
+        "Root joint set to FIXED for a fixed base (DartLoader's default is FLOATING).",
+        "DoFs mapped by joint name.",
+        "Free-joint coordinates from [rotation vector, p] to (p, quaternion xyzw).",
+        "Free-joint velocities from world axes to the base frame (M = Tᵀ M_dart T, plus Ṫv).",
+        "Bodies welded to the world left out of potential energy and centre of mass.",
+        "Aligned mode: explicit zero inertia for links without <inertial> (DART would give 1 kg), "
+        "damping, springs and friction zeroed, every actuator FORCE.",
+    )
+
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
         path = self.prepared_urdf(explicit_massless=True)
         self.sk = self._parse(path)
-        self.sk.setGravity(self.model.gravity)
+        self.sk.setGravity(GRAVITY)
         if mode == "aligned":
             self._make_rigid()
         self._map_joints()
@@ -87,7 +71,7 @@ class DartEngine(Engine):
             dart.utils.DartLoaderRootJointType.FIXED
         loader.setOptions(dart.utils.DartLoaderOptions(defaultRootJointType=root))
         messages: list[str] = []
-        with captured_output(messages):
+        with native_output(messages):
             sk = loader.parseSkeleton(str(path))
         if sk is None:  # DartLoader does not raise: the reason is in what urdfdom and DART printed
             errors = [m.removeprefix("Error:").strip() for m in messages if m.startswith("Error:")]
@@ -210,15 +194,23 @@ class DartEngine(Engine):
         forward dynamics, velocities, constraints (none: no collision shapes, joint limits not
         enforced), then positions with the new velocities: semi-implicit Euler. τ is set before each
         step (the step resets the commands), through the current base orientation."""
+        return self._step_world(q0, v0, tau, dt, steps, integrator)
+
+    def _step_world(self, q0, v0, tau, dt, steps, integrator, closure=None):
+        """:meth:`simulate`, with ``closure``'s BallJointConstraint in the world's constraint solver."""
         self._integrator(integrator)
         world = dart.simulation.World()
-        world.setGravity(self.model.gravity)
+        world.setGravity(GRAVITY)
         world.setTimeStep(dt)
         for joint in self.sk.getJoints():
             joint.setLimitEnforcement(False)  # DartLoader leaves them off; stepping must not meet one
         world.addSkeleton(self.sk)
         tau = np.asarray(tau, float)
         self._set(q0, v0)
+        if closure is not None:  # it keeps each body's offset from the anchor as it is now, at q0
+            body_a, body_b = self._body_node(closure.link_a), self._body_node(closure.link_b)
+            constraint = dart.constraint.BallJointConstraint(body_a, body_b, body_a.getWorldTransform().translation())
+            world.getConstraintSolver().addConstraint(constraint)
 
         def advance(*_):  # the state lives in the skeleton
             if np.any(tau):
@@ -230,6 +222,35 @@ class DartEngine(Engine):
             return record(q0, v0, steps, advance)
         finally:
             world.removeSkeleton(self.sk)
+
+    def _body_node(self, link):
+        self.check_links(link)
+        node = self.nodes[link]
+        if not isinstance(node, dart.dynamics.BodyNode):
+            raise self.error(f"link {link!r} is DART's world frame: no constraint can hold it", Unsupported)
+        return node
+
+    # -- kinematic loops
+    closure_options = {"default": "BallJointConstraint in the world's constraint solver"}
+
+    def closure_note(self, closure, option=None):
+        return (f"{super().closure_note(closure, option)} (velocity-level impulses: J v⁺ = 0, no J̇q̇ term; ERP "
+                f"{dart.constraint.BallJointConstraint.getErrorReductionParameter():g}, CFM "
+                f"{dart.constraint.BallJointConstraint.getConstraintForceMixing():g}); q̈ = (v⁺ - v)/dt of one step")
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``(v⁺ - v) / dt`` of one :meth:`simulate_closed` step (``dt`` default: DART's 1 ms): DART
+        constrains velocities once per step."""
+        dt = dart.simulation.World().getTimeStep() if dt is None else dt
+        _, V = self.simulate_closed(q, v, tau, dt, 1, closure, baumgarte, option)
+        return (V[1] - V[0]) / dt
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """:meth:`simulate` with a ``BallJointConstraint`` between the two links, anchored at link a's
+        origin at ``q0`` (its error correction is DART's ERP/CFM, no Baumgarte terms: Unsupported)."""
+        self._closure_option(option)
+        self._refuse_baumgarte(baumgarte, "DART's joint constraints correct errors by their ERP instead")
+        return self._step_world(q0, v0, tau, dt, steps, integrator, closure)
 
     # -- quantities (T is orthogonal: T⁻ᵀ = T)
     def mass_matrix(self, q):
@@ -332,7 +353,7 @@ class DartEngine(Engine):
 
     def potential_energy(self, q):
         self._set(q)
-        return float(sum(n.computePotentialEnergy(self.model.gravity) for n in self.moving))
+        return float(sum(n.computePotentialEnergy(GRAVITY) for n in self.moving))
 
     def center_of_mass(self, q):
         self._set(q)
@@ -344,17 +365,10 @@ class DartEngine(Engine):
 
     def _fused(self, body):
         """Mass, com and inertia about the com (body axes) of ``body`` and the nodes welded to it."""
-        parts = [n for n in self.bodies if self._body_of(n).getName() == body.getName()]
-        masses = np.array([n.getMass() for n in parts])
-        poses = [n.getTransform(body).matrix() for n in parts]
-        coms = np.array([X[:3, :3] @ n.getLocalCOM() + X[:3, 3] for n, X in zip(parts, poses)])
-        mass = masses.sum()
-        com = masses @ coms / mass if mass > 0 else np.zeros(3)
-        inertia = np.zeros((3, 3))
-        for m, X, c, n in zip(masses, poses, coms, parts):
-            d = c - com  # parallel axis theorem, about the fused com
-            inertia += X[:3, :3] @ n.getInertia().getMoment() @ X[:3, :3].T + m * (d @ d * np.eye(3) - np.outer(d, d))
-        return {"mass": float(mass), "com": com, "inertia": inertia}
+        parts = [(n.getTransform(body).matrix(), n.getMass(), n.getLocalCOM(), n.getInertia().getMoment())
+                 for n in self.bodies if self._body_of(n).getName() == body.getName()]
+        mass, com, inertia = fused_inertia(parts)
+        return {"mass": mass, "com": com, "inertia": inertia}
 
     @staticmethod
     def _body_of(node):

@@ -1,6 +1,6 @@
 """MuJoCo adapter (URDF through ``MjSpec.from_file``).
 
-Quirks converted here (see ENGINE-NOTES): joint and dof order is MuJoCo's body order, so
+Quirks converted here (checked on mujoco 4.0): joint and dof order is MuJoCo's body order, so
 coordinates are mapped by joint name; the importer creates no free joint (one is added to the root
 body); a free joint's qpos quaternion is (w, x, y, z) and its qvel is [linear velocity in world,
 angular velocity in the body frame], i.e. ``v_mj = T(q) v`` with ``T = diag(R, I)``, so
@@ -12,16 +12,23 @@ zeroed and constraints (limits, contacts) disabled. MuJoCo refuses singular or n
 inertias even where the links welded together form a valid body (HyQ's 1e-6 placeholders); then each
 body's links' inertias are summed onto its first link, which leaves the dynamics unchanged (a note
 says so). A moving body without mass or inertia is refused by MuJoCo; that is reported, not fixed.
-``<mimic>`` is ignored by MuJoCo.
+``<mimic>`` is ignored by MuJoCo. Gravity is set explicitly from :data:`~harness.engines.base.GRAVITY`.
+A loop closure is a ``connect`` equality between the two links' bodies (the compiler puts body 2's
+anchor where body 1's is at qpos0: reset to its origin), a soft constraint by design: solimp's
+impedance is clamped to 0.9999 and solref's time constant to 2 dt, so even the stiffest setting
+leaves ~1e-3 relative in a closed loop's q̈; constraints are enabled only in that model.
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from reference.integrators import record
+from reference.spatial import fused_inertia
 
-from .base import Engine
+from .base import GRAVITY, Engine, Unsupported, one_line, urdf_rigid_bodies
 
 import mujoco  # noqa: E402  (the adapter imports only its own engine)
 
@@ -32,9 +39,14 @@ INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco
 BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
              "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
 
-
-def _one_line(exc) -> str:
-    return " ".join(str(exc).split())
+# simulate_closed()'s connect equality: option -> (solref of the time step, solimp). MuJoCo's defaults,
+# and the stiffest it allows: solimp's impedance is clamped to mjMAXIMP = 0.9999, and solref's time
+# constant to 2 dt ("refsafe"); stiffer direct values, solref = (-1e6, -2e3), make mj_step diverge
+# within 50 ms on both of harness.loops' loops
+CLOSURE_SOFTNESS = {
+    "default": (lambda dt: (0.02, 1.0), (0.9, 0.95, 0.001, 0.5, 2.0)),
+    "stiff": (lambda dt: (2 * dt, 1.0), (0.9999, 0.9999, 0.001, 0.5, 2.0)),
+}
 
 
 def _rotation(quat_wxyz) -> np.ndarray:
@@ -47,17 +59,6 @@ def _body_pose(d, bid) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = d.xmat[bid].reshape(3, 3), d.xpos[bid]
     return T
-
-
-def _combine(parts):
-    """``(mass, com, inertia about com)`` in one frame of rigidly joined parts given as
-    ``(T_frame_part, mass, com in part frame, inertia about com in part axes)``."""
-    moved = [(m, T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T) for T, m, c, I in parts]
-    mass = sum(m for m, _, _ in moved)
-    com = sum(m * c for m, c, _ in moved) / mass if mass > 0 else np.zeros(3)
-    inertia = sum(I + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com))
-                  for m, c, I in moved)
-    return float(mass), com, np.asarray(inertia, float)
 
 
 def _spec_inertia(body):
@@ -89,6 +90,17 @@ class MujocoEngine(Engine):
     def version() -> str:
         return mujoco.__version__
 
+    converts = (
+        "Joints and dofs mapped by name from MuJoCo's body order.",
+        "A free joint's quaternion from (w, x, y, z) to (x, y, z, w).",
+        "A free joint's velocity from [v in world, ω in body] to both in the base frame (M = Tᵀ M_mj T).",
+        "The base's turning (Ṫv) added to accelerations in inverse and forward dynamics.",
+        "Separate jacp/jacr Jacobian blocks stacked angular-first.",
+        "Bodies welded to the world left out of mj_energyPos.",
+        "Aligned mode: damping, armature, friction and stiffness zeroed, contacts and limits disabled, "
+        "no inertia from geometry, every link a body (fusestatic off).",
+    )
+
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
         self.mm = self._compile(self._spec())
@@ -100,6 +112,7 @@ class MujocoEngine(Engine):
         self._M = np.zeros((self.mm.nv, self.mm.nv))
         self._M_perm = np.ix_(self.v_perm, self.v_perm)
         self._res = np.zeros(self.mm.nv)
+        self._closures = {}  # (link_a, link_b, option, dt) -> (MjModel, MjData), see _closed
 
     # -- building the model
     def _spec(self):
@@ -108,7 +121,7 @@ class MujocoEngine(Engine):
         try:
             spec = mujoco.MjSpec.from_file(str(path))
         except Exception as exc:  # MuJoCo raises ValueError with the parser's text
-            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+            raise self.error(f"cannot load: {one_line(exc)}") from exc
         if self.floating_base:
             root = spec.body(self.model.root_link)
             if root is None or root == spec.worldbody:
@@ -117,7 +130,7 @@ class MujocoEngine(Engine):
         if aligned:
             spec.compiler.fusestatic = False
             spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-            spec.option.gravity = self.model.gravity
+            spec.option.gravity = GRAVITY
             spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
             for joint in spec.joints:
                 joint.damping = joint.stiffness = np.zeros_like(joint.damping)
@@ -129,30 +142,32 @@ class MujocoEngine(Engine):
             return spec.compile()
         except Exception as exc:
             if self.mode != "aligned":
-                raise self.error(f"cannot load: {_one_line(exc)}") from exc
-            refused = _one_line(exc)
+                raise self.error(f"cannot load: {one_line(exc)}") from exc
+            refused = one_line(exc)
         self._fuse_link_inertias(spec)
         try:
             model = spec.compile()
         except Exception as exc:
-            raise self.error(f"cannot load: {_one_line(exc)}") from exc
+            raise self.error(f"cannot load: {one_line(exc)}") from exc
         self.notes.append(f"MuJoCo refused the link inertias as written ({refused}); each body's links' "
                           "inertias were summed onto its first link (the reference's fused body: "
                           "dynamics unchanged, links welded to the world made massless)")
         return model
 
     def _fuse_link_inertias(self, spec):
-        """Give each body's first link the total inertia of the links welded into it, the others none."""
-        groups: dict[int, list] = {}
-        for link, (body, T_body_link) in self.model.links.items():
+        """Give each body's first link the total inertia of the links welded into it (read from the
+        URDF: :func:`~harness.engines.base.urdf_rigid_bodies`), the others none; links welded to the
+        world (a fixed base's root group) none."""
+        groups: dict[str, list] = {}
+        for link, (head, T_head_link, _) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
             if spec.body(link) != spec.worldbody:
-                groups.setdefault(body, []).append((link, T_body_link))
-        for body, links in groups.items():
-            total = _combine([(T, *_spec_inertia(spec.body(link))) for link, T in links])
+                groups.setdefault(head, []).append((link, T_head_link))
+        for head, links in groups.items():
+            total = fused_inertia([(T, *_spec_inertia(spec.body(link))) for link, T in links])
             for link, _ in links:
                 _set_spec_inertia(spec.body(link), 0.0, np.zeros(3), np.zeros((3, 3)))
-            if body >= 0:
-                _set_spec_inertia(spec.body(self.model.body_names[body]), *total)
+            if head != self.model.root_link or self.floating_base:
+                _set_spec_inertia(spec.body(head), *total)
 
     def _map_joints(self):
         m = self.mm
@@ -183,12 +198,12 @@ class MujocoEngine(Engine):
         ids = {link: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link) for link in self.link_names}
         self.own_body = {link: bid for link, bid in ids.items() if bid >= 0}
         self.link_body = {}
-        for link, (body, T_body_link) in self.model.links.items():
+        for link, (head, T_head_link, _) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
             if link in self.own_body:
                 self.link_body[link] = (self.own_body[link], np.eye(4))
-            else:
-                head = 0 if body < 0 else self.own_body[self.model.body_names[body]]
-                self.link_body[link] = (head, T_body_link)
+            else:  # a fixed base's root group is welded to the world, whose frame is the root link's
+                world = head == self.model.root_link and not self.floating_base
+                self.link_body[link] = (0 if world else self.own_body[head], T_head_link)
         moving = m.body_weldid != 0
         # bodies welded to the world: their (constant) share of mj_energyPos is not the convention's
         mujoco.mj_kinematics(m, self.md)
@@ -300,8 +315,7 @@ class MujocoEngine(Engine):
     def jacobian(self, q, link, frame="world"):
         if frame not in ("world", "local"):
             raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
-        if link not in self.link_body:
-            raise self.error(f"no link {link!r}")
+        self.check_links(link)
         R = self._positions(q)
         T = self._link_pose(link)
         jacp, jacr = np.zeros((3, self.mm.nv)), np.zeros((3, self.mm.nv))
@@ -427,6 +441,52 @@ class MujocoEngine(Engine):
                              "and reset the state")
         return out
 
+    # -- kinematic loops
+    closure_options = {"default": "connect equality; MuJoCo's default solref/solimp",
+                       "stiff": "connect equality; solref (2 dt, 1), solimp 0.9999: as stiff as MuJoCo allows"}
+
+    @contextmanager
+    def _closed(self, closure, option, dt):
+        """The adapter's model and data swapped, inside the block, for the aligned model with constraints
+        enabled, ``timestep = dt`` and a ``connect`` equality between the two links' bodies at their
+        origins (compiled once per closure, option and dt; same joints and dofs: the maps hold)."""
+        option = self._closure_option(option)
+        key = (closure.link_a, closure.link_b, option, dt)
+        if key not in self._closures:
+            self.check_links(closure.link_a, closure.link_b)
+            spec = self._spec()
+            for link in (closure.link_a, closure.link_b):
+                if spec.body(link) is None:
+                    raise self.error(f"link {link!r} has no MuJoCo body of its own (fused by the importer)",
+                                     Unsupported)
+            spec.option.disableflags = int(spec.option.disableflags) & ~int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+            spec.option.timestep = dt = spec.option.timestep if dt is None else dt
+            solref, solimp = CLOSURE_SOFTNESS[option]
+            spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY, name1=closure.link_a,
+                              name2=closure.link_b, data=[0.0] * 12, solref=list(solref(dt)), solimp=list(solimp))
+            model = self._compile(spec)
+            model.eq_data[0, 3:6] = 0.0  # the compiler puts body 2's anchor where body 1's is at qpos0: its origin
+            self._closures[key] = model, mujoco.MjData(model)
+        saved = self.mm, self.md
+        self.mm, self.md = self._closures[key]
+        try:
+            yield
+        finally:
+            self.mm, self.md = saved
+
+    def constrained_forward_dynamics(self, q, v, tau, closure, baumgarte=None, option=None, dt=None):
+        """``mj_forward``'s qacc with the ``connect`` equality (:meth:`_closed`): a soft constraint by
+        design, its softness the option's solref/solimp (no Baumgarte terms: Unsupported)."""
+        self._refuse_baumgarte(baumgarte, "MuJoCo's constraints are soft (solref/solimp) instead")
+        with self._closed(closure, option, dt):
+            return self.forward_dynamics(q, v, tau)
+
+    def simulate_closed(self, q0, v0, tau, dt, steps, closure, baumgarte=None, option=None, integrator=None):
+        """:meth:`simulate` (``mj_step``) with the ``connect`` equality (:meth:`_closed`)."""
+        self._refuse_baumgarte(baumgarte, "MuJoCo's constraints are soft (solref/solimp) instead")
+        with self._closed(closure, option, dt):
+            return self.simulate(q0, v0, tau, dt, steps, integrator)
+
     def body_parameters(self):
         m = self.mm
         d = mujoco.MjData(m)
@@ -441,6 +501,6 @@ class MujocoEngine(Engine):
                     R = _rotation(m.body_iquat[b])
                     parts.append((T_head_world @ _body_pose(d, b), m.body_mass[b], m.body_ipos[b],
                                   R @ np.diag(m.body_inertia[b]) @ R.T))
-            mass, com, inertia = _combine(parts)
+            mass, com, inertia = fused_inertia(parts)
             out[head] = {"mass": mass, "com": com, "inertia": inertia}
         return out
