@@ -22,124 +22,151 @@ import time
 import warnings
 from pathlib import Path
 
+from tqdm import tqdm
+
+from harness import engines, identities, loops, report, simulate
 from harness.engines.base import MODES
 from harness.quantities import QUANTITIES
 
-
-def _progress(msg: str):
-    print(msg, file=sys.stderr, flush=True)
+PHYSICS = ("identities", "simulate", "loops")  # the report's sections that --skip leaves out
 
 
-def _csv(text: str) -> list[str]:
+# ------------------------------------------------------------------ list options, checked at parse time
+
+
+def comma_list(text: str) -> list[str]:
+    """``"a, b,,c"`` -> ``["a", "b", "c"]``: the one parser of every comma-separated option."""
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
-def _robots(spec: str):
+def _choice_list(what: str, choices):
+    """An argparse ``type``: a comma list whose every item is one of ``choices()`` (a bad one is a usage
+    error naming it and the valid names, exit 2)."""
+    def parse(text: str) -> list[str]:
+        valid = list(choices())
+        items = comma_list(text)
+        bad = [t for t in items if t not in valid]
+        if bad:
+            raise argparse.ArgumentTypeError(f"unknown {what} {bad[0]!r}; valid: {', '.join(valid)}")
+        return items
+    return parse
+
+
+def _robot_names(text: str) -> list[str]:
+    """``default``, ``all`` or catalog names (``harness robots``)."""
     from models import catalog
 
-    if spec == "default":
-        names = catalog.DEFAULT_ROBOTS
-    elif spec == "all":
-        names = list(catalog.catalog())
-    else:
-        names = _csv(spec)
+    if text == "default":
+        return list(catalog.DEFAULT_ROBOTS)
+    if text == "all":
+        return list(catalog.catalog())
+    return _choice_list("robot", catalog.catalog)(text)
+
+
+def _dts_ms(text: str) -> list[float]:
     try:
-        return [catalog.get(n) for n in names]
-    except KeyError as exc:
-        raise SystemExit(f"harness: {exc.args[0]}") from None
+        return [float(t) for t in comma_list(text)]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"time steps are numbers in ms: {exc}") from None
 
 
-def _engines(spec: str | None) -> list[str]:
-    from harness import engines
+ENGINE_LIST = _choice_list("engine", engines.registry)
+MODE_LIST = _choice_list("mode", lambda: MODES)
+QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
+SKIP_LIST = _choice_list("section", lambda: PHYSICS)
 
-    installed = [e for e, v in engines.available().items() if v]
-    if not spec:
-        return installed
-    chosen = _csv(spec)
-    for e in chosen:
-        if e not in engines.registry():
-            raise SystemExit(f"harness: unknown engine {e!r}; valid names: {', '.join(engines.registry())}")
+
+def _installed() -> list[str]:
+    return [e for e, v in engines.available().items() if v]
+
+
+def _compared(chosen: list[str] | None) -> list[str]:
+    """The engines of a comparison: the reference first, then the chosen (default: every installed) ones."""
+    if not chosen:
+        return _installed()
     return ["reference"] + [e for e in chosen if e != "reference"]
 
 
-def _quantities(spec: str | None) -> list[str]:
-    if not spec:
-        return list(QUANTITIES)
-    chosen = _csv(spec)
-    bad = [q for q in chosen if q not in QUANTITIES]
-    if bad:
-        raise SystemExit(f"harness: unknown quantity {bad[0]!r}; valid: {', '.join(QUANTITIES)}")
-    return chosen
+# ------------------------------------------------------------------ progress
+
+
+class Progress:
+    """A progress bar on stderr (tqdm), advanced once per call and showing the call's message; off
+    with ``--quiet`` and when stderr is not a terminal."""
+
+    def __init__(self, args, total: int | None = None, desc: str = ""):
+        quiet = getattr(args, "quiet", False) or not sys.stderr.isatty()
+        self.bar = tqdm(total=total, desc=desc, file=sys.stderr, disable=quiet, leave=False, dynamic_ncols=True)
+
+    def __call__(self, message: str):
+        self.bar.set_postfix_str(message[:100], refresh=False)
+        self.bar.update()
+
+    def close(self):
+        self.bar.close()
+
+
+# ------------------------------------------------------------------ the comparison commands
 
 
 def _run(args, robots, quantities=None, timing=True):
     from harness.runner import RunConfig, compare, run_tasks
 
-    modes = _csv(args.modes)
-    for m in modes:
-        if m not in MODES:
-            raise SystemExit(f"harness: unknown mode {m!r}; valid: {', '.join(MODES)}")
-    cfg = RunConfig(robots=robots, engines=_engines(args.engines), modes=modes,
+    cfg = RunConfig(robots=robots, engines=_compared(args.engines), modes=args.modes,
                     quantities=quantities or list(QUANTITIES), samples=args.samples, seed=args.seed,
                     timing=timing, timeout=args.timeout, jobs=args.jobs, cache_dir=Path(args.cache),
                     resume=not args.fresh)
     t0 = time.perf_counter()
-    results = run_tasks(cfg, progress=None if args.quiet else _progress)
+    progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
+    results = run_tasks(cfg, progress=progress)
+    progress.close()
     rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
 
 
-PHYSICS = ("identities", "simulate", "loops")
+def _catalog_robots(names: list[str]):
+    from models import catalog
+
+    return [catalog.get(n) for n in names]
 
 
-def _physics_sections(args, engines: list[str]) -> tuple[list[tuple[str, str]], list[str]]:
-    """The report's summaries of identities, simulation and loops (``--skip`` leaves them out):
-    ``([(title, markdown)], [base64 PNG figures])``; their data files go into ``args.out``."""
-    import base64
-
-    from harness import identities, loops, simulate
-
-    skip = set(_csv(args.skip))
-    out, sections, figures = Path(args.out), [], []
-    progress = None if args.quiet else _progress
+def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
+    """The report's summaries of identities, simulation and loops (``--skip`` leaves them out); their
+    data files go into ``args.out``."""
+    skip, out, sections = set(args.skip), Path(args.out), []
     if "identities" not in skip:
-        rows = identities.run_identities(_csv(identities.DEFAULT_ROBOTS), engines, progress=progress)
-        identities.write(rows, out)
-        sections.append(("Physics identities (identities.csv)", identities.summary_markdown(rows)))
+        names = comma_list(identities.DEFAULT_ROBOTS)
+        progress = Progress(args, len(names) * len(chosen), "identities")
+        frame = identities.run_identities(names, chosen, progress=progress)
+        progress.close()
+        sections.append(report.write_identities(frame, out))
     if "simulate" not in skip:
-        result = simulate.run_simulation(engines=engines, progress=progress)
-        pngs = simulate.write_outputs(result, out)
-        sections.append(("Simulation: speed versus accuracy (simulation.csv)", simulate.summary_markdown(result)))
-        figures += [base64.b64encode(Path(p).read_bytes()).decode() for p in pngs]
+        progress = Progress(args, desc="simulate")
+        result = simulate.run_simulation(engines=chosen, progress=progress)
+        progress.close()
+        sections.append(report.write_simulation(result, out))
     if "loops" not in skip:
-        result = loops.run_loops(engines, progress=progress)
-        loops.write(result, out)
-        text = loops.summary_markdown(result)  # it brings its own heading
-        sections.append((text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip()))
-    return sections, figures
+        progress = Progress(args, desc="loops")
+        result = loops.run_loops(chosen, progress=progress)
+        progress.close()
+        sections.append(report.write_loops(result, out))
+    return sections
 
 
 def cmd_report(args) -> int:
     """Write the accuracy + speed report (report.md, report.html, CSV and JSON data)."""
-    from harness.report import write_report
-
-    bad = set(_csv(args.skip)) - set(PHYSICS)
-    if bad:
-        raise SystemExit(f"harness: --skip takes {', '.join(PHYSICS)}, not {', '.join(sorted(bad))}")
-    cfg, results, rows, seconds = _run(args, _robots(args.robots), timing=not args.no_timing)
+    cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
     t0 = time.perf_counter()
-    sections, figures = _physics_sections(args, cfg.engines)
+    sections = _physics_sections(args, cfg.engines)
     seconds += time.perf_counter() - t0
-    summary = write_report(args.out, cfg, results, rows, seconds, _command(), sections, figures)
+    summary = report.write_report(args.out, cfg, results, rows, seconds, _command(), sections)
     print(f"{summary['pairs_compared']} comparisons, {summary['pairs_failed']} outside tolerance, "
           f"{len(summary['failures'])} refusals; {seconds:.0f} s -> {Path(args.out) / 'report.md'}")
     return 0
 
 
 def _verdict_table(rows) -> str:
-    from harness.report import agreement
-
-    worst = agreement(rows)
+    worst = report.agreement(rows)
     lines = [f"{'quantity':18} {'worst error':>12}  {'tolerance':>9}  verdict  worst pair"]
     for (mode, robot, q), r in sorted(worst.items(), key=lambda kv: list(QUANTITIES).index(kv[0][2])):
         verdict = "agree" if r["passed"] else "DISAGREE"
@@ -152,7 +179,6 @@ def _verdict_table(rows) -> str:
 def cmd_check(args) -> int:
     """Compare every installed engine on your URDF; exit 0 agree, 1 disagree or an engine failed, 2 bad input."""
     import reference as rd
-    from harness.report import failures
 
     path = Path(args.urdf)
     try:
@@ -169,27 +195,29 @@ def cmd_check(args) -> int:
     Robot.path = path.resolve()
     cfg, results, rows, seconds = _run(args, [Robot], timing=False)
     print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {args.samples} states, "
-          f"engines: {', '.join(cfg.engines)}, mode {args.modes}")
+          f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}")
     print(_verdict_table(rows))
-    failed = [f for f in failures(results) if f["kind"] != "unsupported"]
-    for f in failures(results):
+    fails = report.failures(results)
+    for f in fails:
         print(f"not compared: {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
+    failed = [f for f in fails if f["kind"] != "unsupported"]
     return 0 if all(r["passed"] for r in rows) and not failed else 1
 
 
 def cmd_compare(args) -> int:
     """Compare a chosen slice of robots × engines × quantities and print the worst pairs."""
-    from harness.report import failures
-
-    _, results, rows, _ = _run(args, _robots(args.robots), _quantities(args.quantities), timing=False)
+    _, results, rows, _ = _run(args, _catalog_robots(args.robots), args.quantities, timing=False)
     print(f"{'robot':22} {'mode':9} {'quantity':18} {'pair':22} {'max rel':>9} {'tol':>7}  ok")
     for r in rows:
         pair = f"{r['engine_a']}/{r['engine_b']}"
         print(f"{r['robot']:22} {r['mode']:9} {r['quantity']:18} {pair:22} {r['max_rel']:9.1e} {r['tolerance']:7.0e}  "
               f"{'✓' if r['passed'] else '✗'}")
-    for f in failures(results):
+    for f in report.failures(results):
         print(f"not compared: {f['robot']} {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
     return 0 if all(r["passed"] for r in rows) else 1
+
+
+# ------------------------------------------------------------------ listings and the experiments
 
 
 def cmd_robots(args) -> int:
@@ -214,8 +242,6 @@ def cmd_robots(args) -> int:
 
 def cmd_engines(args) -> int:
     """List the engines and their versions."""
-    from harness import engines
-
     for name, version in engines.available().items():
         print(f"{name:10} {version or 'not installed (pip install rbd-harness[engines])'}")
     return 0
@@ -225,56 +251,143 @@ def cmd_bench(args) -> int:
     """Time the reference (B = 1 and B = 1024) against Pinocchio's crba/rnea/aba per state."""
     from benchmarks.bench_reference import main as bench
 
-    return bench(_csv(args.robots), args.batch)
+    return bench(args.robots, args.batch)
+
+
+def cmd_identities(args) -> int:
+    """Physics identities (no ground truth needed) per engine: residual, bound, verdict; exit 1 on a failure."""
+    chosen = args.engines or _installed()
+    progress = Progress(args, len(args.robots) * len(chosen), "identities")
+    frame = identities.run_identities(args.robots, chosen, args.samples, args.seed, progress)
+    progress.close()
+    print(report.text_table(frame))
+    if args.out:
+        report.write_identities(frame, Path(args.out))
+    return 1 if (frame["passed"] == False).any() else 0  # noqa: E712 - None (not measured) is not a failure
+
+
+def cmd_simulate(args) -> int:
+    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
+    progress = Progress(args, desc="simulate")
+    result = simulate.run_simulation(args.robots, args.engines, [dt * 1e-3 for dt in args.dt], args.duration,
+                                     progress, args.seed, args.torque)
+    progress.close()
+    section = report.write_simulation(result, Path(args.out))
+    print(section.markdown)
+    print(f"\n{len(result['rows'])} rows in {result['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
+    return 0
+
+
+def cmd_loops(args) -> int:
+    """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
+    progress = Progress(args, desc="loops")
+    result = loops.run_loops(args.engines, progress=progress)
+    progress.close()
+    print(report.text_table(report.loops_frame(result)))
+    if args.out:
+        report.write_loops(result, Path(args.out))
+        print(f"-> {args.out}/loops.csv, loops.json")
+    return 0
+
+
+# ------------------------------------------------------------------ the parser
 
 
 def _command() -> str:
     return "harness " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
+def _engines_option(p, default="every installed one"):
+    p.add_argument("--engines", type=ENGINE_LIST, metavar="LIST",
+                   help=f"comma-separated, from: {', '.join(engines.registry())} (default: {default})")
+
+
+def _robots_option(p, default: str):
+    p.add_argument("--robots", type=_robot_names, default=default, metavar="LIST",
+                   help=f"'default', 'all' or comma-separated catalog names, as `harness robots` lists them "
+                        f"(default {default})")
+
+
+def _quiet_option(p):
+    p.add_argument("--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
+
+
 def _run_options(p, samples=100, modes="aligned,as_loaded"):
-    p.add_argument("--engines", help="comma-separated engines (default: every installed one)")
+    _engines_option(p)
     p.add_argument("--samples", type=int, default=samples, help=f"sampled states per robot (default {samples})")
-    p.add_argument("--modes", default=modes, help=f"aligned and/or as_loaded (default {modes})")
+    p.add_argument("--modes", type=MODE_LIST, default=modes, metavar="LIST",
+                   help=f"comma-separated, from: {', '.join(MODES)} (default {modes})")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
     p.add_argument("--timeout", type=float, default=300, help="seconds before an engine is declared hung (default 300)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes at once (default 1: honest timings)")
     p.add_argument("--cache", default="reports/runs", help="per-task results, for resuming (default reports/runs)")
     p.add_argument("--fresh", action="store_true", help="ignore cached task results")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _quiet_option(p)
+
+
+def _command_parser(sub, fn, **kw):
+    p = sub.add_parser(fn.__name__.removeprefix("cmd_"), help=fn.__doc__, description=fn.__doc__, **kw)
+    p.set_defaults(fn=fn)
+    return p
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="harness", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("report", help=cmd_report.__doc__, description=cmd_report.__doc__)
-    p.add_argument("--robots", default="default", help="'default', 'all' or comma-separated names (harness robots)")
+
+    p = _command_parser(sub, cmd_report)
+    _robots_option(p, "default")
     p.add_argument("--out", default="reports/latest", help="output folder (default reports/latest)")
     p.add_argument("--no-timing", action="store_true", help="skip the timings")
-    p.add_argument("--skip", default="", help=f"comma-separated sections to leave out: {', '.join(PHYSICS)} "
-                   "(the slow ones; e.g. --skip simulate,loops)")
+    p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
+                   help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
+                        "(the slow ones; e.g. --skip simulate,loops)")
     _run_options(p)
-    p.set_defaults(fn=cmd_report)
-    p = sub.add_parser("check", help=cmd_check.__doc__, description=cmd_check.__doc__)
+
+    p = _command_parser(sub, cmd_check)
     p.add_argument("urdf", help="path to the URDF")
     p.add_argument("--floating-base", action="store_true", help="attach the root link by a free joint")
     _run_options(p, samples=20, modes="aligned")
-    p.set_defaults(fn=cmd_check)
-    p = sub.add_parser("compare", help=cmd_compare.__doc__, description=cmd_compare.__doc__)
-    p.add_argument("--robots", default="panda", help="comma-separated names, 'default' or 'all'")
-    p.add_argument("--quantities", help="comma-separated, from: " + ", ".join(QUANTITIES))
-    _run_options(p, samples=20, modes="aligned")
-    p.set_defaults(fn=cmd_compare)
-    sub.add_parser("robots", help=cmd_robots.__doc__).set_defaults(fn=cmd_robots)
-    sub.add_parser("engines", help=cmd_engines.__doc__).set_defaults(fn=cmd_engines)
-    p = sub.add_parser("bench", help=cmd_bench.__doc__, description=cmd_bench.__doc__)
-    p.add_argument("--robots", default="panda,talos_reduced")
-    p.add_argument("--batch", type=int, default=1024)
-    p.set_defaults(fn=cmd_bench)
-    from harness import identities, loops, simulate
 
-    for module in (identities, simulate, loops):
-        module.add_parser(sub)
+    p = _command_parser(sub, cmd_compare)
+    _robots_option(p, "panda")
+    p.add_argument("--quantities", type=QUANTITY_LIST, metavar="LIST",
+                   help="comma-separated, from: " + ", ".join(QUANTITIES) + " (default: all)")
+    _run_options(p, samples=20, modes="aligned")
+
+    _command_parser(sub, cmd_robots)
+    _command_parser(sub, cmd_engines)
+
+    p = _command_parser(sub, cmd_bench)
+    _robots_option(p, "panda,talos_reduced")
+    p.add_argument("--batch", type=int, default=1024, help="the batch size (default 1024)")
+
+    p = _command_parser(sub, cmd_identities)
+    _robots_option(p, identities.DEFAULT_ROBOTS)
+    _engines_option(p)
+    p.add_argument("--samples", type=int, default=5, help="sampled states per robot (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
+    p.add_argument("--out", help="folder for identities.csv and identities.json")
+    _quiet_option(p)
+
+    p = _command_parser(sub, cmd_simulate)
+    _robots_option(p, ",".join(simulate.DEFAULT_ROBOTS))
+    _engines_option(p)
+    dts = ",".join(f"{dt * 1e3:g}" for dt in simulate.DEFAULT_DTS)
+    p.add_argument("--dt", type=_dts_ms, default=dts, metavar="LIST",
+                   help=f"comma-separated time steps in ms (default {dts})")
+    p.add_argument("--duration", type=float, default=simulate.DEFAULT_DURATION,
+                   help=f"simulated seconds (default {simulate.DEFAULT_DURATION:g})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial state (default 0)")
+    p.add_argument("--torque", type=float, default=0.0,
+                   help="constant joint torques, seeded uniform in ±TORQUE (default 0: unforced)")
+    p.add_argument("--out", default="reports/simulate", help="output folder (default reports/simulate)")
+    _quiet_option(p)
+
+    p = _command_parser(sub, cmd_loops)
+    _engines_option(p, "all; the reference always")
+    p.add_argument("--out", help="folder to write loops.csv and loops.json to")
+    _quiet_option(p)
     return ap
 
 

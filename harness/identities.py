@@ -1,7 +1,7 @@
 """Physics identities that need no ground truth, checked on every engine through its adapter.
 
 Each engine is checked against *itself* (its own M, bias, gravity, energies and dynamics, in the
-project's convention), on the run's sampled states (:func:`harness.worker.sample_states`).
+project's convention), on the run's sampled states (:func:`harness.sampling.sample_states`).
 Finite differences are :mod:`reference.lagrangian`'s, fed the engine's M and P; on a floating base
 they are taken in its chart ``q0 ⊕ ξ`` (true coordinates), results converted back to v.
 
@@ -18,7 +18,7 @@ they are taken in its chart ``q0 ⊕ ξ`` (true coordinates), results converted 
 - ``kinetic_energy``: the engine's kinetic energy equals ``½ q̇ᵀ M q̇``.
 - ``inverse_forward``: the engine's inverse dynamics of its forward dynamics returns τ.
 - ``power_balance`` (slide 13): ``dH/dt = q̇ᵀ τ``. The engine's forward dynamics with constant τ is
-  integrated by RK4 (STEPS = 50 steps of DT = 1 ms), and ``ΔH`` is compared with the
+  integrated by RK4 (:func:`reference.integrators.rk4`, STEPS = 50 steps of DT = 1 ms), and ``ΔH`` is compared with the
   trapezoid-integrated work; ``H = KE + PE`` (``½ q̇ᵀ M q̇`` for KE where the engine has none).
   Without PE: ``Δ(KE) = ∫ q̇ᵀ (τ - gravity(q)) dt``.
 - ``momentum`` (floating base only): with gravity off and no applied force, the spatial momentum is
@@ -38,7 +38,7 @@ Residuals are relative: the largest absolute difference over the larger magnitud
   what is differenced (``1.5 |M| |q̇|₁²`` for c, ``|M| |q̇|₁`` for Ṁ, ``|P|`` for ∂P/∂q);
 - trajectories: the step-doubling estimate ``|r(2 dt) - r(dt)| / (2^p - 1)`` of the mismatch r, with
   p = 2 for the trapezoid rule, 4 for RK4, plus rounding ``ε · STEPS`` times the size of H or momentum;
-- no finite differences (symmetry, KE, inverse of forward): ``EXACT`` = 1e-9 of
+- no finite differences (symmetry, KE, inverse of forward): ``DOUBLE_PRECISION`` = 1e-9 of
   :mod:`harness.quantities`, what two double-precision formulations of one model reach.
 
 A row's ``passed`` is None where nothing was measured: ``detail`` then starts with
@@ -47,21 +47,18 @@ A row's ``passed`` is None where nothing was measured: ``detail`` then starts wi
 
 from __future__ import annotations
 
-import csv
-import json
-import sys
 import time
 import warnings
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import pandas as pd
 
-import reference as rd
-from harness.engines import Unsupported, available, load
-from harness.quantities import EXACT
-from harness.worker import one_line, sample_states
-from reference import lagrangian
+from harness.engines import Unsupported, load
+from harness.errors import one_line, relative_error
+from harness.quantities import DOUBLE_PRECISION
+from harness.sampling import sample_states
+from reference import integrators, lagrangian
 from reference.spatial import quat_to_matrix
 
 EPS = np.finfo(float).eps
@@ -86,11 +83,7 @@ def _max(x) -> float:
     return float(np.max(np.abs(x)))
 
 
-def _relative(a, b) -> float:
-    return _max(np.asarray(a) - b) / max(_max(a), _max(b), 1e-300)
-
-
-def _ratio(residual: float, bound: float) -> float:
+def bound_ratio(residual: float, bound: float) -> float:
     """How near a residual is to its bound; NaN (an engine's NaN output) is the worst."""
     ratio = residual / bound
     return ratio if np.isfinite(ratio) else np.inf
@@ -125,20 +118,21 @@ def _central_difference(estimate, target, size: float, what: str) -> Check:
 
 
 def _exact(a, b, what: str) -> Check:
-    return Check(_relative(a, b), EXACT, f"{what}; bound: double-precision tolerance EXACT={EXACT:g}")
+    return Check(float(relative_error(a, b)), DOUBLE_PRECISION,
+                 f"{what}; bound: double-precision tolerance DOUBLE_PRECISION={DOUBLE_PRECISION:g}")
 
 
 # -- the identities: each (engine, state) -> Check, raising Unsupported where the engine lacks a quantity
 
 def mass_matrix_spd(engine, s) -> Check:
-    M = engine.mass_matrix(s["q"])
+    M = engine.mass_matrix(s.q)
     lam = np.linalg.eigvalsh(0.5 * (M + M.T))
     check = _exact(M, M.T, f"λ_min={lam[0]:.3g}, λ_min/λ_max={lam[0] / lam[-1]:.1e}")
     return check._replace(holds=bool(lam[0] > engine.nv * EPS * lam[-1]))
 
 
 def christoffel_bias(engine, s) -> Check:
-    q, v, m = s["q"], s["v"], engine.model
+    q, v, m = s.q, s.v, engine.model
     M, P = _batched(engine.mass_matrix), _batched(engine.potential_energy)
     has_pe = _supports(engine.potential_energy, q)
     size = 1.5 * _max(engine.mass_matrix(q)) * np.abs(v).sum() ** 2 + (abs(engine.potential_energy(q)) if has_pe else 0)
@@ -152,14 +146,14 @@ def christoffel_bias(engine, s) -> Check:
 
 
 def gravity_potential(engine, s) -> Check:
-    q, P = s["q"], _batched(engine.potential_energy)
+    q, P = s.q, _batched(engine.potential_energy)
     size = abs(engine.potential_energy(q))
     return _central_difference(lambda h: lagrangian.gravity_from_potential(engine.model, q, h, P),
                                engine.gravity(q), size, f"|f|=|P|={size:.3g}")
 
 
 def mdot_2c_skew(engine, s) -> Check:
-    q, v, m = s["q"], s["v"], engine.model
+    q, v, m = s.q, s.v, engine.model
     M, g = engine.mass_matrix(q), engine.gravity(q)
 
     def c_chart(w):  # the Coriolis vector in the chart at ξ = 0 (lagrangian.coriolis_from_christoffel)
@@ -173,45 +167,27 @@ def mdot_2c_skew(engine, s) -> Check:
 
 
 def kinetic_energy(engine, s) -> Check:
-    q, v = s["q"], s["v"]
+    q, v = s.q, s.v
     return _exact(engine.kinetic_energy(q, v), 0.5 * v @ engine.mass_matrix(q) @ v, "KE vs ½q̇ᵀMq̇")
 
 
 def inverse_forward(engine, s) -> Check:
-    q, v, tau = s["q"], s["v"], s["tau"]
+    q, v, tau = s.q, s.v, s.tau
     a = engine.forward_dynamics(q, v, tau)
     return _exact(engine.inverse_dynamics(q, v, a), tau, "ID(q, q̇, FD(q, q̇, τ)) vs τ")
 
 
-def _rk4(engine, q0, v0, accel, dt: float, steps: int) -> list:
-    """States ``(q, v)`` along RK4 steps of ``q̈ = accel(q, v)``, in the chart ξ around q0 (true
-    coordinates there, ``ξ̇ = T(ξ)⁻¹ v``), so that it is fourth order on a floating base too."""
-    m = engine.model
-
-    def f(xi, v):
-        return np.linalg.solve(lagrangian.chart_tangent(m, xi), v), accel(rd.integrate(m, q0, xi), v)
-
-    xi, v = np.zeros(engine.nv), np.asarray(v0, float)
-    out = [(np.asarray(q0, float), v)]
-    for _ in range(steps):
-        k1 = f(xi, v)
-        k2 = f(xi + 0.5 * dt * k1[0], v + 0.5 * dt * k1[1])
-        k3 = f(xi + 0.5 * dt * k2[0], v + 0.5 * dt * k2[1])
-        k4 = f(xi + dt * k3[0], v + dt * k3[1])
-        xi = xi + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        out.append((rd.integrate(m, q0, xi), v))
-    return out
-
-
 def _trajectories(engine, s, accel, observe):
-    """``observe(states, dt)`` on the RK4 trajectory of STEPS steps of DT, and of STEPS/2 of 2·DT."""
-    return [observe(_rk4(engine, s["q"], s["v"], accel, DT * k, STEPS // k), DT * k) for k in (1, 2)]
+    """``observe(states, dt)`` on the RK4 trajectory (:func:`reference.integrators.rk4`) of
+    ``q̈ = accel(q, v)``, STEPS steps of DT, and STEPS/2 of 2·DT; ``states``: the ``(q, v)`` pairs."""
+    system = integrators.System(engine.model, lambda q, v, _tau: accel(q, v), np.zeros(engine.nv))
+    runs = (integrators.simulate(system, s.q, s.v, DT * k, STEPS // k, "rk4") for k in (1, 2))
+    return [observe(list(zip(*run)), DT * k) for k, run in zip((1, 2), runs)]
 
 
 def power_balance(engine, s) -> Check:
-    tau = s["tau"]
-    has_ke, has_pe = _supports(engine.kinetic_energy, s["q"], s["v"]), _supports(engine.potential_energy, s["q"])
+    tau = s.tau
+    has_ke, has_pe = _supports(engine.kinetic_energy, s.q, s.v), _supports(engine.potential_energy, s.q)
 
     def energy(q, v):
         kinetic = engine.kinetic_energy(q, v) if has_ke else 0.5 * v @ engine.mass_matrix(q) @ v
@@ -281,16 +257,20 @@ def identity_residuals(engine, states: list[dict]) -> list[dict]:
         except Exception as exc:  # noqa: BLE001 - recorded with its reason; the other identities go on
             rows.append(_row(engine.robot, engine.name, name, detail=f"error: {one_line(exc)}"))
             continue
-        worst = max(checks, key=lambda c: (not c.holds, _ratio(c.residual, c.bound)))
+        worst = max(checks, key=lambda c: (not c.holds, bound_ratio(c.residual, c.bound)))
         rows.append(_row(engine.robot, engine.name, name, worst.residual, worst.bound,
                          all(c.passed for c in checks), worst.detail))
     return rows
 
 
+COLUMNS = ["robot", "engine", "identity", "residual", "bound", "passed", "detail"]
+
+
 def run_identities(robots: list[str], engines: list[str], samples: int = 5, seed: int = 0,
-                   progress=None) -> list[dict]:
-    """Every identity for robots × engines (catalog names), in this process; an engine or robot that
-    fails to load is one row carrying the reason, and the other rows go on."""
+                   progress=None) -> pd.DataFrame:
+    """Every identity for robots × engines (catalog names), in this process, one row each (:data:`COLUMNS`;
+    ``passed`` None where nothing was measured); an engine or robot that fails to load is one row
+    carrying the reason, and the other rows go on."""
     from models import catalog
 
     rows = []
@@ -310,76 +290,7 @@ def run_identities(robots: list[str], engines: list[str], samples: int = 5, seed
                 failed = [r["identity"] for r in new if r["passed"] is False]
                 progress(f"{robot_name} × {engine_name}: {time.perf_counter() - t0:.1f} s, "
                          + (f"failed: {', '.join(failed)}" if failed else "no failures"))
-    return rows
+    frame = pd.DataFrame(rows, columns=COLUMNS)
+    frame["passed"] = frame["passed"].astype(object)  # True, False, or None: not measured
+    return frame
 
-
-def _mark(passed) -> str:
-    return {True: "✓", False: "✗", None: "–"}[passed]
-
-
-def table(rows: list[dict]) -> str:
-    """The rows as printed by ``harness identities``."""
-    lines = [f"{'robot':16} {'engine':10} {'identity':18} {'residual':>9} {'bound':>9}  ok  detail"]
-    for r in rows:
-        nums = f"{r['residual']:9.1e} {r['bound']:9.1e}" if r["residual"] is not None else " " * 19
-        lines.append(f"{r['robot']:16} {r['engine']:10} {r['identity']:18} {nums}  {_mark(r['passed'])}   "
-                     f"{r['detail']}")
-    return "\n".join(lines)
-
-
-def summary_markdown(rows: list[dict]) -> str:
-    """Engine × identity: the worst relative residual over robots (the one nearest its bound, with
-    that bound), ✓ if every one is within its bound, "unsupported"/"error" where nothing was measured."""
-    names = [n for n in IDENTITIES if any(r["identity"] == n for r in rows)]
-    out = ["| engine | " + " | ".join(f"`{n}`" for n in names) + " |", "|---|" + "---|" * len(names)]
-    for engine in dict.fromkeys(r["engine"] for r in rows):
-        cells = []
-        for name in names:
-            mine = [r for r in rows if r["engine"] == engine and r["identity"] == name]
-            measured = [r for r in mine if r["passed"] is not None]
-            if measured:
-                worst = max(measured, key=lambda r: _ratio(r["residual"], r["bound"]))
-                sign = "≤" if worst["passed"] else ">"
-                cells.append(f"{worst['residual']:.1e} {sign} {worst['bound']:.0e} "
-                             f"{_mark(all(r['passed'] for r in measured))}")
-            else:
-                cells.append("unsupported" if any(r["detail"].startswith("unsupported") for r in mine) else "error")
-        out.append(f"| {engine} | " + " | ".join(cells) + " |")
-    failed_loads = [f"- {r['engine']} on {r['robot']}: {r['detail']}" for r in rows if r["identity"] == "load"]
-    return "\n".join(out + ([""] + failed_loads if failed_loads else []))
-
-
-def write(rows: list[dict], out: Path):
-    """``identities.csv`` and ``identities.json`` in ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "identities.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    (out / "identities.json").write_text(json.dumps(rows, indent=1, ensure_ascii=False))
-
-
-def cmd_identities(args) -> int:
-    """Physics identities (no ground truth needed) per engine: residual, bound, verdict; exit 1 on a failure."""
-    from harness.cli import _csv
-
-    names = _csv(args.engines) if args.engines else [e for e, v in available().items() if v]
-    rows = run_identities(_csv(args.robots), names, args.samples, args.seed,
-                          None if args.quiet else lambda m: print(m, file=sys.stderr))
-    print(table(rows))
-    if args.out:
-        write(rows, Path(args.out))
-    return 1 if any(r["passed"] is False for r in rows) else 0
-
-
-def add_parser(subparsers):
-    p = subparsers.add_parser("identities", help=cmd_identities.__doc__, description=cmd_identities.__doc__)
-    p.add_argument("--robots", default=DEFAULT_ROBOTS,
-                   help=f"comma-separated catalog names (default {DEFAULT_ROBOTS})")
-    p.add_argument("--engines", help="comma-separated engines (default: every installed one)")
-    p.add_argument("--samples", type=int, default=5, help="sampled states per robot (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
-    p.add_argument("--out", help="folder for identities.csv and identities.json")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(fn=cmd_identities)
-    return p

@@ -31,9 +31,6 @@ every trajectory are evaluated by the reference.
 
 from __future__ import annotations
 
-import csv
-import json
-import sys
 import tempfile
 import time
 import warnings
@@ -436,15 +433,6 @@ def _fmt(x, spec=".2e") -> str:
     return "—" if x is None else format(x, spec)
 
 
-def table(result: dict) -> str:
-    """The rows as a fixed-width text table."""
-    lines = [f"{'model':9} {'engine':13} {'quantity':19} {'value':>10} {'vs ref':>9}  note"]
-    for r in result["rows"]:
-        lines.append(f"{r['model']:9} {r['engine']:13} {r['quantity']:19} {_fmt(r['value']):>10} "
-                     f"{_fmt(r['vs_reference']):>9}  {r['note']}")
-    return "\n".join(lines)
-
-
 def summary_markdown(result: dict) -> str:
     """A report section: what was run, and the rows as a markdown table."""
     s = result["settings"]
@@ -465,37 +453,3 @@ def summary_markdown(result: dict) -> str:
     body = [f"| {r['model']} | {r['engine']} | {r['quantity']} | {_fmt(r['value'])} | {_fmt(r['vs_reference'])} | "
             f"{r['note']} |" for r in result["rows"]]
     return "\n".join(head + body) + "\n"
-
-
-def write(result: dict, out) -> Path:
-    """``loops.csv`` (the rows) and ``loops.json`` (everything, with the drift series) in ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "loops.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["model", "engine", "quantity", "value", "vs_reference", "note"])
-        writer.writeheader()
-        writer.writerows(result["rows"])
-    (out / "loops.json").write_text(json.dumps(result, indent=1))
-    return out
-
-
-def cmd_loops(args) -> int:
-    """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
-    chosen = None if not args.engines else [e.strip() for e in args.engines.split(",") if e.strip()]
-    try:
-        result = run_loops(chosen, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-    except ValueError as exc:
-        raise SystemExit(f"harness: {exc}") from None
-    print(table(result))
-    if args.out:
-        print(f"-> {write(result, args.out)}/loops.csv, loops.json")
-    return 0
-
-
-def add_parser(subparsers):
-    """Register ``harness loops`` on the CLI's subparsers."""
-    p = subparsers.add_parser("loops", help=cmd_loops.__doc__, description=cmd_loops.__doc__)
-    p.add_argument("--engines", help=f"comma-separated, from {', '.join(ENGINES)} (default: all; reference always)")
-    p.add_argument("--out", help="folder to write loops.csv and loops.json to")
-    p.set_defaults(fn=cmd_loops)
-    return p

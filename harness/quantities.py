@@ -5,12 +5,12 @@ project's convention. Tolerances are *relative* to the larger magnitude of the t
 (poses: absolute, metres and radians). They are set for what two correct double-precision
 implementations of the same rigid-body model can reach, not to make any engine pass:
 
-- ``exact`` (1e-9): M, bias, gravity, inverse dynamics, energies, centre of mass, Jacobians,
+- ``DOUBLE_PRECISION`` (1e-9): M, bias, gravity, inverse dynamics, energies, centre of mass, Jacobians,
   link positions. O(n) recursions in double precision agree to ~1e-14 relative; 1e-9 leaves room
   for the rounding growth on deep trees (talos: ~1e-13) and is far below any modelling difference
   (a wrong mass, axis or frame shows up at 1e-3 or more).
 - forward dynamics is compared in force space, ``M_ref (q̈_a - q̈_b)`` relative to ``M_ref q̈``
-  (the backward error: which torque error would explain the acceleration difference), at ``exact``:
+  (the backward error: which torque error would explain the acceleration difference), at ``DOUBLE_PRECISION``:
   the accelerations themselves differ by up to cond(M) × 1e-16, and cond(M) reaches 1e9 on robots
   with point-mass links (icub), which says nothing about the engines.
 - orientation (1e-9 rad): the angle of ``R_a R_bᵀ``; q and -q give the same matrix.
@@ -18,68 +18,16 @@ implementations of the same rigid-body model can reach, not to make any engine p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
-EXACT, POSE = 1e-9, 1e-9
+from harness.errors import relative_error
 
-
-@dataclass(frozen=True)
-class Quantity:
-    name: str
-    tolerance: float
-    reason: str
-    unit: str = "relative"
-
-
-QUANTITIES = {q.name: q for q in [
-    Quantity("link_position", POSE, "forward kinematics in double precision", "m"),
-    Quantity("link_orientation", POSE, "forward kinematics in double precision; angle of R_a R_bᵀ", "rad"),
-    Quantity("jacobian", EXACT, "world-aligned frame Jacobians of the leaf links"),
-    Quantity("mass_matrix", EXACT, "CRBA-class algorithms in double precision"),
-    Quantity("bias", EXACT, "RNEA with q̈ = 0"),
-    Quantity("gravity", EXACT, "RNEA with q̇ = q̈ = 0"),
-    Quantity("inverse_dynamics", EXACT, "RNEA"),
-    Quantity("forward_dynamics", EXACT, "compared as M_ref Δq̈ (backward error): cond(M) would amplify Δq̈"),
-    Quantity("kinetic_energy", EXACT, "½ q̇ᵀ M q̇ or a sum over bodies"),
-    Quantity("potential_energy", EXACT, "Σ m g h over the moving bodies"),
-    Quantity("center_of_mass", EXACT, "mass-weighted body centres, metres relative to the robot's size"),
-]}
-
-
-def leaf_links(model) -> list[str]:
-    """The links of the leaf bodies (end effectors, feet, fingertips: where Jacobians matter)."""
-    parents = set(model.parents.tolist())
-    return [j.child_link for i, j in enumerate(model.joints) if i not in parents]
-
-
-def evaluate(engine, name: str, state: dict, links: list[str]) -> np.ndarray:
-    """One quantity of one engine at one state ``{"q", "v", "a", "tau"}`` (project convention)."""
-    q, v = state["q"], state["v"]
-    if name in ("link_position", "link_orientation"):
-        poses = engine.link_poses(q)
-        T = np.array([poses[link] for link in engine.link_names])
-        return T[:, :3, 3] if name == "link_position" else T[:, :3, :3]
-    if name == "jacobian":
-        return np.array([engine.jacobian(q, link, "world") for link in links])
-    if name == "mass_matrix":
-        return engine.mass_matrix(q)
-    if name == "bias":
-        return engine.bias(q, v)
-    if name == "gravity":
-        return engine.gravity(q)
-    if name == "inverse_dynamics":
-        return engine.inverse_dynamics(q, v, state["a"])
-    if name == "forward_dynamics":
-        return engine.forward_dynamics(q, v, state["tau"])
-    if name == "kinetic_energy":
-        return np.array(engine.kinetic_energy(q, v))
-    if name == "potential_energy":
-        return np.array(engine.potential_energy(q))
-    if name == "center_of_mass":
-        return engine.center_of_mass(q)
-    raise ValueError(f"unknown quantity {name!r}; valid: {', '.join(QUANTITIES)}")
+# two correct double-precision implementations of one rigid-body model agree to this, relative
+# (or in metres and radians for poses)
+DOUBLE_PRECISION = 1e-9
 
 
 def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -91,21 +39,106 @@ def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     return np.arctan2(np.linalg.norm(skew, axis=-1), cos)
 
 
-def errors(name: str, a: np.ndarray, b: np.ndarray, mass_matrix: np.ndarray | None = None):
-    """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``.
+def _poses(engine, q) -> np.ndarray:
+    poses = engine.link_poses(q)
+    return np.array([poses[link] for link in engine.link_names])
 
-    Poses are absolute (m, rad) and their "relative" error is the same number. Forward dynamics is
-    compared as ``M q̈`` when the reference's ``mass_matrix`` samples are given.
-    """
-    n = a.shape[0]
-    if name == "forward_dynamics" and mass_matrix is not None:
-        a, b = np.einsum("nij,nj->ni", mass_matrix, a), np.einsum("nij,nj->ni", mass_matrix, b)
-    if name == "link_orientation":
-        err = rotation_angle(a, b).reshape(n, -1).max(axis=1)
+
+@dataclass(frozen=True)
+class Quantity:
+    """One compared quantity: what it is, how it is computed from an engine and a
+    :class:`~harness.sampling.State`, how two engines' samples of it are compared, and the tolerance
+    that comparison passes at, with the reason for it."""
+
+    name: str
+    tolerance: float
+    reason: str
+    unit: str = "relative"
+    compute: Callable = field(default=None, repr=False, compare=False)  # (engine, state, leaf links) -> array
+
+    # what the reference must also compute for this quantity's comparison
+    needs_from_reference: tuple[str, ...] = ()
+
+    def of(self, engine, state, links: list[str]) -> np.ndarray:
+        """This quantity of ``engine`` at ``state`` (project convention); ``links``: the leaf links."""
+        return np.asarray(self.compute(engine, state, links))
+
+    def errors(self, a: np.ndarray, b: np.ndarray, reference: dict | None = None):
+        """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``."""
+        n = a.shape[0]
+        diff = np.abs(a - b).reshape(n, -1).max(axis=1)
+        return diff, relative_error(a.reshape(n, -1), b.reshape(n, -1), axis=1)
+
+
+@dataclass(frozen=True)
+class Absolute(Quantity):
+    """Compared absolutely (metres): the "relative" error is the same number."""
+
+    def errors(self, a, b, reference=None):
+        err = np.abs(a - b).reshape(a.shape[0], -1).max(axis=1)
         return err, err
-    if name == "link_position":
-        err = np.abs(a - b).reshape(n, -1).max(axis=1)
+
+
+@dataclass(frozen=True)
+class Orientation(Quantity):
+    """Rotation matrices, compared by the angle of ``R_a R_bᵀ`` (q and -q give the same matrix)."""
+
+    def errors(self, a, b, reference=None):
+        err = rotation_angle(a, b).reshape(a.shape[0], -1).max(axis=1)
         return err, err
-    diff = np.abs(a - b).reshape(n, -1).max(axis=1)
-    scale = np.maximum(np.abs(a).reshape(n, -1).max(axis=1), np.abs(b).reshape(n, -1).max(axis=1))
-    return diff, diff / np.maximum(scale, 1e-300)
+
+
+@dataclass(frozen=True)
+class BackwardError(Quantity):
+    """Accelerations compared in force space, ``M_ref q̈`` (the backward error: which torque error
+    would explain the difference), when the reference's mass-matrix samples are given."""
+
+    needs_from_reference: tuple[str, ...] = ("mass_matrix",)
+
+    def errors(self, a, b, reference=None):
+        M = (reference or {}).get("mass_matrix")
+        if M is not None:
+            a, b = np.einsum("nij,nj->ni", M, a), np.einsum("nij,nj->ni", M, b)
+        return Quantity.errors(self, a, b)
+
+
+QUANTITIES = {q.name: q for q in [
+    Absolute("link_position", DOUBLE_PRECISION, "forward kinematics in double precision", "m",
+             lambda e, s, links: _poses(e, s.q)[:, :3, 3]),
+    Orientation("link_orientation", DOUBLE_PRECISION, "forward kinematics in double precision; angle of R_a R_bᵀ",
+                "rad", lambda e, s, links: _poses(e, s.q)[:, :3, :3]),
+    Quantity("jacobian", DOUBLE_PRECISION, "world-aligned frame Jacobians of the leaf links", "relative",
+             lambda e, s, links: np.array([e.jacobian(s.q, link, "world") for link in links])),
+    Quantity("mass_matrix", DOUBLE_PRECISION, "CRBA-class algorithms in double precision", "relative",
+             lambda e, s, links: e.mass_matrix(s.q)),
+    Quantity("bias", DOUBLE_PRECISION, "RNEA with q̈ = 0", "relative", lambda e, s, links: e.bias(s.q, s.v)),
+    Quantity("gravity", DOUBLE_PRECISION, "RNEA with q̇ = q̈ = 0", "relative", lambda e, s, links: e.gravity(s.q)),
+    Quantity("inverse_dynamics", DOUBLE_PRECISION, "RNEA", "relative",
+             lambda e, s, links: e.inverse_dynamics(s.q, s.v, s.a)),
+    BackwardError("forward_dynamics", DOUBLE_PRECISION,
+                  "compared as M_ref Δq̈ (backward error): cond(M) would amplify Δq̈", "relative",
+                  lambda e, s, links: e.forward_dynamics(s.q, s.v, s.tau)),
+    Quantity("kinetic_energy", DOUBLE_PRECISION, "½ q̇ᵀ M q̇ or a sum over bodies", "relative",
+             lambda e, s, links: e.kinetic_energy(s.q, s.v)),
+    Quantity("potential_energy", DOUBLE_PRECISION, "Σ m g h over the moving bodies", "relative",
+             lambda e, s, links: e.potential_energy(s.q)),
+    Quantity("center_of_mass", DOUBLE_PRECISION, "mass-weighted body centres, metres relative to the robot's size",
+             "relative", lambda e, s, links: e.center_of_mass(s.q)),
+]}
+
+
+def quantity(name: str) -> Quantity:
+    """The quantity called ``name``; a ValueError listing the valid names otherwise."""
+    if name not in QUANTITIES:
+        raise ValueError(f"unknown quantity {name!r}; valid: {', '.join(QUANTITIES)}")
+    return QUANTITIES[name]
+
+
+def evaluate(engine, name: str, state, links: list[str]) -> np.ndarray:
+    """One quantity of one engine at one :class:`~harness.sampling.State` (project convention)."""
+    return quantity(name).of(engine, state, links)
+
+
+def errors(name: str, a: np.ndarray, b: np.ndarray, mass_matrix: np.ndarray | None = None):
+    """:meth:`Quantity.errors` of the quantity ``name``; ``mass_matrix``: the reference's samples."""
+    return quantity(name).errors(a, b, {"mass_matrix": mass_matrix})

@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from harness.diagnose import diagnose
-from harness.quantities import QUANTITIES, errors
-
-ENGINE_ORDER = ["reference", "pinocchio", "mujoco", "pybullet", "dart"]
+from harness.engines import ENGINES
+from harness.quantities import QUANTITIES
 
 
 @dataclass
@@ -41,8 +40,8 @@ class RunConfig:
 
 def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
     quantities = list(cfg.quantities)
-    if engine == "reference" and "forward_dynamics" in quantities and "mass_matrix" not in quantities:
-        quantities.append("mass_matrix")  # forward dynamics is compared as M_ref Δq̈
+    if engine == "reference":  # what the comparisons need of the reference (M_ref for forward dynamics)
+        quantities += [n for q in cfg.quantities for n in QUANTITIES[q].needs_from_reference if n not in quantities]
     return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
             "engine": engine, "mode": mode, "samples": cfg.samples, "seed": cfg.seed,
             "quantities": quantities, "timing": cfg.timing and mode == "aligned"}
@@ -156,15 +155,16 @@ def compare(results: list[dict], quantities=None) -> list[dict]:
     robots_modes = sorted({(k[0], k[1]) for k in by_key})
     for robot, mode in robots_modes:
         loaded = [k[2] for k in by_key if k[:2] == (robot, mode)]
-        present = sorted(loaded, key=lambda e: ENGINE_ORDER.index(e) if e in ENGINE_ORDER else len(ENGINE_ORDER))
+        order = list(ENGINES)  # the built-in engines in their registry's order, then plugins as given
+        present = sorted(loaded, key=lambda e: order.index(e) if e in order else len(order))
         ref = by_key.get((robot, mode, "reference"))
         for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):
                 A, B = by_key[(robot, mode, a)]["arrays"], by_key[(robot, mode, b)]["arrays"]
                 if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
                     continue
-                abs_err, rel_err = errors(qname, A[qname], B[qname], (ref or {}).get("arrays", {}).get("mass_matrix"))
                 quantity = QUANTITIES[qname]
+                abs_err, rel_err = quantity.errors(A[qname], B[qname], (ref or {}).get("arrays"))
                 worst = float(rel_err.max())
                 rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
                              "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),

@@ -29,15 +29,13 @@ Störmer–Verlet need 4 to 7 of them a step (the finer 0.5 ms and 1 s would tak
 
 from __future__ import annotations
 
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 import reference as rd
 from harness import engines as engine_registry
+from harness.errors import one_line
 from reference import integrators
 
 DEFAULT_ROBOTS = ("double_pendulum", "panda", "solo12")
@@ -119,7 +117,7 @@ def _row(robot, engine, integrator, dt=None, **fields) -> dict:
 
 def _failure(robot, engine, integrator, exc, dt=None) -> dict:
     status = "unsupported" if isinstance(exc, engine_registry.Unsupported) else "failed"
-    reason = getattr(exc, "reason", None) or f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    reason = getattr(exc, "reason", None) or one_line(exc)
     return _row(robot, engine, integrator, dt, status=status, reason=reason)
 
 
@@ -271,109 +269,3 @@ def summary_markdown(result: dict) -> str:
 def _run_name(r: dict) -> str:
     name = f"{r['robot']} / {r['engine']} / {r['integrator']}"
     return name if r["dt_ms"] is None else f"{name} / dt = {r['dt_ms']:g} ms"
-
-
-# plot styles: a colour per engine, a marker per kind of integrator (identical curves stay visible)
-ENGINE_COLORS = {"reference": "black", "pinocchio": "tab:blue", "mujoco": "tab:orange", "pybullet": "tab:green",
-                 "dart": "tab:red"}
-INTEGRATOR_MARKERS = {"explicit_euler": "x", "semi_implicit_euler": "o", "euler": "o", "step": "o",
-                      "implicitfast": "s", "rk4": "^", "stormer_verlet": "D"}
-
-
-def _plot_robot(robot: str, result: dict, path: Path):
-    """Error against dt, and wall time against trajectory error and against energy drift (log-log),
-    one line per engine:integrator."""
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import NullFormatter
-
-    fig = Figure(figsize=(16, 5))
-    axes = fig.subplots(1, 3)
-    panels = [("dt_ms", "trajectory_error", "dt (ms)", "trajectory error", "convergence"),
-              ("trajectory_error", "wall_us_per_sim_s", "trajectory error", "µs wall per simulated second",
-               "speed against accuracy"),
-              ("energy_drift", "wall_us_per_sim_s", "energy drift |ΔH| / max T", "µs wall per simulated second",
-               "speed against energy drift")]
-    for (rb, engine, integrator), pts in curves(result["rows"]).items():
-        if rb != robot:
-            continue
-        style = {"color": ENGINE_COLORS.get(engine), "marker": INTEGRATOR_MARKERS.get(integrator, "o"),
-                 "mfc": "none", "ms": 6, "lw": 1, "alpha": 0.8, "label": f"{engine}: {integrator}"}
-        for ax, (x, y, *_) in zip(axes, panels):
-            xs, ys = np.array([r[x] for r in pts]), np.array([r[y] for r in pts])
-            keep = (xs > 0) & (ys > 0)
-            ax.loglog(xs[keep], ys[keep], **style)
-    for ax, (_, _, xlabel, ylabel, title) in zip(axes, panels):
-        ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-        ax.grid(True, which="both", alpha=0.3)
-    dts_ms = [dt * 1e3 for dt in result["config"]["dts_s"]]
-    axes[0].set_xticks(dts_ms, [f"{dt:g}" for dt in dts_ms])
-    axes[0].xaxis.set_minor_formatter(NullFormatter())
-    axes[2].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    torque = result["config"]["torque"]
-    motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
-    fig.suptitle(f"{robot}: {result['config']['duration_s']:g} s of {motion}, every engine's own stepping")
-    fig.savefig(path, dpi=90, bbox_inches="tight")
-
-
-def write_outputs(result: dict, out_dir) -> list[Path]:
-    """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
-    ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
-    (:func:`summary_markdown`) and one ``simulation_<robot>.png`` per robot; returns the PNGs' paths."""
-    import csv
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    fields = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
-              "wall_us_per_sim_s", "status", "reason"]
-    with (out / "simulation.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, restval="")
-        writer.writeheader()
-        writer.writerows(result["rows"])
-    (out / "simulation.json").write_text(json.dumps(result, indent=1, ensure_ascii=False))
-    (out / "simulation.md").write_text(summary_markdown(result) + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in result["robots"]]
-    for robot, path in zip(result["robots"], pngs):
-        _plot_robot(robot, result, path)
-    return pngs
-
-
-# ------------------------------------------------------------------ the command
-
-
-def _csv(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
-
-
-def cmd_simulate(args) -> int:
-    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
-    engines = _csv(args.engines) if args.engines else None
-    unknown = [e for e in engines or [] if e not in engine_registry.ENGINES]
-    if unknown:
-        raise SystemExit(f"harness: unknown engine {unknown[0]!r}; valid names: {', '.join(engine_registry.ENGINES)}")
-    try:
-        result = run_simulation(_csv(args.robots), engines, [float(x) * 1e-3 for x in _csv(args.dt)], args.duration,
-                                None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True), args.seed,
-                                args.torque)
-    except KeyError as exc:  # an unknown robot name
-        raise SystemExit(f"harness: {exc.args[0]}") from None
-    write_outputs(result, args.out)
-    print(summary_markdown(result))
-    print(f"\n{len(result['rows'])} rows in {result['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
-    return 0
-
-
-def add_parser(subparsers):
-    robots, dts = ",".join(DEFAULT_ROBOTS), ",".join(f"{dt * 1e3:g}" for dt in DEFAULT_DTS)
-    p = subparsers.add_parser("simulate", help=cmd_simulate.__doc__, description=cmd_simulate.__doc__)
-    p.add_argument("--robots", default=robots, help=f"comma-separated catalog names (default {robots})")
-    p.add_argument("--engines", help="comma-separated engines (default: every installed one)")
-    p.add_argument("--dt", default=dts, help=f"comma-separated time steps in ms (default {dts})")
-    p.add_argument("--duration", type=float, default=DEFAULT_DURATION,
-                   help=f"simulated seconds (default {DEFAULT_DURATION:g})")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial state (default 0)")
-    p.add_argument("--torque", type=float, default=0.0,
-                   help="constant joint torques, seeded uniform in ±TORQUE (default 0: unforced)")
-    p.add_argument("--out", default="reports/simulate", help="output folder (default reports/simulate)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(fn=cmd_simulate)
-    return p

@@ -20,7 +20,9 @@ import numpy as np
 
 import reference as rd
 from harness import engines
-from harness.quantities import evaluate, leaf_links
+from harness.errors import one_line
+from harness.quantities import QUANTITIES
+from harness.sampling import sample_states
 from harness.timing import loop_overhead, time_per_call
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
@@ -28,29 +30,12 @@ TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
 
 
-def sample_states(model, n: int, seed: int) -> list[dict]:
-    """The run's states, identical for every engine: q valid on the manifold, v and q̈ standard
-    normal, and τ = ID(q, v, q̈) of the reference, so forward dynamics should give q̈ back."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        q = rd.random_configuration(model, rng)
-        v, a = rng.normal(size=(2, model.nv))
-        out.append({"q": q, "v": v, "a": a, "tau": rd.rnea(model, q, v, a)})
-    return out
-
-
-def one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if isinstance(exc, engines.EngineError) else f"{type(exc).__name__}: {text}"
-
-
 def _timed_call(engine, name: str, link: str):
     if name == "link_poses":
-        return lambda s: engine.link_poses(s["q"])
+        return lambda s: engine.link_poses(s.q)
     if name == "jacobian":
-        return lambda s: engine.jacobian(s["q"], link, "world")
-    return lambda s: evaluate(engine, name, s, [link])
+        return lambda s: engine.jacobian(s.q, link, "world")
+    return lambda s: QUANTITIES[name].compute(engine, s, [link])
 
 
 def _timed(fn, args: list[tuple]) -> dict:
@@ -79,7 +64,7 @@ def _time_native(engine, states: list[dict], links: list[str]) -> dict:
     """Each quantity by the engine's own API (:meth:`~harness.engines.base.Engine.native_calls`): one
     closure per state of :func:`_time_engine`, called in turn."""
     try:
-        calls = [engine.native_calls(s["q"], s["v"], s["a"], s["tau"], links[0]) for s in states[:TIMING_STATES]]
+        calls = [engine.native_calls(s.q, s.v, s.a, s.tau, links[0]) for s in states[:TIMING_STATES]]
     except Exception as exc:  # noqa: BLE001 - no native timing, with the reason
         return {name: {"error": one_line(exc)} for name in TIMED}
     return {name: _timed(_call, [(c[name],) for c in calls]) if name in calls[0]
@@ -89,8 +74,8 @@ def _time_native(engine, states: list[dict], links: list[str]) -> dict:
 def _time_reference_batch(model, states: list[dict]) -> dict:
     """The reference's time per state when a batch of 1024 states is passed at once."""
     reps = -(-BATCH // len(states))
-    q = np.array([s["q"] for s in states] * reps)[:BATCH]
-    v = np.array([s["v"] for s in states] * reps)[:BATCH]
+    q = np.array([s.q for s in states] * reps)[:BATCH]
+    v = np.array([s.v for s in states] * reps)[:BATCH]
     calls = {"mass_matrix": lambda: rd.crba(model, q), "inverse_dynamics": lambda: rd.rnea(model, q, v, v),
              "forward_dynamics": lambda: rd.forward_dynamics(model, q, v, v)}
     out = {}
@@ -108,7 +93,7 @@ def run_task(task: dict) -> tuple[dict, dict]:
         warnings.simplefilter("ignore")
         model = rd.load_urdf(task["urdf"], task["floating_base"])
     states = sample_states(model, task["samples"], task["seed"])
-    links = leaf_links(model)
+    links = model.leaf_links
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
@@ -122,7 +107,7 @@ def run_task(task: dict) -> tuple[dict, dict]:
     report["leaf_links"] = links
     for name in task["quantities"]:
         try:
-            arrays[name] = np.array([evaluate(engine, name, s, links) for s in states])
+            arrays[name] = np.array([QUANTITIES[name].of(engine, s, links) for s in states])
             if not np.all(np.isfinite(arrays[name])):
                 raise FloatingPointError("the engine returned NaN or infinite values")
             report["quantities"][name] = {"status": "ok"}

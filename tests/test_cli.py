@@ -38,7 +38,7 @@ def test_check_agreeing_engines_exit_0(capsys, tmp_path, tree_urdf):
                          "--cache", str(tmp_path / "c"))
     assert code == 0, out
     assert "mass_matrix" in out and "DISAGREE" not in out
-    assert "[1/3]" in err  # progress is shown
+    assert err == ""  # no progress bar when stderr is not a terminal
 
 
 def test_check_bad_urdf_exit_2_one_line(capsys, tmp_path):
@@ -95,5 +95,8 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
     assert {t["path"] for t in timings} == {"native", "adapter", "batch1024"}
     assert all(float(t["median_us"]) > 0 for t in timings)
-    code, _, err = run(capsys, *args)  # a second run resumes from the cache
-    assert code == 0 and err.count("(cached)") == 3
+    written = {p: p.stat().st_mtime_ns for p in cache.iterdir()}
+    code, _, _ = run(capsys, *args)  # a second run resumes from the cache: no task runs again
+    assert code == 0 and {p: p.stat().st_mtime_ns for p in cache.iterdir()} == written
+    assert (out_dir / "results.csv").read_text().splitlines()[1:] == [
+        ",".join(r.values()) for r in rows]

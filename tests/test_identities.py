@@ -3,17 +3,19 @@ engine, and the checker's own sensitivity: engines with an injected fault must b
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from harness import engines
 from harness.engines.reference import ReferenceEngine
-from harness.identities import add_parser, identity_residuals, run_identities, summary_markdown
-from harness.worker import sample_states
+from harness.cli import main
+from harness.identities import identity_residuals, run_identities
+from harness.report import identities_summary
+from harness.sampling import sample_states
 from models import catalog
 
 ROBOTS = ["double_pendulum", "solo12"]
@@ -23,8 +25,8 @@ UNSUPPORTED = {("pybullet", "kinetic_energy"), ("pybullet", "gravity_potential")
 
 
 @pytest.fixture(scope="module")
-def rows():
-    return run_identities(ROBOTS, ENGINES, samples=2, seed=0)
+def rows() -> list[dict]:
+    return run_identities(ROBOTS, ENGINES, samples=2, seed=0).to_dict("records")
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -82,7 +84,7 @@ def test_faults_are_flagged(cls, flagged):
 
 
 def test_a_failing_engine_or_robot_is_a_row_and_the_others_remain():
-    rows = run_identities(["double_pendulum", "no_such_robot"], ["reference", "no_such_engine"], samples=1)
+    rows = run_identities(["double_pendulum", "no_such_robot"], ["reference", "no_such_engine"], samples=1).to_dict("records")
     errors = [(r["robot"], r["engine"]) for r in rows if r["identity"] == "load"]
     assert errors == [("double_pendulum", "no_such_engine"), ("no_such_robot", "reference"),
                       ("no_such_robot", "no_such_engine")]
@@ -91,13 +93,10 @@ def test_a_failing_engine_or_robot_is_a_row_and_the_others_remain():
 
 
 def test_summary_and_command(rows, tmp_path, capsys):
-    text = summary_markdown([r for r in rows if r["engine"] in ("reference", "pybullet")])
-    assert "| reference |" in text and "✗" not in text and "`christoffel_bias`" in text
-    ap = argparse.ArgumentParser()
-    add_parser(ap.add_subparsers())
-    args = ap.parse_args(["identities", "--robots", "double_pendulum", "--engines", "reference",
-                          "--samples", "1", "--out", str(tmp_path), "--quiet"])
-    assert args.fn(args) == 0
+    text = identities_summary(pd.DataFrame([r for r in rows if r["engine"] in ("reference", "pybullet")]))
+    assert "| reference " in text and "✗" not in text and "`christoffel_bias`" in text
+    assert main(["identities", "--robots", "double_pendulum", "--engines", "reference",
+                 "--samples", "1", "--out", str(tmp_path), "--quiet"]) == 0
     assert "christoffel_bias" in capsys.readouterr().out
     assert len(json.loads((tmp_path / "identities.json").read_text())) == 7
     assert (tmp_path / "identities.csv").read_text().startswith("robot,engine,identity,residual,bound,passed,detail")

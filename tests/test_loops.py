@@ -3,7 +3,6 @@ the four-bar linkage and the two arms holding hands, then each engine's constrai
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import json
 import warnings
@@ -13,6 +12,7 @@ import pytest
 
 import reference as rd
 from harness import loops
+from harness.cli import main
 from reference.constraints import constrained_dynamics, project_configuration, project_velocity
 
 
@@ -166,10 +166,7 @@ def test_loops_command_writes_its_rows(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(loops, "STEPS", 20)
     available = loops.engine_registry.available()
     monkeypatch.setattr(loops.engine_registry, "available", lambda: available | {"dart": None})
-    ap = argparse.ArgumentParser()
-    loops.add_parser(ap.add_subparsers(dest="command"))
-    args = ap.parse_args(["loops", "--engines", "pinocchio,dart", "--out", str(tmp_path)])
-    assert args.fn(args) == 0
+    assert main(["loops", "--engines", "pinocchio,dart", "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / "loops.json").read_text())
     assert (tmp_path / "loops.csv").is_file()
     engines_run = {(r["model"], r["engine"]) for r in result["rows"] if r["quantity"] != "not_run"}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import reference as rd
-from harness import engines, simulate
+from harness import engines, report, simulate
 from models import synthetic
 from models.catalog import get
 from reference import integrators
@@ -251,8 +251,7 @@ def test_run_simulation_records_a_failing_engine_and_keeps_the_rest(monkeypatch,
     assert {r["engine"] for r in ok} == {"reference"} and len(ok) == 2 * len(integrators.INTEGRATORS)
     assert failed and all(r["engine"] == "pinocchio" and "blew up" in r["reason"] for r in failed)
     assert all(r["trajectory_error"] >= 0 and r["wall_us_per_sim_s"] > 0 for r in ok)
-    pngs = simulate.write_outputs(result, tmp_path)
-    assert [p.name for p in pngs] == ["simulation_double_pendulum.png"]
+    section = report.write_simulation(result, tmp_path)
+    assert len(section.figures) == 1 and "the engine blew up" in section.markdown
     written = {"simulation.csv", "simulation.json", "simulation.md", "simulation_double_pendulum.png"}
     assert {p.name for p in tmp_path.iterdir()} == written and all((tmp_path / f).stat().st_size for f in written)
-    assert "the engine blew up" in simulate.summary_markdown(result)

@@ -8,7 +8,8 @@ import pytest
 
 from harness import engines
 from harness.report import BASELINE, timing_rows
-from harness.worker import TIMED, run_task, sample_states
+from harness.sampling import sample_states
+from harness.worker import TIMED, run_task
 from models.catalog import get
 
 ENGINES = ["pinocchio", "mujoco"]
@@ -51,7 +52,7 @@ def timed_panda() -> list[dict]:
 
 
 def test_native_calls_compute_each_quantity_at_their_own_state(panda):
-    first, second = (panda.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(panda.model, 2, 3))
+    first, second = (panda.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(panda.model, 2, 3))
     assert set(first) == set(TIMED)
     for name, shapes in engine_side_shapes(panda).items():
         out = as_arrays(panda, name, first[name]())
@@ -65,10 +66,10 @@ def test_native_calls_compute_each_quantity_at_their_own_state(panda):
 
 def test_native_mass_matrix_is_the_adapters_before_conversion(panda):
     s = sample_states(panda.model, 1, 4)[0]
-    (M,) = as_arrays(panda, "mass_matrix", panda.native_calls(s["q"], s["v"], s["a"], s["tau"])["mass_matrix"]())
+    (M,) = as_arrays(panda, "mass_matrix", panda.native_calls(s.q, s.v, s.a, s.tau)["mass_matrix"]())
     if panda.name == "pinocchio":  # crba fills the upper triangle
         M = np.triu(M) + np.triu(M, 1).T
-    np.testing.assert_array_equal(M[np.ix_(panda.v_perm, panda.v_perm)], panda.mass_matrix(s["q"]))
+    np.testing.assert_array_equal(M[np.ix_(panda.v_perm, panda.v_perm)], panda.mass_matrix(s.q))
 
 
 def test_worker_times_native_calls_next_to_the_adapter(timed_panda):

@@ -20,8 +20,6 @@ import numpy as np
 import reference as rd
 from harness.urdf_prep import prepare_urdf
 
-from ..quantities import leaf_links
-
 MODES = ("aligned", "as_loaded")
 
 
@@ -149,7 +147,7 @@ class Engine:
 
     def _native_link(self, link: str | None) -> str:
         """The Jacobian's link of :meth:`native_calls`: ``link``, or the first leaf link."""
-        return leaf_links(self.model)[0] if link is None else link
+        return self.model.leaf_links[0] if link is None else link
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's

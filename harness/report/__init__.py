@@ -1,25 +1,31 @@
-"""The report: ``report.md`` (readable alone), ``report.html`` (the same with plots, self-contained),
-and the data: ``results.csv`` (one row per robot × mode × quantity × engine pair), ``timings.csv``,
-``failures.csv`` (engines that refused a robot or a quantity, with the reason) and ``summary.json``.
+"""The output layer: every file the harness writes, from the experiments' data, through pandas.
+
+The report: ``report.md`` (readable alone), ``report.html`` (the same rendered by markdown-it-py in
+a jinja2 page, with a discrepancy heatmap, plots and row filters, self-contained), and the data:
+``results.csv`` (one row per robot × mode × quantity × engine pair), ``timings.csv``,
+``failures.csv`` (engines that refused a robot or a quantity, with the reason) and ``summary.json``;
+the experiments' ``identities.csv``/``.json``, ``simulation.csv``/``.json``/``.md``/``_<robot>.png``
+and ``loops.csv``/``.json`` (each ``write_*`` returns the report's :class:`Section` for it).
 Every number in them was measured in the run that wrote them.
 """
 
 from __future__ import annotations
 
-import base64
-import csv
-import html
-import io
 import json
 import os
 import platform
 import sys
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from harness import identities, loops, simulate
+from harness.engines import engine_class
 from harness.quantities import QUANTITIES
+from harness.report import figures, page
 from harness.runner import engine_status
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
@@ -28,6 +34,7 @@ TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch
 # the baseline's path a row's ratio is taken to: the row's own; a batch's, the engine's native call
 RATIO_PATH = {"native": "native", "adapter": "adapter", "batch1024": "native"}
 NATIVE_PATHS = ("native", "batch1024")  # what the engine (or the batched reference) itself costs
+FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
 
 
 def machine() -> dict:
@@ -101,103 +108,57 @@ def agreement(rows: list[dict]) -> dict:
     return out
 
 
-def adapter_doc(engine: str) -> str:
-    """The adapter module's docstring without its title line: the quirks it converts."""
-    import importlib
-
-    from harness.engines import registry
-
-    module, _, _ = registry()[engine]
+def adapter_converts(engine: str) -> list[str]:
+    """What an adapter converts, in short sentences: its class's ``converts``, or, for an adapter
+    without one, its module's docstring without the title line."""
     try:
-        doc = importlib.import_module(f"harness.engines.{module}" if "." not in module else module).__doc__ or ""
+        cls = engine_class(engine)
     except ImportError as exc:
-        return f"(adapter not importable: {exc})"
-    return doc.split("\n", 1)[-1].strip()
+        return [f"(adapter not importable: {exc})"]
+    converts = getattr(cls, "converts", None)
+    if converts:
+        return list(converts)
+    doc = sys.modules[cls.__module__].__doc__ or ""
+    return [" ".join(doc.split("\n", 1)[-1].split())]
 
 
-def _write_csv(path: Path, rows: list[dict]):
-    keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else ["empty"]
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("; ".join(v) if isinstance(v, list) else v) for k, v in r.items()})
+def _cell(value) -> object:
+    return "; ".join(value) if isinstance(value, list) else value
 
 
-def _md_table(header: list[str], body: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in body]
-    return "\n".join(lines)
+def frame(rows, columns: list[str] | None = None) -> pd.DataFrame:
+    """Rows (dicts) as a DataFrame, list values joined by "; " (the causes of a row)."""
+    return pd.DataFrame([{k: _cell(v) for k, v in r.items()} for r in rows], columns=columns)
 
 
-def _heatmap_png(worst: dict, robots: list[str], mode: str) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    qs = list(QUANTITIES)
-    data = np.full((len(robots), len(qs)), np.nan)
-    for i, robot in enumerate(robots):
-        for j, q in enumerate(qs):
-            r = worst.get((mode, robot, q))
-            if r:
-                data[i, j] = np.log10(max(r["max_rel"], 1e-17))
-    fig, ax = plt.subplots(figsize=(1.0 + 0.55 * len(qs), 1.0 + 0.35 * len(robots)))
-    im = ax.imshow(data, cmap="RdYlGn_r", vmin=-16, vmax=0, aspect="auto")
-    ax.set_xticks(range(len(qs)), qs, rotation=40, ha="right", fontsize=8)
-    ax.set_yticks(range(len(robots)), robots, fontsize=8)
-    for i in range(len(robots)):
-        for j in range(len(qs)):
-            if np.isfinite(data[i, j]):
-                ax.text(j, i, f"{data[i, j]:.0f}", ha="center", va="center", fontsize=7)
-    fig.colorbar(im, ax=ax, label="log10 worst error over engine pairs")
-    ax.set_title(f"Worst disagreement between engines ({mode})", fontsize=10)
-    return _png(fig)
+def write_csv(data, path: Path, columns: list[str] | None = None) -> Path:
+    """A DataFrame (or rows) as CSV, without the index."""
+    data = data if isinstance(data, pd.DataFrame) else frame(data, columns)
+    data.to_csv(path, index=False)
+    return path
 
 
-def _timing_png(timings: list[dict], robots: list[str]) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    qs = ["mass_matrix", "bias", "forward_dynamics", "link_poses"]
-    engines = list(dict.fromkeys(r["engine"] for r in timings))
-    index = _timing_index(timings, "aligned")
-
-    def medians(engine, q, path):
-        return [index[key]["median_us"] if (key := (rb, engine, q, path)) in index else np.nan for rb in robots]
-
-    fig, axes = plt.subplots(1, len(qs), figsize=(4 * len(qs), 1.2 + 0.1 * len(robots) * len(engines)), sharey=True,
-                             layout="constrained")
-    width = 0.8 / max(1, len(engines))
-    for ax, q in zip(np.atleast_1d(axes), qs):
-        for k, e in enumerate(engines):
-            y = np.arange(len(robots)) + k * width
-            ax.barh(y, medians(e, q, "adapter"), height=width, color=f"C{k}", alpha=0.35, hatch="///")
-            ax.barh(y, medians(e, q, "native"), height=width, color=f"C{k}", label=e)
-        ax.set_xscale("log")
-        ax.set_title(q, fontsize=9)
-        ax.set_xlabel("µs per call")
-    ax0 = np.atleast_1d(axes)[0]
-    ax0.set_yticks(np.arange(len(robots)) + 0.4 - width / 2, robots, fontsize=8)
-    fig.legend(*ax0.get_legend_handles_labels(), loc="outside lower center", ncol=len(engines), fontsize=8)
-    fig.suptitle("Time per call: solid, the engine's native call; hatched, through the adapter", fontsize=10)
-    return _png(fig)
+def md_table(data: pd.DataFrame) -> str:
+    """A DataFrame as a GitHub markdown table (cells as they are: no number parsing)."""
+    return data.to_markdown(index=False, disable_numparse=True)
 
 
-def _png(fig) -> str:
-    import matplotlib.pyplot as plt
+def text_table(data: pd.DataFrame) -> str:
+    """A DataFrame as the fixed-width text a command prints."""
+    return data.to_string(index=False, na_rep="–")
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    return base64.b64encode(buf.getvalue()).decode()
+
+@dataclass(frozen=True)
+class Section:
+    """A section of the report: title, markdown body and its figures (base64 PNGs, for the page)."""
+
+    title: str
+    markdown: str
+    figures: tuple[str, ...] = field(default=(), repr=False)
 
 
 def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: float, command: str,
-                 extra_sections: list[tuple[str, str]] = (), extra_figures: list[str] = ()) -> dict:
+                 sections: list[Section] = ()) -> dict:
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,22 +178,21 @@ def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: f
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
                "notes": {f"{r['task']['engine']}:{r['task']['robot']}:{r['task']['mode']}": r["notes"]
                          for r in results if r.get("notes")}}
-    _write_csv(out / "results.csv", rows)
-    _write_csv(out / "timings.csv", timings)
-    _write_csv(out / "failures.csv", fails)
+    write_csv(rows, out / "results.csv")
+    write_csv(timings, out / "timings.csv")
+    write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
-    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections)
+    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
     (out / "report.md").write_text(md)
-    figures = [_heatmap_png(worst, robots, mode) for mode in cfg.modes]
-    if timings:
-        figures.append(_timing_png(timings, robots))
-    figures += list(extra_figures)
-    (out / "report.html").write_text(_html(md, figures))
+    pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
+    pictures += [f for s in sections for f in s.figures]
+    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
+    (out / "report.html").write_text(page.render(md, heatmaps, pictures))
     return summary
 
 
-def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) -> str:
+def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section]) -> str:
     m = meta["machine"]
     parts = [
         "# rbd-harness report",
@@ -257,7 +217,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
                     pair = "" if r["passed"] else f" {r['engine_a']}/{r['engine_b']}"
                     cells.append(f"{_fmt(r['max_rel'])} {mark}{pair}")
             body.append([robot] + cells)
-        parts.append(_md_table(["robot"] + list(QUANTITIES), body))
+        parts.append(md_table(pd.DataFrame(body, columns=["robot"] + list(QUANTITIES))))
     causes = {}
     for r in rows:
         if not r["passed"]:
@@ -277,8 +237,8 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
     parts.append("## Engines that refused a robot or a quantity")
     refused = [f for f in fails if f["kind"] != "unsupported"]
     if refused:
-        parts.append(_md_table(["robot", "engine", "mode", "quantity", "reason"],
-                               [[f["robot"], f["engine"], f["mode"], f["quantity"], f["reason"][:300]] for f in refused]))
+        table = frame(refused, FAILURE_COLUMNS).drop(columns="kind")
+        parts.append(md_table(table.assign(reason=table["reason"].str.slice(0, 300))))
     else:
         parts.append("No engine refused a robot or failed on a quantity.")
     missing: dict = {}
@@ -290,15 +250,15 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, extra_sections) ->
         parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
         parts += _timing_sections(timings, robots, cfg.modes[0])
-    for title, text in extra_sections:
-        parts.append(f"## {title}\n{text}")
+    for section in sections:
+        parts.append(f"## {section.title}\n{section.markdown}")
     parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
                  "handles it at its boundary (harness/engines/<engine>.py).")
     for engine in meta["engine_versions"]:
-        parts.append(f"**{engine}**: " + " ".join(adapter_doc(engine).split()))
-    parts.append("## Tolerances\n" + _md_table(
-        ["quantity", "tolerance", "why"],
-        [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()]))
+        parts.append(f"**{engine}**: " + " ".join(adapter_converts(engine)))
+    parts.append("## Tolerances\n" + md_table(pd.DataFrame(
+        [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()],
+        columns=["quantity", "tolerance", "why"])))
     notes = "Data: results.csv, timings.csv, failures.csv, summary.json (same folder)."
     return "\n\n".join(parts + [notes]) + "\n"
 
@@ -320,7 +280,7 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     for q in quantities:
         body = [[robot] + [_timing_cell(index.get((robot, e, q, "native")), index.get((robot, e, q, "adapter")))
                            for e in engines] for robot in robots]
-        parts.append(f"### {q}\n" + _md_table(["robot"] + engines, body))
+        parts.append(f"### {q}\n" + md_table(pd.DataFrame(body, columns=["robot"] + engines)))
     over = [t["median_us"] for t in timings if t["quantity"] == "_loop_overhead"]
     if over:
         parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
@@ -336,40 +296,90 @@ def _timing_cell(native: dict | None, adapter: dict | None) -> str:
     return head + (f" ({'; '.join(notes)})" if notes else "")
 
 
-def _html(md: str, figures: list[str]) -> str:
-    """A self-contained page: the plots, then the markdown rendered as simple HTML."""
-    body = []
-    table: list[str] = []
-
-    def flush():
-        if table:
-            rows = [[c.strip() for c in line.strip("|").split("|")] for line in table if not set(line) <= set("|-")]
-            head, *rest = rows
-            body.append("<table><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>"
-                        + "".join("<tr>" + "".join(f"<td class='{_cls(c)}'>{html.escape(c)}</td>" for c in r) + "</tr>"
-                                  for r in rest) + "</table>")
-            table.clear()
-
-    for block in md.split("\n"):
-        if block.startswith("|"):
-            table.append(block)
-            continue
-        flush()
-        if block.startswith("#"):
-            level = len(block) - len(block.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(block.lstrip('# '))}</h{level}>")
-            if level == 1:
-                body += [f'<img src="data:image/png;base64,{f}"/>' for f in figures]
-        elif block.startswith("- "):
-            body.append(f"<li>{html.escape(block[2:])}</li>")
-        elif block.strip():
-            body.append(f"<p>{html.escape(block)}</p>")
-    flush()
-    style = ("body{font-family:sans-serif;max-width:1400px;margin:2em auto;font-size:14px}"
-             "table{border-collapse:collapse;margin:1em 0;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}"
-             "td.bad{background:#fdd}td.good{background:#efe}img{max-width:100%;display:block;margin:1em 0}")
-    return f"<!doctype html><meta charset='utf-8'><title>rbd-harness report</title><style>{style}</style>" + "\n".join(body)
+# ------------------------------------------------------------------ the experiments' outputs
 
 
-def _cls(cell: str) -> str:
-    return "bad" if "✗" in cell else ("good" if "✓" in cell else "")
+def _mark(passed) -> str:
+    return {True: "✓", False: "✗", None: "–"}[passed]
+
+
+def identities_summary(rows: pd.DataFrame) -> str:
+    """Engine × identity: the worst relative residual over robots (the one nearest its bound, with
+    that bound), ✓ if every one is within its bound, "unsupported"/"error" where nothing was measured;
+    then the robots or engines that failed to load."""
+    names = [n for n in identities.IDENTITIES if (rows["identity"] == n).any()]
+    table = []
+    for engine, mine in rows.groupby("engine", sort=False):
+        cells = {"engine": engine}
+        for name in names:
+            these = mine[mine["identity"] == name]
+            measured = these[these["passed"].notna()]
+            if len(measured):
+                worst = measured.iloc[int(np.argmax([identities.bound_ratio(r, b) for r, b in
+                                                     zip(measured["residual"], measured["bound"])]))]
+                sign = "≤" if worst["passed"] else ">"
+                cells[f"`{name}`"] = (f"{worst['residual']:.1e} {sign} {worst['bound']:.0e} "
+                                      f"{_mark(bool(measured['passed'].all()))}")
+            else:
+                cells[f"`{name}`"] = ("unsupported" if these["detail"].str.startswith("unsupported").any()
+                                      else "error")
+        table.append(cells)
+    loads = rows[rows["identity"] == "load"]
+    failed = [f"- {r.engine} on {r.robot}: {r.detail}" for r in loads.itertuples()]
+    return "\n".join([md_table(pd.DataFrame(table))] + ([""] + failed if failed else []))
+
+
+def write_identities(rows: pd.DataFrame, out: Path) -> Section:
+    """``identities.csv`` and ``identities.json`` in ``out``; the report's section on them."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "identities.csv")
+    (out / "identities.json").write_text(rows.to_json(orient="records", indent=1, force_ascii=False))
+    return Section("Physics identities (identities.csv)", identities_summary(rows))
+
+
+SIMULATION_COLUMNS = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
+                      "wall_us_per_sim_s", "status", "reason"]
+
+
+def write_simulation(result: dict, out: Path) -> Section:
+    """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
+    ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
+    (:func:`harness.simulate.summary_markdown`) and one ``simulation_<robot>.png`` per robot in
+    ``out``; the report's section on them, the PNGs as its figures."""
+    import base64
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(result["rows"], out / "simulation.csv", SIMULATION_COLUMNS)
+    (out / "simulation.json").write_text(json.dumps(result, indent=1, ensure_ascii=False))
+    text = simulate.summary_markdown(result)
+    (out / "simulation.md").write_text(text + "\n")
+    pngs = [out / f"simulation_{robot}.png" for robot in result["robots"]]
+    for robot, path in zip(result["robots"], pngs):
+        figures.simulation_png(robot, result, path)
+    return Section("Simulation: speed versus accuracy (simulation.csv)", text,
+                   tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
+
+
+LOOP_COLUMNS = ["model", "engine", "quantity", "value", "vs_reference", "note"]
+
+
+def loops_frame(result) -> pd.DataFrame:
+    """The rows of :func:`harness.loops.run_loops` (a DataFrame, or a dict with ``rows``) as a DataFrame."""
+    if isinstance(result, pd.DataFrame):
+        return result
+    return frame(result["rows"], LOOP_COLUMNS)
+
+
+def write_loops(result, out: Path) -> Section:
+    """``loops.csv`` (the rows) and ``loops.json`` (everything, with the drift series) in ``out``; the
+    report's section (:func:`harness.loops.summary_markdown`, which brings its own heading)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = loops_frame(result)
+    write_csv(rows, out / "loops.csv")
+    everything = result if isinstance(result, dict) else {
+        "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
+    (out / "loops.json").write_text(json.dumps(everything, indent=1))
+    text = loops.summary_markdown(result)
+    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip())

@@ -1,0 +1,33 @@
+"""The one state sampler: every engine, experiment and test evaluates the same seeded states."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import reference as rd
+
+
+@dataclass(frozen=True)
+class State:
+    """One state in the project's convention (CONVENTIONS.md): configuration ``q`` (nq), velocity
+    ``v`` (nv), acceleration ``a`` (nv) and the generalized force ``tau = ID(q, v, a)`` (nv)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+
+
+def sample_states(model, n: int, seed: int) -> list[State]:
+    """``n`` states, identical for every engine: q valid on the manifold
+    (:func:`reference.random_configuration`), v and q̈ standard normal, and τ = ID(q, v, q̈) of the
+    reference (RNEA), so forward dynamics should give q̈ back."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = rd.random_configuration(model, rng)
+        v, a = rng.normal(size=(2, model.nv))
+        out.append(State(q, v, a, rd.rnea(model, q, v, a)))
+    return out
