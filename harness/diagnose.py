@@ -41,18 +41,18 @@ def _body_causes(ref: dict, eng: dict, engine: str) -> list[str]:
     return out
 
 
-def diagnose(reference: dict, result: dict) -> list[str]:
-    """Causes (sentences) for one engine's result against the reference's (worker reports)."""
-    engine = result["task"]["engine"]
+def diagnose(reference, result) -> list[str]:
+    """Causes (sentences) for one engine's :class:`~harness.results.TaskResult` against the reference's."""
+    engine = result.engine
     if engine == "reference":
         return []
-    causes = [f"{engine}: {note}" for note in result.get("notes", [])]
-    ref_p, eng_p = reference.get("body_parameters"), result.get("body_parameters")
+    causes = [f"{engine}: {note}" for note in result.notes]
+    ref_p, eng_p = reference.body_parameters, result.body_parameters
     if ref_p and eng_p:
         body = _body_causes(ref_p, eng_p, engine)
         if len(body) > MAX_CAUSES:
             body = body[:MAX_CAUSES] + [f"{engine}: … and {len(body) - MAX_CAUSES} more bodies differ"]
         causes += body
-    elif "body_parameters_error" in result:
-        causes.append(f"{engine}: imported parameters unavailable ({result['body_parameters_error']})")
+    elif result.body_parameters_error:
+        causes.append(f"{engine}: imported parameters unavailable ({result.body_parameters_error})")
     return causes

@@ -142,3 +142,25 @@ def evaluate(engine, name: str, state, links: list[str]) -> np.ndarray:
 def errors(name: str, a: np.ndarray, b: np.ndarray, mass_matrix: np.ndarray | None = None):
     """:meth:`Quantity.errors` of the quantity ``name``; ``mass_matrix``: the reference's samples."""
     return quantity(name).errors(a, b, {"mass_matrix": mass_matrix})
+
+
+# Where an adapter, in aligned mode, cannot reach a quantity's tolerance on a robot for a measured
+# reason: ``{(engine, robot, quantity): (tolerance, why)}``. The conformance suite
+# (tests/test_conformance.py) and the report's tolerance table read it; the report's comparison keeps
+# the quantity's own tolerance (a larger error there is a finding, with its cause).
+_HYQ_PYBULLET = ("PyBullet zeroes an inertia that breaks the triangle inequality; hyq_no_sensors states a "
+                 "singular 1e-6 kg·m² tensor (eigenvalues 0, 0, 3e-6) for base_link and the feet, so those bodies "
+                 "lose entries of 1e-6 kg·m² (measured, 3 states: M 7.4e-8, bias 2.3e-8, τ 1.8e-8, M_ref Δq̈ 2.9e-7)")
+ADAPTER_TOLERANCES: dict[tuple[str, str, str], tuple[float, str]] = {
+    ("pybullet", "hyq_no_sensors", "mass_matrix"): (3e-7, _HYQ_PYBULLET),
+    ("pybullet", "hyq_no_sensors", "bias"): (3e-7, _HYQ_PYBULLET),
+    ("pybullet", "hyq_no_sensors", "inverse_dynamics"): (3e-7, _HYQ_PYBULLET),
+    ("pybullet", "hyq_no_sensors", "forward_dynamics"): (1e-6, _HYQ_PYBULLET),
+}
+
+
+def tolerance(name: str, engine: str, robot: str) -> tuple[float, str]:
+    """``(tolerance, why)`` of quantity ``name`` for ``engine`` on ``robot``: the adapter's own where
+    :data:`ADAPTER_TOLERANCES` has one, else the quantity's."""
+    q = quantity(name)
+    return ADAPTER_TOLERANCES.get((engine, robot, name), (q.tolerance, q.reason))

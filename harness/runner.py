@@ -6,6 +6,7 @@ interrupted run resumes where it stopped and a crashed or hung engine costs only
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -21,6 +22,7 @@ import numpy as np
 from harness.diagnose import diagnose
 from harness.engines import ENGINES
 from harness.quantities import QUANTITIES
+from harness.results import TaskResult
 
 
 @dataclass
@@ -50,7 +52,8 @@ def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
 def _code_hash() -> bytes:
     """The code that computes results (not the report's): a change to it invalidates the cache."""
     here = Path(__file__).parent
-    src = [here / "worker.py", here / "quantities.py", here / "timing.py", here / "urdf_prep.py",
+    src = [here / "worker.py", here / "quantities.py", here / "sampling.py", here / "results.py", here / "errors.py",
+           here / "timing.py", here / "urdf_prep.py",
            *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
     return hashlib.sha1("".join(sorted(p.read_text() for p in src)).encode()).digest()
 
@@ -64,14 +67,9 @@ def _stem(cfg: RunConfig, task: dict, code: bytes) -> Path:
     return Path(cfg.cache_dir) / f"{task['robot']}__{task['engine']}__{task['mode']}__{key}"
 
 
-def _finish(stem: Path, reason: str | None) -> dict:
-    """The task's report (its JSON and arrays), or one carrying why there is none."""
-    if reason is not None:
-        return {"fatal": reason, "arrays": {}}
-    report = json.loads(Path(f"{stem}.json").read_text())
-    npz = Path(f"{stem}.npz")
-    report["arrays"] = dict(np.load(npz)) if npz.is_file() else {}
-    return report
+def _finish(stem: Path, task: dict, reason: str | None) -> TaskResult:
+    """The task's result as its worker wrote it, or one carrying why there is none."""
+    return TaskResult(task, failure=reason) if reason is not None else TaskResult.read(stem)
 
 
 def _crash_reason(stem: Path, code: int) -> str:
@@ -81,12 +79,12 @@ def _crash_reason(stem: Path, code: int) -> str:
     return f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
 
 
-def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
+def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
     """Run every task (``jobs`` at a time), in the order robots × engines × modes."""
     Path(cfg.cache_dir).mkdir(parents=True, exist_ok=True)
     code = _code_hash()
     todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
-    results: dict[int, dict] = {}
+    results: dict[int, TaskResult] = {}
     pending = list(enumerate(todo))
     running: dict[int, tuple] = {}
     env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
@@ -96,7 +94,7 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
             i, task = pending.pop(0)
             stem = _stem(cfg, task, code)
             if cfg.resume and Path(f"{stem}.json").is_file():
-                results[i] = _finish(stem, None) | {"task": task, "resumed": True}
+                results[i] = dataclasses.replace(TaskResult.read(stem), task=task, cached=True)
                 done += 1
                 _report(progress, done, len(todo), task, results[i], 0.0)
                 continue
@@ -119,10 +117,10 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
                 reason = f"timed out after {cfg.timeout:.0f} s (the engine hung or is too slow)"
             elif not Path(f"{stem}.json").is_file():
                 reason = _crash_reason(stem, proc.returncode)
-            results[i] = _finish(stem, reason) | {"task": task}
+            results[i] = _finish(stem, task, reason)
             if reason is None and proc.returncode != 0:  # results written, then a crash at exit
-                results[i]["notes"] = results[i].get("notes", []) + [
-                    f"the worker exited abnormally after writing its results ({_crash_reason(stem, proc.returncode)})"]
+                results[i].notes.append(
+                    f"the worker exited abnormally after writing its results ({_crash_reason(stem, proc.returncode)})")
             del running[i]
             done += 1
             _report(progress, done, len(todo), task, results[i], elapsed)
@@ -132,25 +130,19 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[dict]:
 def _report(progress, done, total, task, result, seconds):
     if progress is None:
         return
-    status = engine_status(result)
-    failed = [q for q, s in result.get("quantities", {}).items() if s["status"] == "error"]
-    text = "ok" if not status and not failed else (status or f"errors in {', '.join(failed)}")
-    resumed = " (cached)" if result.get("resumed") else f" {seconds:.1f} s"
+    failed = result.failed_quantities()
+    text = "ok" if not result.failure and not failed else (result.failure or f"errors in {', '.join(failed)}")
+    resumed = " (cached)" if result.cached else f" {seconds:.1f} s"
     progress(f"[{done}/{total}] {task['robot']} × {task['engine']} ({task['mode']}){resumed}: {text[:160]}")
 
 
-def engine_status(result: dict) -> str | None:
-    """Why an engine produced nothing for a robot (None when it loaded)."""
-    return result.get("fatal") or result.get("load_error")
-
-
-def compare(results: list[dict], quantities=None) -> list[dict]:
+def compare(results: list[TaskResult], quantities=None) -> list[dict]:
     """One row per robot × mode × quantity (of ``quantities``, default all) × engine pair that both
     computed it."""
     by_key: dict[tuple, dict] = {}
     for r in results:
-        if not engine_status(r):
-            by_key[(r["task"]["robot"], r["task"]["mode"], r["task"]["engine"])] = r
+        if not r.failure:
+            by_key[(r.task["robot"], r.task["mode"], r.engine)] = r
     rows = []
     robots_modes = sorted({(k[0], k[1]) for k in by_key})
     for robot, mode in robots_modes:
@@ -160,11 +152,11 @@ def compare(results: list[dict], quantities=None) -> list[dict]:
         ref = by_key.get((robot, mode, "reference"))
         for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):
-                A, B = by_key[(robot, mode, a)]["arrays"], by_key[(robot, mode, b)]["arrays"]
+                A, B = by_key[(robot, mode, a)].arrays, by_key[(robot, mode, b)].arrays
                 if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
                     continue
                 quantity = QUANTITIES[qname]
-                abs_err, rel_err = quantity.errors(A[qname], B[qname], (ref or {}).get("arrays"))
+                abs_err, rel_err = quantity.errors(A[qname], B[qname], ref and ref.arrays)
                 worst = float(rel_err.max())
                 rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
                              "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
@@ -175,11 +167,11 @@ def compare(results: list[dict], quantities=None) -> list[dict]:
     return rows
 
 
-def _attribute(rows: list[dict], ref: dict, results: dict[str, dict]) -> None:
+def _attribute(rows: list[dict], ref: TaskResult, results: dict[str, TaskResult]) -> None:
     """Give each failing row of one robot and mode the causes of its *culprits*: the engines of the
     pair that disagree with the reference on that quantity (both, when neither or the reference is
     in the pair and the pair still disagrees)."""
-    robot, mode = ref["task"]["robot"], ref["task"]["mode"]
+    robot, mode = ref.task["robot"], ref.task["mode"]
     mine = [r for r in rows if r["robot"] == robot and r["mode"] == mode]
     off = {(r["quantity"], r["engine_b"]) for r in mine if r["engine_a"] == "reference" and not r["passed"]}
     causes = {e: diagnose(ref, result) for e, result in results.items()}  # once per engine, not per row

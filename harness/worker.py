@@ -1,10 +1,11 @@
 """One robot × engine × mode, evaluated in its own process (``python -m harness.worker TASK.json``).
 
 An engine that crashes (a segfault in C++) or hangs takes only this process down: the runner
-records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes ``<stem>.npz``
-(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, timings through the
-adapter and of the engine's native calls, versions, notes, imported body parameters); the JSON is
-written last, so its presence means the task completed.
+records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes its
+:class:`~harness.results.TaskResult` to ``<stem>.npz`` (the sampled values of every quantity) and
+``<stem>.json`` (status per quantity, timings through the adapter and of the engine's native calls,
+versions, notes, imported body parameters); the JSON is written last, so its presence means the task
+completed.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import reference as rd
 from harness import engines
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
+from harness.results import TaskResult
 from harness.sampling import sample_states
 from harness.timing import loop_overhead, time_per_call
 
@@ -85,10 +87,9 @@ def _time_reference_batch(model, states: list[dict]) -> dict:
     return out
 
 
-def run_task(task: dict) -> tuple[dict, dict]:
-    """``(arrays, report)`` for one task (see the module docstring)."""
-    report = {"task": task, "quantities": {}, "notes": [], "timings": {}}
-    arrays: dict[str, np.ndarray] = {}
+def run_task(task: dict) -> TaskResult:
+    """The :class:`~harness.results.TaskResult` of one task (see the module docstring)."""
+    result = TaskResult(task)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = rd.load_urdf(task["urdf"], task["floating_base"])
@@ -100,49 +101,44 @@ def run_task(task: dict) -> tuple[dict, dict]:
             warnings.simplefilter("ignore")
             engine = engines.load(task["engine"], task["urdf"], task["floating_base"], task["mode"], task["robot"])
     except Exception as exc:  # noqa: BLE001 - any failure to load is the row's result
-        report["load_error"] = one_line(exc)
-        return arrays, report
-    report["load_seconds"] = time.perf_counter() - t0
-    report["version"] = engine.version()
-    report["leaf_links"] = links
+        result.failure = one_line(exc)
+        return result
+    result.load_seconds = time.perf_counter() - t0
+    result.version = engine.version()
+    result.leaf_links = links
     for name in task["quantities"]:
         try:
-            arrays[name] = np.array([QUANTITIES[name].of(engine, s, links) for s in states])
-            if not np.all(np.isfinite(arrays[name])):
+            values = np.array([QUANTITIES[name].of(engine, s, links) for s in states])
+            if not np.all(np.isfinite(values)):
                 raise FloatingPointError("the engine returned NaN or infinite values")
-            report["quantities"][name] = {"status": "ok"}
+            result.arrays[name] = values
+            result.quantities[name] = {"status": "ok"}
         except engines.Unsupported as exc:
-            arrays.pop(name, None)
-            report["quantities"][name] = {"status": "unsupported", "reason": exc.reason}
+            result.quantities[name] = {"status": "unsupported", "reason": exc.reason}
         except Exception as exc:  # noqa: BLE001 - recorded with its reason, other quantities go on
-            arrays.pop(name, None)
-            report["quantities"][name] = {"status": "error", "reason": one_line(exc)}
+            result.quantities[name] = {"status": "error", "reason": one_line(exc)}
     try:
-        report["body_parameters"] = {
+        result.body_parameters = {
             body: {k: np.asarray(v).tolist() for k, v in p.items()} for body, p in engine.body_parameters().items()}
     except Exception as exc:  # noqa: BLE001
-        report["body_parameters_error"] = one_line(exc)
-    report["notes"] = list(engine.notes)
+        result.body_parameters_error = one_line(exc)
+    result.notes = list(engine.notes)
     if task.get("timing"):
-        report["timings"] = _time_engine(engine, states, links)
-        report["timings_native"] = _time_native(engine, states, links)
+        result.timings = _time_engine(engine, states, links)
+        result.timings_native = _time_native(engine, states, links)
         if task["engine"] == "reference":
-            report["timings_batch"] = _time_reference_batch(model, states)
-    return arrays, report
+            result.timings_batch = _time_reference_batch(model, states)
+    return result
 
 
 def main(argv=None) -> int:
     task_path = Path((argv or sys.argv[1:])[0])
     task = json.loads(task_path.read_text())
-    stem = str(task_path).removesuffix(".task.json")
     try:
-        arrays, report = run_task(task)
+        result = run_task(task)
     except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
-        arrays, report = {}, {"task": task, "fatal": one_line(exc), "traceback": traceback.format_exc()}
-    np.savez_compressed(f"{stem}.npz", **arrays)
-    tmp = Path(f"{stem}.json.tmp")
-    tmp.write_text(json.dumps(report))
-    tmp.replace(f"{stem}.json")
+        result = TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
+    result.write(str(task_path).removesuffix(".task.json"))
     return 0
 
 

@@ -3,18 +3,20 @@ trees; each formulation of the reference against the others (seed slides 7-16)."
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 
 import reference as rd
-from reference import explicit, lagrangian
+from reference import explicit, integrators, lagrangian
 from reference.spatial import matrix_to_quat, quat_log
 
 from .conftest import catalog_model, random_tree_model
 
 ROBOTS = ["double_pendulum", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
 TREES = [0, 1, 2, 3, 4, 5]
-EXACT = 1e-10  # two exact formulations of the same O(1)-scaled numbers: rounding only
+ROUNDING = 1e-10  # two exact formulations of the same O(1)-scaled numbers: rounding only
 # central differences with step h = 1e-5: truncation ~h²‖∂³‖ ≈ 1e-10, rounding ~ε‖f‖/h ≈ 1e-11;
 # on deep trees with light links the third derivatives are large, hence the margin
 FD = 1e-6
@@ -46,19 +48,19 @@ def test_mass_matrix_symmetric_positive_definite(model, rng):
 
 def test_explicit_form_equals_crba_and_rnea(model, rng):
     for q, v, _ in states(model, rng):
-        assert rel(explicit.mass_matrix_explicit(model, q), rd.crba(model, q)) < EXACT
-        assert rel(explicit.bias_explicit(model, q, v), rd.bias(model, q, v)) < EXACT
+        assert rel(explicit.mass_matrix_explicit(model, q), rd.crba(model, q)) < ROUNDING
+        assert rel(explicit.bias_explicit(model, q, v), rd.bias(model, q, v)) < ROUNDING
 
 
 def test_kinetic_energy_is_half_vMv(model, rng):
     for q, v, _ in states(model, rng):
-        assert rd.kinetic_energy(model, q, v) == pytest.approx(0.5 * v @ rd.crba(model, q) @ v, rel=EXACT, abs=EXACT)
+        assert rd.kinetic_energy(model, q, v) == pytest.approx(0.5 * v @ rd.crba(model, q) @ v, rel=ROUNDING, abs=ROUNDING)
 
 
 def test_inverse_of_forward_dynamics(model, rng):
     for q, v, tau in states(model, rng):
         a = rd.forward_dynamics(model, q, v, tau)
-        assert rel(rd.rnea(model, q, v, a), tau) < EXACT
+        assert rel(rd.rnea(model, q, v, a), tau) < ROUNDING
 
 
 def test_christoffel_bias_and_potential_gradient(model, rng):
@@ -80,25 +82,13 @@ def test_hamilton_equations(model, rng):
     for q, v, tau in states(model, rng, 2):
         M = rd.crba(model, q)
         qd, pd = lagrangian.hamilton_equations(model, q, M @ v, tau)
-        assert rel(qd, v) < EXACT
+        assert rel(qd, v) < ROUNDING
         H = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)  # H = K + P (slide 13)
-        assert lagrangian.hamiltonian(model, q, M @ v) == pytest.approx(H, rel=EXACT, abs=EXACT)
+        assert lagrangian.hamiltonian(model, q, M @ v) == pytest.approx(H, rel=ROUNDING, abs=ROUNDING)
         # ṗ = d/dt (M_ξ ξ̇) in the chart = Ṁ_ξ v + M (a - Ṫv) (fixed base: Ṁv + Ma)
         a = rd.forward_dynamics(model, q, v, tau)
         expected = lagrangian.mass_matrix_rate(model, q, v) @ v + M @ (a - lagrangian._chart_drift(model, v))
         assert rel(pd, expected) < FD
-
-
-def rk4_step(model, q, v, tau, dt):
-    def f(q, v):
-        return v, rd.forward_dynamics(model, q, v, tau)
-
-    k1 = f(q, v)
-    k2 = f(rd.integrate(model, q, 0.5 * dt * k1[0]), v + 0.5 * dt * k1[1])
-    k3 = f(rd.integrate(model, q, 0.5 * dt * k2[0]), v + 0.5 * dt * k2[1])
-    k4 = f(rd.integrate(model, q, dt * k3[0]), v + dt * k3[1])
-    dq = (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]) / 6
-    return rd.integrate(model, q, dt * dq), v + dt * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]) / 6
 
 
 def test_power_balance(model, rng):
@@ -106,11 +96,12 @@ def test_power_balance(model, rng):
     q, v, tau = next(states(model, rng, 1))
     v *= 0.3
     dt, steps = 1e-3, 50
+    system = integrators.System(model, partial(rd.forward_dynamics, model), tau)
     H0 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
     work = 0.0
     for _ in range(steps):
         p0 = v @ tau
-        q, v = rk4_step(model, q, v, tau, dt)
+        q, v = integrators.rk4(system, q, v, dt)
         work += 0.5 * dt * (p0 + v @ tau)  # trapezoid: O(dt²) of the power's curvature
     H1 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
     assert abs((H1 - H0) - work) < 1e-3 * max(1.0, abs(work), abs(H0))

@@ -8,6 +8,7 @@ import pytest
 
 from harness import engines
 from harness.report import BASELINE, timing_rows
+from harness.results import TaskResult
 from harness.sampling import sample_states
 from harness.worker import TIMED, run_task
 from models.catalog import get
@@ -44,11 +45,11 @@ def panda(request):
 
 @pytest.fixture(scope="module")
 def timed_panda() -> list[dict]:
-    """The worker's reports (timings on) for panda, one per engine of :data:`ENGINES`."""
+    """The worker's results (timings on) for panda, one per engine of :data:`ENGINES`."""
     robot = get("panda")
     task = {"robot": "panda", "urdf": str(robot.path), "floating_base": robot.floating_base, "mode": "aligned",
             "samples": 8, "seed": 0, "quantities": ["mass_matrix"], "timing": True}
-    return [run_task(task | {"engine": name})[1] for name in ENGINES]
+    return [run_task(task | {"engine": name}) for name in ENGINES]
 
 
 def test_native_calls_compute_each_quantity_at_their_own_state(panda):
@@ -73,17 +74,17 @@ def test_native_mass_matrix_is_the_adapters_before_conversion(panda):
 
 
 def test_worker_times_native_calls_next_to_the_adapter(timed_panda):
-    for report in timed_panda:
-        native, adapter = report["timings_native"], report["timings"]
+    for result in timed_panda:
+        native, adapter = result.timings_native, result.timings
         assert set(native) == set(TIMED) and set(adapter) >= set(TIMED)
         assert all(native[name]["median"] > 0 and adapter[name]["median"] > 0 for name in TIMED)
-        engine = report["task"]["engine"]
+        engine = result.engine
         assert native["mass_matrix"]["min"] <= NOISE * adapter["mass_matrix"]["median"], engine
 
 
 def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
-    batch = {"task": {"robot": "panda", "engine": "reference", "mode": "aligned"},
-             "timings_batch": {"mass_matrix": {"median": 2e-6, "q1": 1e-6, "q3": 3e-6, "min": 1e-6}}}
+    batch = TaskResult({"robot": "panda", "engine": "reference", "mode": "aligned"},
+                       timings_batch={"mass_matrix": {"median": 2e-6, "q1": 1e-6, "q3": 3e-6, "min": 1e-6}})
     rows = timing_rows(timed_panda + [batch])
     key = {(r["engine"], r["path"], r["quantity"]): r for r in rows}
     assert {r["path"] for r in rows} == {"native", "adapter", "batch1024"}

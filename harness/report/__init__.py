@@ -24,9 +24,9 @@ import pandas as pd
 
 from harness import identities, loops, simulate
 from harness.engines import engine_class
-from harness.quantities import QUANTITIES
+from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
-from harness.runner import engine_status
+from harness.results import TaskResult
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
 # a worker report's timings -> their path: the engine's own calls, through the adapter, the reference batched
@@ -53,34 +53,33 @@ def _fmt(x: float) -> str:
     return "0" if x == 0 else f"{x:.1e}"
 
 
-def failures(results: list[dict]) -> list[dict]:
+def failures(results: list[TaskResult]) -> list[dict]:
     """Engines that produced nothing for a robot, or nothing for a quantity, and why."""
     out = []
     for r in results:
-        t = r["task"]
-        status = engine_status(r)
-        if status:
+        t = r.task
+        if r.failure:
             out.append({"robot": t["robot"], "engine": t["engine"], "mode": t["mode"], "quantity": "*",
-                        "kind": "load", "reason": status})
+                        "kind": "load", "reason": r.failure})
             continue
-        for q, s in r.get("quantities", {}).items():
+        for q, s in r.quantities.items():
             if s["status"] != "ok":
                 out.append({"robot": t["robot"], "engine": t["engine"], "mode": t["mode"], "quantity": q,
                             "kind": s["status"], "reason": s["reason"]})
     return out
 
 
-def timing_rows(results: list[dict]) -> list[dict]:
+def timing_rows(results: list[TaskResult]) -> list[dict]:
     """Median time per call per robot × engine × mode × quantity × ``path`` (``native``: the engine's
     own call, inputs already in its format; ``adapter``: through the harness's adapter, conversions
     included; ``batch1024``: the reference's time per state in a batch of 1024), with the ratio to
     :data:`BASELINE` on the same robot, mode and path (a batch: to the baseline's native call)."""
     rows = []
     for r in results:
-        t = r["task"]
+        t = r.task
         for key, path in TIMING_PATHS.items():
             engine = t["engine"] + (" (batch 1024)" if path == "batch1024" else "")
-            for q, s in r.get(key, {}).items():
+            for q, s in getattr(r, key).items():
                 if "median" in s:
                     rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
                                  "median_us": s["median"] * 1e6, "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6,
@@ -157,7 +156,7 @@ class Section:
     figures: tuple[str, ...] = field(default=(), repr=False)
 
 
-def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: float, command: str,
+def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
                  sections: list[Section] = ()) -> dict:
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
     out = Path(out_dir)
@@ -167,8 +166,8 @@ def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: f
     robots = list(dict.fromkeys(r.name for r in cfg.robots))
     versions = {}
     for r in results:
-        if r.get("version"):
-            versions[r["task"]["engine"]] = r["version"]
+        if r.version:
+            versions[r.engine] = r.version
     meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
             "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
@@ -176,8 +175,7 @@ def write_report(out_dir, cfg, results: list[dict], rows: list[dict], seconds: f
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
-               "notes": {f"{r['task']['engine']}:{r['task']['robot']}:{r['task']['mode']}": r["notes"]
-                         for r in results if r.get("notes")}}
+               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes}}
     write_csv(rows, out / "results.csv")
     write_csv(timings, out / "timings.csv")
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
@@ -259,6 +257,11 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     parts.append("## Tolerances\n" + md_table(pd.DataFrame(
         [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()],
         columns=["quantity", "tolerance", "why"])))
+    parts.append("Adapters' own tolerances, where a measured import difference keeps an engine from the "
+                 "quantity's in aligned mode (the conformance suite, tests/test_conformance.py, holds them to "
+                 "it; the tables above still compare with the quantity's tolerance):\n\n" + md_table(pd.DataFrame(
+                     [[e, r, q, f"{tol:g} {QUANTITIES[q].unit}", why] for (e, r, q), (tol, why) in ADAPTER_TOLERANCES.items()],
+                     columns=["engine", "robot", "quantity", "tolerance", "why"])))
     notes = "Data: results.csv, timings.csv, failures.csv, summary.json (same folder)."
     return "\n\n".join(parts + [notes]) + "\n"
 

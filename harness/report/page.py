@@ -79,7 +79,7 @@ def heatmap(worst: dict, robots: list[str], quantities: list[str], mode: str) ->
             title = (f"{robot}, {q} ({mode}): worst pair {r['engine_a']}/{r['engine_b']}, error {r['max_rel']:.1e}, "
                      f"tolerance {r['tolerance']:g}: {'agree' if r['passed'] else 'DISAGREE'}"
                      + ("; causes: " + "; ".join(causes) if causes else ""))
-            cells.append({"color": _color(log), "title": title, "text": f"{log:.0f}"})
+            cells.append({"color": _color(log), "title": title, "text": str(round(log))})
         rows.append((robot, cells))
     return {"mode": mode, "quantities": quantities, "rows": rows}
 
