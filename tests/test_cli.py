@@ -100,3 +100,24 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert code == 0 and {p: p.stat().st_mtime_ns for p in cache.iterdir()} == written
     assert (out_dir / "results.csv").read_text().splitlines()[1:] == [
         ",".join(r.values()) for r in rows]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["compare", "--engines", "pinocchio,nope"], "unknown engine 'nope'; valid: reference, pinocchio"),
+    (["compare", "--quantities", "mass"], "unknown quantity 'mass'; valid: link_position"),
+    (["report", "--modes", "aligned,loose"], "unknown mode 'loose'; valid: aligned, as_loaded"),
+    (["report", "--skip", "simulate,timings"], "unknown section 'timings'; valid: identities, simulate, loops"),
+    (["identities", "--robots", "panda,no_such_robot"], "unknown robot 'no_such_robot'; valid: "),
+])
+def test_list_options_are_checked_when_parsed(capsys, argv, message):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_help_lists_the_choices(capsys):
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "from: reference, pinocchio, mujoco, pybullet, dart" in out and "from: aligned, as_loaded" in out
+    assert "from: link_position, link_orientation, jacobian" in out

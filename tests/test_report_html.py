@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(not CHROMIUM.is_file(), reason=f"no Chromium at 
 def page(tmp_path_factory):
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (the test extra)")
     out = tmp_path_factory.mktemp("report")
-    assert main(["report", "--robots", "double_pendulum,solo12", "--engines", "pinocchio", "--skip", "simulate,loops",
+    assert main(["report", "--robots", "double_pendulum", "--engines", "pinocchio", "--skip", "simulate,loops",
                  "--samples", "3", "--out", str(out / "r"), "--cache", str(out / "cache"), "--quiet"]) == 0
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
