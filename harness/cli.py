@@ -274,7 +274,7 @@ def cmd_simulate(args) -> int:
     progress.close()
     section = report.write_simulation(result, Path(args.out))
     print(section.markdown)
-    print(f"\n{len(result['rows'])} rows in {result['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
+    print(f"\n{len(result)} rows in {result.attrs['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
     return 0
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pandas as pd
 
 import reference as rd
 from harness import engines as engine_registry
@@ -174,31 +175,37 @@ def fit_order(dts, errors) -> tuple[float | None, int]:
     return float(np.polyfit(x, y, 1)[0]), len(pts)
 
 
-def curves(rows: list[dict]) -> dict[tuple[str, str, str], list[dict]]:
-    """``{(robot, engine, integrator): its measured rows by increasing dt}``."""
-    out: dict = {}
-    for r in rows:
-        if r["status"] == "ok":
-            out.setdefault((r["robot"], r["engine"], r["integrator"]), []).append(r)
-    return {k: sorted(v, key=lambda r: r["dt_ms"]) for k, v in out.items()}
+def curves(rows: pd.DataFrame) -> dict[tuple[str, str, str], pd.DataFrame]:
+    """``{(robot, engine, integrator): its measured rows by increasing dt}``, in the rows' order."""
+    ok = rows[rows["status"] == "ok"]
+    return {key: pts.sort_values("dt_ms", kind="stable")
+            for key, pts in ok.groupby(["robot", "engine", "integrator"], sort=False)}
 
 
-def orders(rows: list[dict]) -> list[dict]:
+def orders(rows: pd.DataFrame) -> list[dict]:
     """The fitted order of every curve next to the order its integrator should have."""
     out = []
     for (robot, engine, integrator), pts in curves(rows).items():
-        fitted, used = fit_order([r["dt_ms"] for r in pts], [r["trajectory_error"] for r in pts])
+        fitted, used = fit_order(pts["dt_ms"].tolist(), pts["trajectory_error"].tolist())
         out.append({"robot": robot, "engine": engine, "integrator": integrator,
                     "expected": EXPECTED_ORDER.get(integrator), "fitted": fitted, "points": used})
     return out
 
 
+COLUMNS = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
+           "wall_us_per_sim_s", "status", "reason"]
+
+
 def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAULT_DURATION, progress=None,
-                   seed: int = 0, torque: float = 0.0) -> dict:
+                   seed: int = 0, torque: float = 0.0) -> pd.DataFrame:
     """Simulate every robot with every engine's integrators at every dt (seconds) for ``duration``
     seconds, under :func:`constant_torque` ``(torque)``; a robot or engine that fails is recorded with
     the reason, the other rows are kept. Defaults: :data:`DEFAULT_ROBOTS`, every installed engine,
-    :data:`DEFAULT_DTS`."""
+    :data:`DEFAULT_DTS`.
+
+    One row per robot × engine × integrator × dt (:data:`COLUMNS`; a failure's ``status`` and
+    ``reason``, ``dt_ms`` empty where it failed for every dt); ``attrs``: ``config``, ``robots`` (each
+    one's nq, nv, initial state, torque and reference solution), ``orders`` (:func:`orders`), ``seconds``."""
     progress = progress or (lambda _: None)
     installed = engine_registry.available()
     robots = [_robot(r) for r in (robots or DEFAULT_ROBOTS)]
@@ -216,56 +223,10 @@ def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAUL
             rows += [_failure(robot.name, e, "*", exc) for e in usable]
             continue
         rows += robot_rows
-    return {"config": {"robots": [r.name for r in robots], "engines": list(engines), "dts_s": dts,
-                       "duration_s": duration, "seed": seed, "torque": torque,
-                       "truth": f"DOP853 rtol=atol={TRUTH_TOL:g}", "fit_window": FIT_WINDOW,
-                       "versions": {e: installed.get(e) for e in engines}},
-            "robots": robot_info, "rows": rows, "orders": orders(rows), "seconds": time.perf_counter() - start}
-
-
-# ------------------------------------------------------------------ output
-
-
-def _g(x, digits=1) -> str:
-    return "–" if x is None else f"{x:.{digits}e}"
-
-
-def _order_cell(o: dict) -> str:
-    if o["fitted"] is None:
-        return f"n/a ({o['expected']}; {o['points']} points in the window)"
-    return f"{o['fitted']:.2f} ({o['expected']})"
-
-
-def summary_markdown(result: dict) -> str:
-    """Per robot, a table of every engine:integrator (fitted order, then per dt: trajectory error /
-    energy drift / µs of wall time per simulated second); the fitted orders; what failed and why."""
-    rows, dts_ms = result["rows"], [dt * 1e3 for dt in result["config"]["dts_s"]]
-    order_of = {(o["robot"], o["engine"], o["integrator"]): o for o in result["orders"]}
-    torque = result["config"]["torque"]
-    forcing = f"joint torques uniform in ±{torque:g}" if torque else "τ = 0"
-    out = [f"Simulated {result['config']['duration_s']:g} s from a seeded state (gravity, no contacts, "
-           f"{forcing}); truth: {result['config']['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
-           "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
-           f"over errors in [{FIT_WINDOW[0]:g}, {FIT_WINDOW[1]:g}]. Run time {result['seconds']:.0f} s."]
-    for robot, info in result["robots"].items():
-        out += ["", f"**{robot}** (nq = {info['nq']}, nv = {info['nv']}; reference solution "
-                    f"{info['seconds']:.1f} s, its own energy drift {info['energy_drift']:.0e})", "",
-                "| engine | integrator | order | " + " | ".join(f"dt = {dt:g} ms" for dt in dts_ms) + " |",
-                "|---|---|---|" + "---|" * len(dts_ms)]
-        for (rb, engine, integrator), pts in curves(rows).items():
-            if rb != robot:
-                continue
-            by_dt = {r["dt_ms"]: r for r in pts}
-            cells = [f"{_g(r['trajectory_error'])} / {_g(r['energy_drift'])} / {r['wall_us_per_sim_s']:.3g}"
-                     if (r := by_dt.get(dt)) else "–" for dt in dts_ms]
-            out.append(f"| {engine} | {integrator} | {_order_cell(order_of[rb, engine, integrator])} | "
-                       + " | ".join(cells) + " |")
-    failed = [r for r in rows if r["status"] != "ok"]
-    if failed:
-        out += ["", "Not simulated:"] + [f"- {_run_name(r)}: {r['status']}: {r['reason']}" for r in failed]
-    return "\n".join(out)
-
-
-def _run_name(r: dict) -> str:
-    name = f"{r['robot']} / {r['engine']} / {r['integrator']}"
-    return name if r["dt_ms"] is None else f"{name} / dt = {r['dt_ms']:g} ms"
+    frame = pd.DataFrame(rows, columns=COLUMNS).astype({"steps": "Int64"})
+    frame.attrs = {"config": {"robots": [r.name for r in robots], "engines": list(engines), "dts_s": dts,
+                              "duration_s": duration, "seed": seed, "torque": torque,
+                              "truth": f"DOP853 rtol=atol={TRUTH_TOL:g}", "fit_window": FIT_WINDOW,
+                              "versions": {e: installed.get(e) for e in engines}},
+                   "robots": robot_info, "orders": orders(frame), "seconds": time.perf_counter() - start}
+    return frame

@@ -246,8 +246,8 @@ def test_run_simulation_records_a_failing_engine_and_keeps_the_rest(monkeypatch,
 
     monkeypatch.setattr(engines.engine_class("pinocchio"), "simulate", broken)
     result = simulate.run_simulation(["double_pendulum"], ["reference", "pinocchio"], [4e-3, 8e-3], 0.04)
-    ok = [r for r in result["rows"] if r["status"] == "ok"]
-    failed = [r for r in result["rows"] if r["status"] == "failed"]
+    ok = [r for r in result.to_dict("records") if r["status"] == "ok"]
+    failed = [r for r in result.to_dict("records") if r["status"] == "failed"]
     assert {r["engine"] for r in ok} == {"reference"} and len(ok) == 2 * len(integrators.INTEGRATORS)
     assert failed and all(r["engine"] == "pinocchio" and "blew up" in r["reason"] for r in failed)
     assert all(r["trajectory_error"] >= 0 and r["wall_us_per_sim_s"] > 0 for r in ok)

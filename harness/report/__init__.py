@@ -35,6 +35,10 @@ TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch
 RATIO_PATH = {"native": "native", "adapter": "adapter", "batch1024": "native"}
 NATIVE_PATHS = ("native", "batch1024")  # what the engine (or the batched reference) itself costs
 FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
+RESULT_COLUMNS = ["robot", "mode", "quantity", "engine_a", "engine_b", "max_abs", "max_rel", "median_rel", "tolerance",
+                  "passed", "samples", "worst_sample"]
+TIMING_COLUMNS = ["robot", "engine", "path", "mode", "quantity", "median_us", "q1_us", "q3_us", "min_us",
+                  "ratio_to_" + BASELINE]
 
 
 def machine() -> dict:
@@ -176,8 +180,8 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
                "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes}}
-    write_csv(rows, out / "results.csv")
-    write_csv(timings, out / "timings.csv")
+    write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
+    write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
@@ -340,26 +344,73 @@ def write_identities(rows: pd.DataFrame, out: Path) -> Section:
     return Section("Physics identities (identities.csv)", identities_summary(rows))
 
 
-SIMULATION_COLUMNS = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
-                      "wall_us_per_sim_s", "status", "reason"]
+def _sci(x) -> str:
+    return "–" if x is None or pd.isna(x) else f"{x:.1e}"
 
 
-def write_simulation(result: dict, out: Path) -> Section:
+def _order_cell(o: dict) -> str:
+    if o["fitted"] is None:
+        return f"n/a ({o['expected']}; {o['points']} points in the window)"
+    return f"{o['fitted']:.2f} ({o['expected']})"
+
+
+def _run_name(r) -> str:
+    name = f"{r.robot} / {r.engine} / {r.integrator}"
+    return name if pd.isna(r.dt_ms) else f"{name} / dt = {r.dt_ms:g} ms"
+
+
+def simulation_summary(rows: pd.DataFrame) -> str:
+    """Per robot, a table of every engine:integrator (fitted order, then per dt: trajectory error /
+    energy drift / µs of wall time per simulated second); what failed and why. ``rows``: what
+    :func:`harness.simulate.run_simulation` returns."""
+    config, dts_ms = rows.attrs["config"], [dt * 1e3 for dt in rows.attrs["config"]["dts_s"]]
+    order_of = {(o["robot"], o["engine"], o["integrator"]): o for o in rows.attrs["orders"]}
+    torque = config["torque"]
+    forcing = f"joint torques uniform in ±{torque:g}" if torque else "τ = 0"
+    window = simulate.FIT_WINDOW
+    out = [f"Simulated {config['duration_s']:g} s from a seeded state (gravity, no contacts, "
+           f"{forcing}); truth: {config['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
+           "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
+           f"over errors in [{window[0]:g}, {window[1]:g}]. Run time {rows.attrs['seconds']:.0f} s."]
+    curves = simulate.curves(rows)
+    for robot, info in rows.attrs["robots"].items():
+        table = []
+        for (rb, engine, integrator), pts in curves.items():
+            if rb != robot:
+                continue
+            by_dt = {r.dt_ms: r for r in pts.itertuples()}
+            table.append([engine, integrator, _order_cell(order_of[rb, engine, integrator])] + [
+                f"{_sci(r.trajectory_error)} / {_sci(r.energy_drift)} / {r.wall_us_per_sim_s:.3g}"
+                if (r := by_dt.get(dt)) else "–" for dt in dts_ms])
+        columns = ["engine", "integrator", "order"] + [f"dt = {dt:g} ms" for dt in dts_ms]
+        out += ["", f"**{robot}** (nq = {info['nq']}, nv = {info['nv']}; reference solution "
+                    f"{info['seconds']:.1f} s, its own energy drift {info['energy_drift']:.0e})", "",
+                md_table(pd.DataFrame(table, columns=columns))]
+    failed = rows[rows["status"] != "ok"]
+    if len(failed):
+        out += ["", "Not simulated:"] + [f"- {_run_name(r)}: {r.status}: {r.reason}" for r in failed.itertuples()]
+    return "\n".join(out)
+
+
+def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
     ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
-    (:func:`harness.simulate.summary_markdown`) and one ``simulation_<robot>.png`` per robot in
-    ``out``; the report's section on them, the PNGs as its figures."""
+    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out``, from what
+    :func:`harness.simulate.run_simulation` returns; the report's section on them, the PNGs as its figures."""
     import base64
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(result["rows"], out / "simulation.csv", SIMULATION_COLUMNS)
-    (out / "simulation.json").write_text(json.dumps(result, indent=1, ensure_ascii=False))
-    text = simulate.summary_markdown(result)
+    write_csv(rows, out / "simulation.csv")
+    everything = {"config": rows.attrs["config"], "robots": rows.attrs["robots"],
+                  "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
+                  "seconds": rows.attrs["seconds"]}
+    (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
+    text = simulation_summary(rows)
     (out / "simulation.md").write_text(text + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in result["robots"]]
-    for robot, path in zip(result["robots"], pngs):
-        figures.simulation_png(robot, result, path)
+    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+    for robot, path in zip(rows.attrs["robots"], pngs):
+        figures.simulation_png(robot, rows, path)
     return Section("Simulation: speed versus accuracy (simulation.csv)", text,
                    tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
 

@@ -59,9 +59,9 @@ INTEGRATOR_MARKERS = {"explicit_euler": "x", "semi_implicit_euler": "o", "euler"
                       "implicitfast": "s", "rk4": "^", "stormer_verlet": "D"}
 
 
-def simulation_png(robot: str, result: dict, path: Path):
+def simulation_png(robot: str, rows, path: Path):
     """Error against dt, and wall time against trajectory error and against energy drift (log-log),
-    one line per engine:integrator."""
+    one line per engine:integrator; ``rows``: what :func:`harness.simulate.run_simulation` returns."""
     fig = Figure(figsize=(16, 5))
     axes = fig.subplots(1, 3)
     panels = [("dt_ms", "trajectory_error", "dt (ms)", "trajectory error", "convergence"),
@@ -69,23 +69,24 @@ def simulation_png(robot: str, result: dict, path: Path):
                "speed against accuracy"),
               ("energy_drift", "wall_us_per_sim_s", "energy drift |ΔH| / max T", "µs wall per simulated second",
                "speed against energy drift")]
-    for (rb, engine, integrator), pts in curves(result["rows"]).items():
+    for (rb, engine, integrator), pts in curves(rows).items():
         if rb != robot:
             continue
         style = {"color": ENGINE_COLORS.get(engine), "marker": INTEGRATOR_MARKERS.get(integrator, "o"),
                  "mfc": "none", "ms": 6, "lw": 1, "alpha": 0.8, "label": f"{engine}: {integrator}"}
         for ax, (x, y, *_) in zip(axes, panels):
-            xs, ys = np.array([r[x] for r in pts]), np.array([r[y] for r in pts])
+            xs, ys = pts[x].to_numpy(float), pts[y].to_numpy(float)
             keep = (xs > 0) & (ys > 0)
             ax.loglog(xs[keep], ys[keep], **style)
     for ax, (_, _, xlabel, ylabel, title) in zip(axes, panels):
         ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
         ax.grid(True, which="both", alpha=0.3)
-    dts_ms = [dt * 1e3 for dt in result["config"]["dts_s"]]
+    config = rows.attrs["config"]
+    dts_ms = [dt * 1e3 for dt in config["dts_s"]]
     axes[0].set_xticks(dts_ms, [f"{dt:g}" for dt in dts_ms])
     axes[0].xaxis.set_minor_formatter(NullFormatter())
     axes[2].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    torque = result["config"]["torque"]
+    torque = config["torque"]
     motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
-    fig.suptitle(f"{robot}: {result['config']['duration_s']:g} s of {motion}, every engine's own stepping")
+    fig.suptitle(f"{robot}: {config['duration_s']:g} s of {motion}, every engine's own stepping")
     fig.savefig(path, dpi=90, bbox_inches="tight")
