@@ -4,7 +4,13 @@ and survival of engines that crash, hang or fail one quantity."""
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import os
+import pty
+import struct
+import sys
+import termios
 
 import numpy as np
 import pytest
@@ -121,3 +127,31 @@ def test_help_lists_the_choices(capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert "from: reference, pinocchio, mujoco, pybullet, dart" in out and "from: aligned, as_loaded" in out
     assert "from: link_position, link_orientation, jacobian" in out
+
+
+def _on_a_terminal(argv: list[str]) -> str:
+    """What ``harness argv`` writes to a 120-column pseudo-terminal (stdout and stderr together)."""
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: a terminal of a real size (a 0-column one gets an empty bar)
+        fcntl.ioctl(0, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+        os.execv(sys.executable, [sys.executable, "-m", "harness.cli", *argv])
+    out = b""
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.waitpid(pid, 0)
+    return out.decode(errors="replace").replace("\r", "\n")
+
+
+def test_progress_bar_on_a_terminal_unless_quiet(tmp_path):
+    argv = ["compare", "--robots", "double_pendulum", "--engines", "pinocchio", "--samples", "2",
+            "--cache", str(tmp_path / "c")]
+    shown = _on_a_terminal(argv)
+    assert "tasks: 100%" in shown and "2/2" in shown and "reference/pinocchio" in shown
+    quiet = _on_a_terminal(argv + ["--quiet"])
+    assert "tasks:" not in quiet and "reference/pinocchio" in quiet
