@@ -22,6 +22,7 @@ import time
 import warnings
 from pathlib import Path
 
+import pandas as pd
 from tqdm import tqdm
 
 from harness import engines, identities, loops, report, simulate
@@ -135,7 +136,7 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
     data files go into ``args.out``."""
     skip, out, sections = set(args.skip), Path(args.out), []
     if "identities" not in skip:
-        names = comma_list(identities.DEFAULT_ROBOTS)
+        names = list(identities.DEFAULT_ROBOTS)
         progress = Progress(args, len(names) * len(chosen), "identities")
         frame = identities.run_identities(names, chosen, progress=progress)
         progress.close()
@@ -207,11 +208,11 @@ def cmd_check(args) -> int:
 def cmd_compare(args) -> int:
     """Compare a chosen slice of robots × engines × quantities and print the worst pairs."""
     _, results, rows, _ = _run(args, _catalog_robots(args.robots), args.quantities, timing=False)
-    print(f"{'robot':22} {'mode':9} {'quantity':18} {'pair':22} {'max rel':>9} {'tol':>7}  ok")
-    for r in rows:
-        pair = f"{r['engine_a']}/{r['engine_b']}"
-        print(f"{r['robot']:22} {r['mode']:9} {r['quantity']:18} {pair:22} {r['max_rel']:9.1e} {r['tolerance']:7.0e}  "
-              f"{'✓' if r['passed'] else '✗'}")
+    table = report.frame(rows, report.RESULT_COLUMNS)
+    print(report.text_table(pd.DataFrame({
+        "robot": table["robot"], "mode": table["mode"], "quantity": table["quantity"],
+        "pair": table["engine_a"] + "/" + table["engine_b"], "max rel": table["max_rel"].map("{:.1e}".format),
+        "tol": table["tolerance"].map("{:.0e}".format), "ok": table["passed"].map({True: "✓", False: "✗"})})))
     for f in report.failures(results):
         print(f"not compared: {f['robot']} {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
     return 0 if all(r["passed"] for r in rows) else 1
@@ -260,7 +261,7 @@ def cmd_identities(args) -> int:
     progress = Progress(args, len(args.robots) * len(chosen), "identities")
     frame = identities.run_identities(args.robots, chosen, args.samples, args.seed, progress)
     progress.close()
-    print(report.text_table(frame))
+    print(report.identities_table(frame))
     if args.out:
         report.write_identities(frame, Path(args.out))
     return 1 if (frame["passed"] == False).any() else 0  # noqa: E712 - None (not measured) is not a failure
@@ -283,7 +284,7 @@ def cmd_loops(args) -> int:
     progress = Progress(args, desc="loops")
     result = loops.run_loops(args.engines, progress=progress)
     progress.close()
-    print(report.text_table(report.loops_frame(result)))
+    print(report.loops_table(result))
     if args.out:
         report.write_loops(result, Path(args.out))
         print(f"-> {args.out}/loops.csv, loops.json")
@@ -363,7 +364,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=1024, help="the batch size (default 1024)")
 
     p = _command_parser(sub, cmd_identities)
-    _robots_option(p, identities.DEFAULT_ROBOTS)
+    _robots_option(p, ",".join(identities.DEFAULT_ROBOTS))
     _engines_option(p)
     p.add_argument("--samples", type=int, default=5, help="sampled states per robot (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")

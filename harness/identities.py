@@ -65,7 +65,7 @@ EPS = np.finfo(float).eps
 H = lagrangian.FD_STEP
 DT, STEPS = 1e-3, 50
 SAFETY = 10.0
-DEFAULT_ROBOTS = "double_pendulum,panda,solo12"
+DEFAULT_ROBOTS = ("double_pendulum", "panda", "solo12")
 
 
 class Check(NamedTuple):

@@ -147,8 +147,8 @@ def md_table(data: pd.DataFrame) -> str:
 
 
 def text_table(data: pd.DataFrame) -> str:
-    """A DataFrame as the fixed-width text a command prints."""
-    return data.to_string(index=False, na_rep="–")
+    """A DataFrame as the fixed-width text a command prints (text left-aligned, no number parsing)."""
+    return data.fillna("–").to_markdown(index=False, tablefmt="plain", disable_numparse=True)
 
 
 @dataclass(frozen=True)
@@ -336,6 +336,12 @@ def identities_summary(rows: pd.DataFrame) -> str:
     return "\n".join([md_table(pd.DataFrame(table))] + ([""] + failed if failed else []))
 
 
+def identities_table(rows: pd.DataFrame) -> str:
+    """The rows as ``harness identities`` prints them: residual and bound to two digits, ✓ ✗ or –."""
+    return text_table(rows.assign(residual=rows["residual"].map(_sci), bound=rows["bound"].map(_sci),
+                                  passed=rows["passed"].map(_mark)))
+
+
 def write_identities(rows: pd.DataFrame, out: Path) -> Section:
     """``identities.csv`` and ``identities.json`` in ``out``; the report's section on them."""
     out.mkdir(parents=True, exist_ok=True)
@@ -344,8 +350,8 @@ def write_identities(rows: pd.DataFrame, out: Path) -> Section:
     return Section("Physics identities (identities.csv)", identities_summary(rows))
 
 
-def _sci(x) -> str:
-    return "–" if x is None or pd.isna(x) else f"{x:.1e}"
+def _sci(x, digits: int = 1) -> str:
+    return "–" if x is None or pd.isna(x) else f"{x:.{digits}e}"
 
 
 def _order_cell(o: dict) -> str:
@@ -423,6 +429,13 @@ def loops_frame(result) -> pd.DataFrame:
     if isinstance(result, pd.DataFrame):
         return result
     return frame(result["rows"], LOOP_COLUMNS)
+
+
+def loops_table(result) -> str:
+    """The rows of :func:`harness.loops.run_loops` as ``harness loops`` prints them."""
+    rows = loops_frame(result)
+    return text_table(rows.assign(value=rows["value"].map(lambda x: _sci(x, 2)),
+                                  vs_reference=rows["vs_reference"].map(lambda x: _sci(x, 2))))
 
 
 def write_loops(result, out: Path) -> Section:
