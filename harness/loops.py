@@ -27,8 +27,6 @@ every trajectory are evaluated by the reference.
 
 from __future__ import annotations
 
-import json
-import sys
 import tempfile
 import time
 import warnings
@@ -243,15 +241,6 @@ def _fmt(x, spec=".2e") -> str:
     return "—" if pd.isna(x) else format(x, spec)
 
 
-def table(frame: pd.DataFrame) -> str:
-    """The rows as a fixed-width text table."""
-    lines = [f"{'model':9} {'engine':13} {'quantity':19} {'value':>10} {'vs ref':>9}  note"]
-    for r in frame.itertuples():
-        lines.append(f"{r.model:9} {r.engine:13} {r.quantity:19} {_fmt(r.value):>10} "
-                     f"{_fmt(r.vs_reference):>9}  {r.note}")
-    return "\n".join(lines)
-
-
 def summary_markdown(frame: pd.DataFrame) -> str:
     """A report section: what was run, and the rows as a markdown table."""
     s = frame.attrs["settings"]
@@ -272,35 +261,3 @@ def summary_markdown(frame: pd.DataFrame) -> str:
     body = [f"| {r.model} | {r.engine} | {r.quantity} | {_fmt(r.value)} | {_fmt(r.vs_reference)} | {r.note} |"
             for r in frame.itertuples()]
     return "\n".join(head + body) + "\n"
-
-
-def write(frame: pd.DataFrame, out) -> Path:
-    """``loops.csv`` (the rows) and ``loops.json`` (the rows and ``frame.attrs``: the drift series) in ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    frame.to_csv(out / "loops.csv", index=False)
-    rows = frame.astype(object).where(frame.notna(), None).to_dict("records")
-    (out / "loops.json").write_text(json.dumps({"rows": rows, **frame.attrs}, indent=1))
-    return out
-
-
-def cmd_loops(args) -> int:
-    """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
-    chosen = None if not args.engines else [e.strip() for e in args.engines.split(",") if e.strip()]
-    try:
-        frame = run_loops(chosen, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-    except ValueError as exc:
-        raise SystemExit(f"harness: {exc}") from None
-    print(table(frame))
-    if args.out:
-        print(f"-> {write(frame, args.out)}/loops.csv, loops.json")
-    return 0
-
-
-def add_parser(subparsers):
-    """Register ``harness loops`` on the CLI's subparsers."""
-    p = subparsers.add_parser("loops", help=cmd_loops.__doc__, description=cmd_loops.__doc__)
-    p.add_argument("--engines", help=f"comma-separated, from {', '.join(ENGINES)} (default: all; reference always)")
-    p.add_argument("--out", help="folder to write loops.csv and loops.json to")
-    p.set_defaults(fn=cmd_loops)
-    return p

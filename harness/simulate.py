@@ -29,15 +29,14 @@ Störmer–Verlet need 4 to 7 of them a step (the finer 0.5 ms and 1 s would tak
 
 from __future__ import annotations
 
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 import reference as rd
 from harness import engines as engine_registry
+from harness.errors import one_line
 from reference import integrators
 
 DEFAULT_ROBOTS = ("double_pendulum", "panda", "solo12")
@@ -119,7 +118,7 @@ def _row(robot, engine, integrator, dt=None, **fields) -> dict:
 
 def _failure(robot, engine, integrator, exc, dt=None) -> dict:
     status = "unsupported" if isinstance(exc, engine_registry.Unsupported) else "failed"
-    reason = getattr(exc, "reason", None) or f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    reason = getattr(exc, "reason", None) or one_line(exc)
     return _row(robot, engine, integrator, dt, status=status, reason=reason)
 
 
@@ -176,31 +175,37 @@ def fit_order(dts, errors) -> tuple[float | None, int]:
     return float(np.polyfit(x, y, 1)[0]), len(pts)
 
 
-def curves(rows: list[dict]) -> dict[tuple[str, str, str], list[dict]]:
-    """``{(robot, engine, integrator): its measured rows by increasing dt}``."""
-    out: dict = {}
-    for r in rows:
-        if r["status"] == "ok":
-            out.setdefault((r["robot"], r["engine"], r["integrator"]), []).append(r)
-    return {k: sorted(v, key=lambda r: r["dt_ms"]) for k, v in out.items()}
+def curves(rows: pd.DataFrame) -> dict[tuple[str, str, str], pd.DataFrame]:
+    """``{(robot, engine, integrator): its measured rows by increasing dt}``, in the rows' order."""
+    ok = rows[rows["status"] == "ok"]
+    return {key: pts.sort_values("dt_ms", kind="stable")
+            for key, pts in ok.groupby(["robot", "engine", "integrator"], sort=False)}
 
 
-def orders(rows: list[dict]) -> list[dict]:
+def orders(rows: pd.DataFrame) -> list[dict]:
     """The fitted order of every curve next to the order its integrator should have."""
     out = []
     for (robot, engine, integrator), pts in curves(rows).items():
-        fitted, used = fit_order([r["dt_ms"] for r in pts], [r["trajectory_error"] for r in pts])
+        fitted, used = fit_order(pts["dt_ms"].tolist(), pts["trajectory_error"].tolist())
         out.append({"robot": robot, "engine": engine, "integrator": integrator,
                     "expected": EXPECTED_ORDER.get(integrator), "fitted": fitted, "points": used})
     return out
 
 
+COLUMNS = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
+           "wall_us_per_sim_s", "status", "reason"]
+
+
 def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAULT_DURATION, progress=None,
-                   seed: int = 0, torque: float = 0.0) -> dict:
+                   seed: int = 0, torque: float = 0.0) -> pd.DataFrame:
     """Simulate every robot with every engine's integrators at every dt (seconds) for ``duration``
     seconds, under :func:`constant_torque` ``(torque)``; a robot or engine that fails is recorded with
     the reason, the other rows are kept. Defaults: :data:`DEFAULT_ROBOTS`, every installed engine,
-    :data:`DEFAULT_DTS`."""
+    :data:`DEFAULT_DTS`.
+
+    One row per robot × engine × integrator × dt (:data:`COLUMNS`; a failure's ``status`` and
+    ``reason``, ``dt_ms`` empty where it failed for every dt); ``attrs``: ``config``, ``robots`` (each
+    one's nq, nv, initial state, torque and reference solution), ``orders`` (:func:`orders`), ``seconds``."""
     progress = progress or (lambda _: None)
     installed = engine_registry.available()
     robots = [_robot(r) for r in (robots or DEFAULT_ROBOTS)]
@@ -218,162 +223,10 @@ def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAUL
             rows += [_failure(robot.name, e, "*", exc) for e in usable]
             continue
         rows += robot_rows
-    return {"config": {"robots": [r.name for r in robots], "engines": list(engines), "dts_s": dts,
-                       "duration_s": duration, "seed": seed, "torque": torque,
-                       "truth": f"DOP853 rtol=atol={TRUTH_TOL:g}", "fit_window": FIT_WINDOW,
-                       "versions": {e: installed.get(e) for e in engines}},
-            "robots": robot_info, "rows": rows, "orders": orders(rows), "seconds": time.perf_counter() - start}
-
-
-# ------------------------------------------------------------------ output
-
-
-def _g(x, digits=1) -> str:
-    return "–" if x is None else f"{x:.{digits}e}"
-
-
-def _order_cell(o: dict) -> str:
-    if o["fitted"] is None:
-        return f"n/a ({o['expected']}; {o['points']} points in the window)"
-    return f"{o['fitted']:.2f} ({o['expected']})"
-
-
-def summary_markdown(result: dict) -> str:
-    """Per robot, a table of every engine:integrator (fitted order, then per dt: trajectory error /
-    energy drift / µs of wall time per simulated second); the fitted orders; what failed and why."""
-    rows, dts_ms = result["rows"], [dt * 1e3 for dt in result["config"]["dts_s"]]
-    order_of = {(o["robot"], o["engine"], o["integrator"]): o for o in result["orders"]}
-    torque = result["config"]["torque"]
-    forcing = f"joint torques uniform in ±{torque:g}" if torque else "τ = 0"
-    out = [f"Simulated {result['config']['duration_s']:g} s from a seeded state (gravity, no contacts, "
-           f"{forcing}); truth: {result['config']['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
-           "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
-           f"over errors in [{FIT_WINDOW[0]:g}, {FIT_WINDOW[1]:g}]. Run time {result['seconds']:.0f} s."]
-    for robot, info in result["robots"].items():
-        out += ["", f"**{robot}** (nq = {info['nq']}, nv = {info['nv']}; reference solution "
-                    f"{info['seconds']:.1f} s, its own energy drift {info['energy_drift']:.0e})", "",
-                "| engine | integrator | order | " + " | ".join(f"dt = {dt:g} ms" for dt in dts_ms) + " |",
-                "|---|---|---|" + "---|" * len(dts_ms)]
-        for (rb, engine, integrator), pts in curves(rows).items():
-            if rb != robot:
-                continue
-            by_dt = {r["dt_ms"]: r for r in pts}
-            cells = [f"{_g(r['trajectory_error'])} / {_g(r['energy_drift'])} / {r['wall_us_per_sim_s']:.3g}"
-                     if (r := by_dt.get(dt)) else "–" for dt in dts_ms]
-            out.append(f"| {engine} | {integrator} | {_order_cell(order_of[rb, engine, integrator])} | "
-                       + " | ".join(cells) + " |")
-    failed = [r for r in rows if r["status"] != "ok"]
-    if failed:
-        out += ["", "Not simulated:"] + [f"- {_run_name(r)}: {r['status']}: {r['reason']}" for r in failed]
-    return "\n".join(out)
-
-
-def _run_name(r: dict) -> str:
-    name = f"{r['robot']} / {r['engine']} / {r['integrator']}"
-    return name if r["dt_ms"] is None else f"{name} / dt = {r['dt_ms']:g} ms"
-
-
-# plot styles: a colour per engine, a marker per kind of integrator (identical curves stay visible)
-ENGINE_COLORS = {"reference": "black", "pinocchio": "tab:blue", "mujoco": "tab:orange", "pybullet": "tab:green",
-                 "dart": "tab:red"}
-INTEGRATOR_MARKERS = {"explicit_euler": "x", "semi_implicit_euler": "o", "euler": "o", "step": "o",
-                      "implicitfast": "s", "rk4": "^", "stormer_verlet": "D"}
-
-
-def _plot_robot(robot: str, result: dict, path: Path):
-    """Error against dt, and wall time against trajectory error and against energy drift (log-log),
-    one line per engine:integrator."""
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import NullFormatter
-
-    fig = Figure(figsize=(16, 5))
-    axes = fig.subplots(1, 3)
-    panels = [("dt_ms", "trajectory_error", "dt (ms)", "trajectory error", "convergence"),
-              ("trajectory_error", "wall_us_per_sim_s", "trajectory error", "µs wall per simulated second",
-               "speed against accuracy"),
-              ("energy_drift", "wall_us_per_sim_s", "energy drift |ΔH| / max T", "µs wall per simulated second",
-               "speed against energy drift")]
-    for (rb, engine, integrator), pts in curves(result["rows"]).items():
-        if rb != robot:
-            continue
-        style = {"color": ENGINE_COLORS.get(engine), "marker": INTEGRATOR_MARKERS.get(integrator, "o"),
-                 "mfc": "none", "ms": 6, "lw": 1, "alpha": 0.8, "label": f"{engine}: {integrator}"}
-        for ax, (x, y, *_) in zip(axes, panels):
-            xs, ys = np.array([r[x] for r in pts]), np.array([r[y] for r in pts])
-            keep = (xs > 0) & (ys > 0)
-            ax.loglog(xs[keep], ys[keep], **style)
-    for ax, (_, _, xlabel, ylabel, title) in zip(axes, panels):
-        ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-        ax.grid(True, which="both", alpha=0.3)
-    dts_ms = [dt * 1e3 for dt in result["config"]["dts_s"]]
-    axes[0].set_xticks(dts_ms, [f"{dt:g}" for dt in dts_ms])
-    axes[0].xaxis.set_minor_formatter(NullFormatter())
-    axes[2].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    torque = result["config"]["torque"]
-    motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
-    fig.suptitle(f"{robot}: {result['config']['duration_s']:g} s of {motion}, every engine's own stepping")
-    fig.savefig(path, dpi=90, bbox_inches="tight")
-
-
-def write_outputs(result: dict, out_dir) -> list[Path]:
-    """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
-    ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
-    (:func:`summary_markdown`) and one ``simulation_<robot>.png`` per robot; returns the PNGs' paths."""
-    import csv
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    fields = ["robot", "engine", "integrator", "dt_ms", "steps", "trajectory_error", "energy_drift",
-              "wall_us_per_sim_s", "status", "reason"]
-    with (out / "simulation.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, restval="")
-        writer.writeheader()
-        writer.writerows(result["rows"])
-    (out / "simulation.json").write_text(json.dumps(result, indent=1, ensure_ascii=False))
-    (out / "simulation.md").write_text(summary_markdown(result) + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in result["robots"]]
-    for robot, path in zip(result["robots"], pngs):
-        _plot_robot(robot, result, path)
-    return pngs
-
-
-# ------------------------------------------------------------------ the command
-
-
-def _csv(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
-
-
-def cmd_simulate(args) -> int:
-    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
-    engines = _csv(args.engines) if args.engines else None
-    unknown = [e for e in engines or [] if e not in engine_registry.ENGINES]
-    if unknown:
-        raise SystemExit(f"harness: unknown engine {unknown[0]!r}; valid names: {', '.join(engine_registry.ENGINES)}")
-    try:
-        result = run_simulation(_csv(args.robots), engines, [float(x) * 1e-3 for x in _csv(args.dt)], args.duration,
-                                None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True), args.seed,
-                                args.torque)
-    except KeyError as exc:  # an unknown robot name
-        raise SystemExit(f"harness: {exc.args[0]}") from None
-    write_outputs(result, args.out)
-    print(summary_markdown(result))
-    print(f"\n{len(result['rows'])} rows in {result['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
-    return 0
-
-
-def add_parser(subparsers):
-    robots, dts = ",".join(DEFAULT_ROBOTS), ",".join(f"{dt * 1e3:g}" for dt in DEFAULT_DTS)
-    p = subparsers.add_parser("simulate", help=cmd_simulate.__doc__, description=cmd_simulate.__doc__)
-    p.add_argument("--robots", default=robots, help=f"comma-separated catalog names (default {robots})")
-    p.add_argument("--engines", help="comma-separated engines (default: every installed one)")
-    p.add_argument("--dt", default=dts, help=f"comma-separated time steps in ms (default {dts})")
-    p.add_argument("--duration", type=float, default=DEFAULT_DURATION,
-                   help=f"simulated seconds (default {DEFAULT_DURATION:g})")
-    p.add_argument("--seed", type=int, default=0, help="seed of the initial state (default 0)")
-    p.add_argument("--torque", type=float, default=0.0,
-                   help="constant joint torques, seeded uniform in ±TORQUE (default 0: unforced)")
-    p.add_argument("--out", default="reports/simulate", help="output folder (default reports/simulate)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(fn=cmd_simulate)
-    return p
+    frame = pd.DataFrame(rows, columns=COLUMNS).astype({"steps": "Int64"})
+    frame.attrs = {"config": {"robots": [r.name for r in robots], "engines": list(engines), "dts_s": dts,
+                              "duration_s": duration, "seed": seed, "torque": torque,
+                              "truth": f"DOP853 rtol=atol={TRUTH_TOL:g}", "fit_window": FIT_WINDOW,
+                              "versions": {e: installed.get(e) for e in engines}},
+                   "robots": robot_info, "orders": orders(frame), "seconds": time.perf_counter() - start}
+    return frame

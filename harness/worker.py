@@ -1,10 +1,11 @@
 """One robot × engine × mode, evaluated in its own process (``python -m harness.worker TASK.json``).
 
 An engine that crashes (a segfault in C++) or hangs takes only this process down: the runner
-records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes ``<stem>.npz``
-(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, timings through the
-adapter and of the engine's native calls, versions, notes, imported body parameters); the JSON is
-written last, so its presence means the task completed.
+records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes its
+:class:`~harness.results.TaskResult` to ``<stem>.npz`` (the sampled values of every quantity) and
+``<stem>.json`` (status per quantity, timings through the adapter and of the engine's native calls,
+versions, notes, imported body parameters); the JSON is written last, so its presence means the task
+completed.
 """
 
 from __future__ import annotations
@@ -20,7 +21,10 @@ import numpy as np
 
 import reference as rd
 from harness import engines
-from harness.quantities import evaluate, leaf_links
+from harness.errors import one_line
+from harness.quantities import QUANTITIES
+from harness.results import TaskResult
+from harness.sampling import sample_states
 from harness.timing import loop_overhead, time_per_call
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
@@ -28,29 +32,12 @@ TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
 
 
-def sample_states(model, n: int, seed: int) -> list[dict]:
-    """The run's states, identical for every engine: q valid on the manifold, v and q̈ standard
-    normal, and τ = ID(q, v, q̈) of the reference, so forward dynamics should give q̈ back."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        q = rd.random_configuration(model, rng)
-        v, a = rng.normal(size=(2, model.nv))
-        out.append({"q": q, "v": v, "a": a, "tau": rd.rnea(model, q, v, a)})
-    return out
-
-
-def one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if isinstance(exc, engines.EngineError) else f"{type(exc).__name__}: {text}"
-
-
 def _timed_call(engine, name: str, link: str):
     if name == "link_poses":
-        return lambda s: engine.link_poses(s["q"])
+        return lambda s: engine.link_poses(s.q)
     if name == "jacobian":
-        return lambda s: engine.jacobian(s["q"], link, "world")
-    return lambda s: evaluate(engine, name, s, [link])
+        return lambda s: engine.jacobian(s.q, link, "world")
+    return lambda s: QUANTITIES[name].compute(engine, s, [link])
 
 
 def _timed(fn, args: list[tuple]) -> dict:
@@ -79,7 +66,7 @@ def _time_native(engine, states: list[dict], links: list[str]) -> dict:
     """Each quantity by the engine's own API (:meth:`~harness.engines.base.Engine.native_calls`): one
     closure per state of :func:`_time_engine`, called in turn."""
     try:
-        calls = [engine.native_calls(s["q"], s["v"], s["a"], s["tau"], links[0]) for s in states[:TIMING_STATES]]
+        calls = [engine.native_calls(s.q, s.v, s.a, s.tau, links[0]) for s in states[:TIMING_STATES]]
     except Exception as exc:  # noqa: BLE001 - no native timing, with the reason
         return {name: {"error": one_line(exc)} for name in TIMED}
     return {name: _timed(_call, [(c[name],) for c in calls]) if name in calls[0]
@@ -89,8 +76,8 @@ def _time_native(engine, states: list[dict], links: list[str]) -> dict:
 def _time_reference_batch(model, states: list[dict]) -> dict:
     """The reference's time per state when a batch of 1024 states is passed at once."""
     reps = -(-BATCH // len(states))
-    q = np.array([s["q"] for s in states] * reps)[:BATCH]
-    v = np.array([s["v"] for s in states] * reps)[:BATCH]
+    q = np.array([s.q for s in states] * reps)[:BATCH]
+    v = np.array([s.v for s in states] * reps)[:BATCH]
     calls = {"mass_matrix": lambda: rd.crba(model, q), "inverse_dynamics": lambda: rd.rnea(model, q, v, v),
              "forward_dynamics": lambda: rd.forward_dynamics(model, q, v, v)}
     out = {}
@@ -100,64 +87,58 @@ def _time_reference_batch(model, states: list[dict]) -> dict:
     return out
 
 
-def run_task(task: dict) -> tuple[dict, dict]:
-    """``(arrays, report)`` for one task (see the module docstring)."""
-    report = {"task": task, "quantities": {}, "notes": [], "timings": {}}
-    arrays: dict[str, np.ndarray] = {}
+def run_task(task: dict) -> TaskResult:
+    """The :class:`~harness.results.TaskResult` of one task (see the module docstring)."""
+    result = TaskResult(task)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = rd.load_urdf(task["urdf"], task["floating_base"])
     states = sample_states(model, task["samples"], task["seed"])
-    links = leaf_links(model)
+    links = model.leaf_links
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             engine = engines.load(task["engine"], task["urdf"], task["floating_base"], task["mode"], task["robot"])
     except Exception as exc:  # noqa: BLE001 - any failure to load is the row's result
-        report["load_error"] = one_line(exc)
-        return arrays, report
-    report["load_seconds"] = time.perf_counter() - t0
-    report["version"] = engine.version()
-    report["leaf_links"] = links
+        result.failure = one_line(exc)
+        return result
+    result.load_seconds = time.perf_counter() - t0
+    result.version = engine.version()
+    result.leaf_links = links
     for name in task["quantities"]:
         try:
-            arrays[name] = np.array([evaluate(engine, name, s, links) for s in states])
-            if not np.all(np.isfinite(arrays[name])):
+            values = np.array([QUANTITIES[name].of(engine, s, links) for s in states])
+            if not np.all(np.isfinite(values)):
                 raise FloatingPointError("the engine returned NaN or infinite values")
-            report["quantities"][name] = {"status": "ok"}
+            result.arrays[name] = values
+            result.quantities[name] = {"status": "ok"}
         except engines.Unsupported as exc:
-            arrays.pop(name, None)
-            report["quantities"][name] = {"status": "unsupported", "reason": exc.reason}
+            result.quantities[name] = {"status": "unsupported", "reason": exc.reason}
         except Exception as exc:  # noqa: BLE001 - recorded with its reason, other quantities go on
-            arrays.pop(name, None)
-            report["quantities"][name] = {"status": "error", "reason": one_line(exc)}
+            result.quantities[name] = {"status": "error", "reason": one_line(exc)}
     try:
-        report["body_parameters"] = {
+        result.body_parameters = {
             body: {k: np.asarray(v).tolist() for k, v in p.items()} for body, p in engine.body_parameters().items()}
     except Exception as exc:  # noqa: BLE001
-        report["body_parameters_error"] = one_line(exc)
-    report["notes"] = list(engine.notes)
+        result.body_parameters_error = one_line(exc)
+    result.notes = list(engine.notes)
     if task.get("timing"):
-        report["timings"] = _time_engine(engine, states, links)
-        report["timings_native"] = _time_native(engine, states, links)
+        result.timings = _time_engine(engine, states, links)
+        result.timings_native = _time_native(engine, states, links)
         if task["engine"] == "reference":
-            report["timings_batch"] = _time_reference_batch(model, states)
-    return arrays, report
+            result.timings_batch = _time_reference_batch(model, states)
+    return result
 
 
 def main(argv=None) -> int:
     task_path = Path((argv or sys.argv[1:])[0])
     task = json.loads(task_path.read_text())
-    stem = str(task_path).removesuffix(".task.json")
     try:
-        arrays, report = run_task(task)
+        result = run_task(task)
     except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
-        arrays, report = {}, {"task": task, "fatal": one_line(exc), "traceback": traceback.format_exc()}
-    np.savez_compressed(f"{stem}.npz", **arrays)
-    tmp = Path(f"{stem}.json.tmp")
-    tmp.write_text(json.dumps(report))
-    tmp.replace(f"{stem}.json")
+        result = TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
+    result.write(str(task_path).removesuffix(".task.json"))
     return 0
 
 

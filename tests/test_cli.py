@@ -4,7 +4,13 @@ and survival of engines that crash, hang or fail one quantity."""
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import os
+import pty
+import struct
+import sys
+import termios
 
 import numpy as np
 import pytest
@@ -38,7 +44,7 @@ def test_check_agreeing_engines_exit_0(capsys, tmp_path, tree_urdf):
                          "--cache", str(tmp_path / "c"))
     assert code == 0, out
     assert "mass_matrix" in out and "DISAGREE" not in out
-    assert "[1/3]" in err  # progress is shown
+    assert err == ""  # no progress bar when stderr is not a terminal
 
 
 def test_check_bad_urdf_exit_2_one_line(capsys, tmp_path):
@@ -95,5 +101,57 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
     assert {t["path"] for t in timings} == {"native", "adapter", "batch1024"}
     assert all(float(t["median_us"]) > 0 for t in timings)
-    code, _, err = run(capsys, *args)  # a second run resumes from the cache
-    assert code == 0 and err.count("(cached)") == 3
+    written = {p: p.stat().st_mtime_ns for p in cache.iterdir()}
+    code, _, _ = run(capsys, *args)  # a second run resumes from the cache: no task runs again
+    assert code == 0 and {p: p.stat().st_mtime_ns for p in cache.iterdir()} == written
+    assert (out_dir / "results.csv").read_text().splitlines()[1:] == [
+        ",".join(r.values()) for r in rows]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["compare", "--engines", "pinocchio,nope"], "unknown engine 'nope'; valid: reference, pinocchio"),
+    (["compare", "--quantities", "mass"], "unknown quantity 'mass'; valid: link_position"),
+    (["report", "--modes", "aligned,loose"], "unknown mode 'loose'; valid: aligned, as_loaded"),
+    (["report", "--skip", "simulate,timings"], "unknown section 'timings'; valid: identities, simulate, loops"),
+    (["identities", "--robots", "panda,no_such_robot"], "unknown robot 'no_such_robot'; valid: "),
+])
+def test_list_options_are_checked_when_parsed(capsys, argv, message):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_help_lists_the_choices(capsys):
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "from: reference, pinocchio, mujoco, pybullet, dart" in out and "from: aligned, as_loaded" in out
+    assert "from: link_position, link_orientation, jacobian" in out
+
+
+def _on_a_terminal(argv: list[str]) -> str:
+    """What ``harness argv`` writes to a 120-column pseudo-terminal (stdout and stderr together)."""
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: a terminal of a real size (a 0-column one gets an empty bar)
+        fcntl.ioctl(0, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+        os.execv(sys.executable, [sys.executable, "-m", "harness.cli", *argv])
+    out = b""
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.waitpid(pid, 0)
+    return out.decode(errors="replace").replace("\r", "\n")
+
+
+def test_progress_bar_on_a_terminal_unless_quiet(tmp_path):
+    argv = ["compare", "--robots", "double_pendulum", "--engines", "pinocchio", "--samples", "2",
+            "--cache", str(tmp_path / "c")]
+    shown = _on_a_terminal(argv)
+    assert "tasks: 100%" in shown and "2/2" in shown and "reference/pinocchio" in shown
+    quiet = _on_a_terminal(argv + ["--quiet"])
+    assert "tasks:" not in quiet and "reference/pinocchio" in quiet

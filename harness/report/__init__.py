@@ -1,0 +1,452 @@
+"""The output layer: every file the harness writes, from the experiments' data, through pandas.
+
+The report: ``report.md`` (readable alone), ``report.html`` (the same rendered by markdown-it-py in
+a jinja2 page, with a discrepancy heatmap, plots and row filters, self-contained), and the data:
+``results.csv`` (one row per robot × mode × quantity × engine pair), ``timings.csv``,
+``failures.csv`` (engines that refused a robot or a quantity, with the reason) and ``summary.json``;
+the experiments' ``identities.csv``/``.json``, ``simulation.csv``/``.json``/``.md``/``_<robot>.png``
+and ``loops.csv``/``.json`` (each ``write_*`` returns the report's :class:`Section` for it).
+Every number in them was measured in the run that wrote them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness import identities, loops, simulate
+from harness.engines import engine_class
+from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
+from harness.report import figures, page
+from harness.results import TaskResult
+
+BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
+# a worker report's timings -> their path: the engine's own calls, through the adapter, the reference batched
+TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch": "batch1024"}
+# the baseline's path a row's ratio is taken to: the row's own; a batch's, the engine's native call
+RATIO_PATH = {"native": "native", "adapter": "adapter", "batch1024": "native"}
+NATIVE_PATHS = ("native", "batch1024")  # what the engine (or the batched reference) itself costs
+FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
+RESULT_COLUMNS = ["robot", "mode", "quantity", "engine_a", "engine_b", "max_abs", "max_rel", "median_rel", "tolerance",
+                  "passed", "samples", "worst_sample"]
+TIMING_COLUMNS = ["robot", "engine", "path", "mode", "quantity", "median_us", "q1_us", "q3_us", "min_us",
+                  "ratio_to_" + BASELINE]
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(), "python": sys.version.split()[0]}
+
+
+def _fmt(x: float) -> str:
+    return "0" if x == 0 else f"{x:.1e}"
+
+
+def failures(results: list[TaskResult]) -> list[dict]:
+    """Engines that produced nothing for a robot, or nothing for a quantity, and why."""
+    out = []
+    for r in results:
+        t = r.task
+        if r.failure:
+            out.append({"robot": t["robot"], "engine": t["engine"], "mode": t["mode"], "quantity": "*",
+                        "kind": "load", "reason": r.failure})
+            continue
+        for q, s in r.quantities.items():
+            if s["status"] != "ok":
+                out.append({"robot": t["robot"], "engine": t["engine"], "mode": t["mode"], "quantity": q,
+                            "kind": s["status"], "reason": s["reason"]})
+    return out
+
+
+def timing_rows(results: list[TaskResult]) -> list[dict]:
+    """Median time per call per robot × engine × mode × quantity × ``path`` (``native``: the engine's
+    own call, inputs already in its format; ``adapter``: through the harness's adapter, conversions
+    included; ``batch1024``: the reference's time per state in a batch of 1024), with the ratio to
+    :data:`BASELINE` on the same robot, mode and path (a batch: to the baseline's native call)."""
+    rows = []
+    for r in results:
+        t = r.task
+        for key, path in TIMING_PATHS.items():
+            engine = t["engine"] + (" (batch 1024)" if path == "batch1024" else "")
+            for q, s in getattr(r, key).items():
+                if "median" in s:
+                    rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
+                                 "median_us": s["median"] * 1e6, "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6,
+                                 "min_us": s["min"] * 1e6})
+    base = {(r["robot"], r["mode"], r["quantity"], r["path"]): r["median_us"] for r in rows if r["engine"] == BASELINE}
+    for r in rows:
+        b = base.get((r["robot"], r["mode"], r["quantity"], RATIO_PATH[r["path"]]))
+        r["ratio_to_" + BASELINE] = r["median_us"] / b if b else None
+    return rows
+
+
+def _timing_index(timings: list[dict], mode: str) -> dict:
+    """``{(robot, engine, quantity, "native" | "adapter"): row}`` of one mode; a batch row counts as native."""
+    return {(r["robot"], r["engine"], r["quantity"], "native" if r["path"] in NATIVE_PATHS else r["path"]): r
+            for r in timings if r["mode"] == mode}
+
+
+def agreement(rows: list[dict]) -> dict:
+    """``{(mode, robot, quantity): worst row}`` over engine pairs."""
+    out = {}
+    for r in rows:
+        key = (r["mode"], r["robot"], r["quantity"])
+        if key not in out or r["max_rel"] > out[key]["max_rel"]:
+            out[key] = r
+    return out
+
+
+def adapter_converts(engine: str) -> list[str]:
+    """What an adapter converts, in short sentences: its class's ``converts``, or, for an adapter
+    without one, its module's docstring without the title line."""
+    try:
+        cls = engine_class(engine)
+    except ImportError as exc:
+        return [f"(adapter not importable: {exc})"]
+    converts = getattr(cls, "converts", None)
+    if converts:
+        return list(converts)
+    doc = sys.modules[cls.__module__].__doc__ or ""
+    return [" ".join(doc.split("\n", 1)[-1].split())]
+
+
+def _cell(value) -> object:
+    return "; ".join(value) if isinstance(value, list) else value
+
+
+def frame(rows, columns: list[str] | None = None) -> pd.DataFrame:
+    """Rows (dicts) as a DataFrame, list values joined by "; " (the causes of a row)."""
+    return pd.DataFrame([{k: _cell(v) for k, v in r.items()} for r in rows], columns=columns)
+
+
+def write_csv(data, path: Path, columns: list[str] | None = None) -> Path:
+    """A DataFrame (or rows) as CSV, without the index."""
+    data = data if isinstance(data, pd.DataFrame) else frame(data, columns)
+    data.to_csv(path, index=False)
+    return path
+
+
+def md_table(data: pd.DataFrame) -> str:
+    """A DataFrame as a GitHub markdown table (cells as they are: no number parsing)."""
+    return data.to_markdown(index=False, disable_numparse=True)
+
+
+def text_table(data: pd.DataFrame) -> str:
+    """A DataFrame as the fixed-width text a command prints (text left-aligned, no number parsing)."""
+    return data.fillna("–").to_markdown(index=False, tablefmt="plain", disable_numparse=True)
+
+
+@dataclass(frozen=True)
+class Section:
+    """A section of the report: title, markdown body and its figures (base64 PNGs, for the page)."""
+
+    title: str
+    markdown: str
+    figures: tuple[str, ...] = field(default=(), repr=False)
+
+
+def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
+                 sections: list[Section] = ()) -> dict:
+    """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fails, timings = failures(results), timing_rows(results)
+    worst = agreement(rows)
+    robots = list(dict.fromkeys(r.name for r in cfg.robots))
+    versions = {}
+    for r in results:
+        if r.version:
+            versions[r.engine] = r.version
+    meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
+            "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
+            "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
+            "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
+                                             for q in QUANTITIES.values()}}
+    summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
+               "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
+               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes}}
+    write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
+    write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
+    write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+
+    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
+    (out / "report.md").write_text(md)
+    pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
+    pictures += [f for s in sections for f in s.figures]
+    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
+    (out / "report.html").write_text(page.render(md, heatmaps, pictures))
+    return summary
+
+
+def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section]) -> str:
+    m = meta["machine"]
+    parts = [
+        "# rbd-harness report",
+        f"Generated {meta['date']} by `{meta['command']}` in {meta['seconds']} s on {m['cpu']} "
+        f"({m['cores']} cores, {m['os']}), Python {m['python']}.",
+        "Engine versions: " + ", ".join(f"{e} {v}" for e, v in meta["engine_versions"].items()) + ".",
+        f"{cfg.samples} sampled states per robot (seed {cfg.seed}); modes: {', '.join(cfg.modes)}. "
+        "q, v, τ in the project's convention (CONVENTIONS.md); errors are relative to the larger of the "
+        "two results (poses: metres and radians). ✓ within the quantity's tolerance, ✗ not.",
+    ]
+    for mode in cfg.modes:
+        parts.append(f"## Agreement ({mode}): worst pair per robot and quantity")
+        body = []
+        for robot in robots:
+            cells = []
+            for q in QUANTITIES:
+                r = worst.get((mode, robot, q))
+                if r is None:
+                    cells.append("–")
+                else:
+                    mark = "✓" if r["passed"] else "✗"
+                    pair = "" if r["passed"] else f" {r['engine_a']}/{r['engine_b']}"
+                    cells.append(f"{_fmt(r['max_rel'])} {mark}{pair}")
+            body.append([robot] + cells)
+        parts.append(md_table(pd.DataFrame(body, columns=["robot"] + list(QUANTITIES))))
+    causes = {}
+    for r in rows:
+        if not r["passed"]:
+            key = (r["mode"], r["robot"], r["quantity"])
+            causes.setdefault(key, set()).update(r.get("causes") or [])
+    parts.append("## Named causes of disagreement")
+    if not causes:
+        parts.append("Every compared quantity agreed within its tolerance.")
+    else:
+        by_robot: dict = {}
+        for (mode, robot, q), cs in sorted(causes.items()):
+            by_robot.setdefault((mode, robot), {}).setdefault(tuple(sorted(cs)), []).append(q)
+        for (mode, robot), groups in by_robot.items():
+            for cs, qs in groups.items():
+                text = "; ".join(cs) if cs else "no imported-parameter difference found: an algorithm or convention difference"
+                parts.append(f"- **{robot}** ({mode}) — {', '.join(qs)}: {text}")
+    parts.append("## Engines that refused a robot or a quantity")
+    refused = [f for f in fails if f["kind"] != "unsupported"]
+    if refused:
+        table = frame(refused, FAILURE_COLUMNS).drop(columns="kind")
+        parts.append(md_table(table.assign(reason=table["reason"].str.slice(0, 300))))
+    else:
+        parts.append("No engine refused a robot or failed on a quantity.")
+    missing: dict = {}
+    for f in fails:
+        if f["kind"] == "unsupported":
+            missing.setdefault((f["engine"], f["quantity"], f["reason"]), set()).add(f["robot"])
+    for (engine, q, reason), robots_ in sorted(missing.items()):
+        which = "every robot" if set(robots_) >= set(robots) else ", ".join(sorted(robots_))
+        parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
+    if timings:
+        parts += _timing_sections(timings, robots, cfg.modes[0])
+    for section in sections:
+        parts.append(f"## {section.title}\n{section.markdown}")
+    parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
+                 "handles it at its boundary (harness/engines/<engine>.py).")
+    for engine in meta["engine_versions"]:
+        parts.append(f"**{engine}**: " + " ".join(adapter_converts(engine)))
+    parts.append("## Tolerances\n" + md_table(pd.DataFrame(
+        [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()],
+        columns=["quantity", "tolerance", "why"])))
+    parts.append("Adapters' own tolerances, where a measured import difference keeps an engine from the "
+                 "quantity's in aligned mode (the conformance suite, tests/test_conformance.py, holds them to "
+                 "it; the tables above still compare with the quantity's tolerance):\n\n" + md_table(pd.DataFrame(
+                     [[e, r, q, f"{tol:g} {QUANTITIES[q].unit}", why] for (e, r, q), (tol, why) in ADAPTER_TOLERANCES.items()],
+                     columns=["engine", "robot", "quantity", "tolerance", "why"])))
+    notes = "Data: results.csv, timings.csv, failures.csv, summary.json (same folder)."
+    return "\n\n".join(parts + [notes]) + "\n"
+
+
+def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[str]:
+    """The timing section: per quantity, a robots × engines table of native times, each with its ratio
+    to the baseline's native time and the time through the adapter."""
+    parts = [f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)",
+             "Each cell: the engine's native call, with the state already in the engine's format (converted "
+             "once beforehand: `native_calls` in harness/engines/<engine>.py names the calls), what the engine "
+             f"costs, with its ratio to {BASELINE}'s; then the same quantity through the adapter, which converts "
+             "to and from the project's convention at every call (joint order, quaternions, frames, loops over "
+             "links), what a call through the harness costs. PyBullet has no forward dynamics: its native time is "
+             "its M and bias, then a numpy solve. The reference's batch column: time per state in a batch of "
+             f"1024, ratio to {BASELINE}'s native call."]
+    quantities = list(dict.fromkeys(r["quantity"] for r in timings if r["quantity"] != "_loop_overhead"))
+    engines = list(dict.fromkeys(r["engine"] for r in timings))
+    index = _timing_index(timings, mode)
+    for q in quantities:
+        body = [[robot] + [_timing_cell(index.get((robot, e, q, "native")), index.get((robot, e, q, "adapter")))
+                           for e in engines] for robot in robots]
+        parts.append(f"### {q}\n" + md_table(pd.DataFrame(body, columns=["robot"] + engines)))
+    over = [t["median_us"] for t in timings if t["quantity"] == "_loop_overhead"]
+    if over:
+        parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
+                     "included in the times above. Spread (interquartile range) per cell: timings.csv.")
+    return parts
+
+
+def _timing_cell(native: dict | None, adapter: dict | None) -> str:
+    """``native µs (×ratio; adapter µs)``; "–" for a missing time."""
+    ratio = native and native.get("ratio_to_" + BASELINE)
+    notes = ([f"×{ratio:.2g}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
+    head = "–" if native is None else f"{native['median_us']:.3g}"
+    return head + (f" ({'; '.join(notes)})" if notes else "")
+
+
+# ------------------------------------------------------------------ the experiments' outputs
+
+
+def _mark(passed) -> str:
+    return {True: "✓", False: "✗", None: "–"}[passed]
+
+
+def identities_summary(rows: pd.DataFrame) -> str:
+    """Engine × identity: the worst relative residual over robots (the one nearest its bound, with
+    that bound), ✓ if every one is within its bound, "unsupported"/"error" where nothing was measured;
+    then the robots or engines that failed to load."""
+    names = [n for n in identities.IDENTITIES if (rows["identity"] == n).any()]
+    table = []
+    for engine, mine in rows.groupby("engine", sort=False):
+        cells = {"engine": engine}
+        for name in names:
+            these = mine[mine["identity"] == name]
+            measured = these[these["passed"].notna()]
+            if len(measured):
+                worst = measured.iloc[int(np.argmax([identities.bound_ratio(r, b) for r, b in
+                                                     zip(measured["residual"], measured["bound"])]))]
+                sign = "≤" if worst["passed"] else ">"
+                cells[f"`{name}`"] = (f"{worst['residual']:.1e} {sign} {worst['bound']:.0e} "
+                                      f"{_mark(bool(measured['passed'].all()))}")
+            else:
+                cells[f"`{name}`"] = ("unsupported" if these["detail"].str.startswith("unsupported").any()
+                                      else "error")
+        table.append(cells)
+    loads = rows[rows["identity"] == "load"]
+    failed = [f"- {r.engine} on {r.robot}: {r.detail}" for r in loads.itertuples()]
+    return "\n".join([md_table(pd.DataFrame(table))] + ([""] + failed if failed else []))
+
+
+def identities_table(rows: pd.DataFrame) -> str:
+    """The rows as ``harness identities`` prints them: residual and bound to two digits, ✓ ✗ or –."""
+    return text_table(rows.assign(residual=rows["residual"].map(_sci), bound=rows["bound"].map(_sci),
+                                  passed=rows["passed"].map(_mark)))
+
+
+def write_identities(rows: pd.DataFrame, out: Path) -> Section:
+    """``identities.csv`` and ``identities.json`` in ``out``; the report's section on them."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "identities.csv")
+    (out / "identities.json").write_text(rows.to_json(orient="records", indent=1, force_ascii=False))
+    return Section("Physics identities (identities.csv)", identities_summary(rows))
+
+
+def _sci(x, digits: int = 1) -> str:
+    return "–" if x is None or pd.isna(x) else f"{x:.{digits}e}"
+
+
+def _order_cell(o: dict) -> str:
+    if o["fitted"] is None:
+        return f"n/a ({o['expected']}; {o['points']} points in the window)"
+    return f"{o['fitted']:.2f} ({o['expected']})"
+
+
+def _run_name(r) -> str:
+    name = f"{r.robot} / {r.engine} / {r.integrator}"
+    return name if pd.isna(r.dt_ms) else f"{name} / dt = {r.dt_ms:g} ms"
+
+
+def simulation_summary(rows: pd.DataFrame) -> str:
+    """Per robot, a table of every engine:integrator (fitted order, then per dt: trajectory error /
+    energy drift / µs of wall time per simulated second); what failed and why. ``rows``: what
+    :func:`harness.simulate.run_simulation` returns."""
+    config, dts_ms = rows.attrs["config"], [dt * 1e3 for dt in rows.attrs["config"]["dts_s"]]
+    order_of = {(o["robot"], o["engine"], o["integrator"]): o for o in rows.attrs["orders"]}
+    torque = config["torque"]
+    forcing = f"joint torques uniform in ±{torque:g}" if torque else "τ = 0"
+    window = simulate.FIT_WINDOW
+    out = [f"Simulated {config['duration_s']:g} s from a seeded state (gravity, no contacts, "
+           f"{forcing}); truth: {config['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
+           "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
+           f"over errors in [{window[0]:g}, {window[1]:g}]. Run time {rows.attrs['seconds']:.0f} s."]
+    curves = simulate.curves(rows)
+    for robot, info in rows.attrs["robots"].items():
+        table = []
+        for (rb, engine, integrator), pts in curves.items():
+            if rb != robot:
+                continue
+            by_dt = {r.dt_ms: r for r in pts.itertuples()}
+            table.append([engine, integrator, _order_cell(order_of[rb, engine, integrator])] + [
+                f"{_sci(r.trajectory_error)} / {_sci(r.energy_drift)} / {r.wall_us_per_sim_s:.3g}"
+                if (r := by_dt.get(dt)) else "–" for dt in dts_ms])
+        columns = ["engine", "integrator", "order"] + [f"dt = {dt:g} ms" for dt in dts_ms]
+        out += ["", f"**{robot}** (nq = {info['nq']}, nv = {info['nv']}; reference solution "
+                    f"{info['seconds']:.1f} s, its own energy drift {info['energy_drift']:.0e})", "",
+                md_table(pd.DataFrame(table, columns=columns))]
+    failed = rows[rows["status"] != "ok"]
+    if len(failed):
+        out += ["", "Not simulated:"] + [f"- {_run_name(r)}: {r.status}: {r.reason}" for r in failed.itertuples()]
+    return "\n".join(out)
+
+
+def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
+    """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
+    ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
+    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out``, from what
+    :func:`harness.simulate.run_simulation` returns; the report's section on them, the PNGs as its figures."""
+    import base64
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "simulation.csv")
+    everything = {"config": rows.attrs["config"], "robots": rows.attrs["robots"],
+                  "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
+                  "seconds": rows.attrs["seconds"]}
+    (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
+    text = simulation_summary(rows)
+    (out / "simulation.md").write_text(text + "\n")
+    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+    for robot, path in zip(rows.attrs["robots"], pngs):
+        figures.simulation_png(robot, rows, path)
+    return Section("Simulation: speed versus accuracy (simulation.csv)", text,
+                   tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
+
+
+LOOP_COLUMNS = ["model", "engine", "quantity", "value", "vs_reference", "note"]
+
+
+def loops_frame(result) -> pd.DataFrame:
+    """The rows of :func:`harness.loops.run_loops` (a DataFrame, or a dict with ``rows``) as a DataFrame."""
+    if isinstance(result, pd.DataFrame):
+        return result
+    return frame(result["rows"], LOOP_COLUMNS)
+
+
+def loops_table(result) -> str:
+    """The rows of :func:`harness.loops.run_loops` as ``harness loops`` prints them."""
+    rows = loops_frame(result)
+    return text_table(rows.assign(value=rows["value"].map(lambda x: _sci(x, 2)),
+                                  vs_reference=rows["vs_reference"].map(lambda x: _sci(x, 2))))
+
+
+def write_loops(result, out: Path) -> Section:
+    """``loops.csv`` (the rows) and ``loops.json`` (everything, with the drift series) in ``out``; the
+    report's section (:func:`harness.loops.summary_markdown`, which brings its own heading)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = loops_frame(result)
+    write_csv(rows, out / "loops.csv")
+    everything = result if isinstance(result, dict) else {
+        "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
+    (out / "loops.json").write_text(json.dumps(everything, indent=1))
+    text = loops.summary_markdown(result)
+    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip())
