@@ -17,10 +17,10 @@ import numpy as np
 import scipy.optimize
 
 from .batch import batched
-from .dynamics import mass_and_bias, tree_sum
-from .kinematics import body_frames, integrate, jacobian, link_poses, motion_subspace_world, rotate
+from .dynamics import mass_and_bias, spatial_accelerations, spatial_velocities
+from .kinematics import body_frames, integrate, jacobian, link_poses, motion_subspaces
 from .model import Model
-from .spatial import cross, cross_motion
+from .spatial import cross_bl, rotate_bl
 
 
 def kkt_dynamics(M, b, tau, J, drift, rhs_stab=None):
@@ -45,12 +45,12 @@ def link_bias_acceleration(model: Model, q: np.ndarray, v: np.ndarray, link: str
     if body < 0:
         return np.zeros((q.shape[0], 3))
     R, p = body_frames(model, q)
-    s, qd = motion_subspace_world(model, R, p), v.T[..., None]  # (nv, B, 6), (nv, B, 1)
-    xd = tree_sum(model.col_ancestor, s * qd)  # ẋ_i of every body
-    xdd = tree_sum(model.col_ancestor, cross_motion(xd[model.col_body], s) * qd)[body]
-    w, point = xd[body, :, :3], p[body] + rotate(R[body], T_bl[:3, 3])
-    v_point = xd[body, :, 3:] + cross(w, point)
-    return xdd[:, 3:] + cross(xdd[:, :3], point) + cross(w, v_point)
+    s = motion_subspaces(model, R, p)
+    xd = spatial_velocities(model, s, v)  # ẋ_i of every body
+    xdd = spatial_accelerations(model, s, xd, v, np.zeros_like(v), np.zeros(3))[body]
+    w, point = xd[body, :3], p[body] + rotate_bl(R[body], T_bl[:3, 3, None])
+    v_point = xd[body, 3:] + cross_bl(w, point)
+    return (xdd[3:] + cross_bl(xdd[:3], point) + cross_bl(w, v_point)).T
 
 
 @dataclass(frozen=True)

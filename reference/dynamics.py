@@ -1,20 +1,27 @@
-"""CRBA, RNEA, gravity and forward dynamics, as on the seed's slide 11.
+"""CRBA, RNEA, gravity and forward dynamics, as on the seed's slide 11, pass by pass.
 
-All spatial quantities are in **world coordinates** (the seed's common frame), so the recursions
-are sums over the tree: with ``s_c`` the motion subspace of velocity coordinate c (world, angular
-first) and ``D_i`` the spatial inertia of body i (world axes, about the world origin),
+All spatial quantities are in **world coordinates** (the seed's common frame): ``s_c`` is the
+motion subspace of velocity coordinate c (world, angular first, about the world origin) and ``D_i``
+the spatial inertia of body i (world axes, about the world origin). Each pass is a function named
+after its step; the algorithms are the passes in a row:
 
-- velocities:    ``ẋ_i = ẋ_parent(i) + s_i q̇_i``            =  Σ_{c ∈ ancestors(i)} s_c q̇_c
-- accelerations: ``ẍ_i = ẍ_parent(i) + ṡ_i q̇_i + s_i q̈_i``  (``ṡ_c = ẋ_body(c) × s_c``)
-- forces:        ``f_i = D_i ẍ_i + ẋ_i ×* D_i ẋ_i + Σ_{children} f_j``,  ``τ_c = s_cᵀ f_body(c)``
-- composite inertia: ``D_i^comp = D_i + Σ_{children} D_j^comp``,
-  ``M_cd = s_cᵀ D^comp_body(d) s_d`` when body(d) is a descendant of body(c) (and symmetric).
+- :func:`rnea` = :func:`spatial_velocities` → :func:`spatial_accelerations` → :func:`newton_euler`
+  → :func:`joint_forces` (Featherstone, *RBDA*, Table 5.1, here in the seed's world-frame form);
+- :func:`crba` = :func:`composite_inertias` → :func:`mass_matrix` (*RBDA*, Table 6.2);
+- :func:`forward_dynamics` = CRBA and RNEA (q̈ = 0) → Cholesky (slide 11: "once M and c are
+  computed, q̈ = M⁻¹ (τ - c)"; *RBDA* §6.1).
 
-The ancestor and subtree sums are matrix products with the model's tree tables, every body at
-once, over a batch of states. ``D_i`` is kept as its parameters (mass m, first moment h = m c,
-rotational inertia I_O about the world origin), which is what the 6×6 product needs
-(:func:`reference.spatial.inertia_times`). Gravity enters as the fictitious base acceleration
-``ẍ_0 = -g``. Internal arrays are body-major, ``(n, B, ...)`` (see :mod:`reference.kinematics`).
+**Why the world frame, why numpy.** In world coordinates every recursion is a plain sum over the
+tree (``ẋ_i = ẋ_λ(i) + s_i q̇_i``, ``D^comp_λ(i) += D^comp_i``, ``f_λ(i) += f_i``): no transform
+inside a loop, so each loop step is one numpy addition over all the bodies of one tree level and
+the whole batch (:mod:`reference.tree`), and everything else (motion subspaces, inertias,
+Newton–Euler) runs over every body at once. Arrays are batch-last (``(n, 6, B)``, see
+:mod:`reference.spatial`), so each of those operations runs over B contiguous numbers. Measured
+timings against Pinocchio: ``harness bench`` (``benchmarks/bench_reference.py``).
+
+``D_i`` is kept as its parameters (:class:`WorldInertia`: mass m, first moment h = m c, rotational
+inertia I_O about the world origin), which is what the 6×6 product needs. Gravity enters as the
+fictitious base acceleration ``ẍ_0 = -g`` (*RBDA* §5.3).
 """
 
 from __future__ import annotations
@@ -22,86 +29,99 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 
 from .batch import batched
-from .kinematics import body_com_world, body_frames, motion_subspace_world
+from .kinematics import body_com_world, body_frames, motion_subspaces
 from .model import Model
-from .spatial import cross_force, cross_motion, inertia_times
+from .spatial import cross_force_bl, cross_motion_bl, inertia_times_bl, matmul_bl, parallel_axis
 
 
 class WorldInertia(NamedTuple):
-    """The seed's ``D_i`` as parameters: ``mass (n,)``, ``h = m c (n, B, 3)``, ``I_O (n, B, 3, 3)``."""
+    """The seed's ``D_i`` as parameters: ``mass (n,)``, ``h = m c (n, 3, B)``, ``I_O (n, 3, 3, B)``."""
 
     mass: np.ndarray
     h: np.ndarray
     I_O: np.ndarray
 
     def times(self, x: np.ndarray) -> np.ndarray:
-        return inertia_times(self.mass[:, None], self.h, self.I_O, x)
+        """``D_i x_i`` for motion vectors ``x (n, 6, B)``."""
+        return inertia_times_bl(self.mass[:, None, None], self.h, self.I_O, x)
+
+    def take(self, index) -> WorldInertia:
+        return WorldInertia(self.mass[index], self.h[index], self.I_O[index])
 
 
-def tree_sum(mask: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``out[i] = Σ_k mask[i, k] x[k]`` over the leading (body or coordinate) axis, one matrix product."""
-    return (mask @ x.reshape(x.shape[0], -1)).reshape(mask.shape[:1] + x.shape[1:])
-
-
-def body_inertia_world(model: Model, R: np.ndarray, p: np.ndarray) -> WorldInertia:
-    """Each body's spatial inertia about the world origin, world axes (parallel-axis theorem):
-    ``I_O = R I_C Rᵀ + m (|c|² 1 - c cᵀ)``, ``h = m c`` with c the body's com in world."""
-    m = model.body_mass[:, None, None]
+def body_inertias(model: Model, R: np.ndarray, p: np.ndarray) -> WorldInertia:
+    """Each body's ``D_i`` about the world origin, world axes: ``I_O = R I_C Rᵀ + m (|c|² 1 - c cᵀ)``
+    (parallel-axis theorem), ``h = m c``, c the body's centre of mass in world."""
     c = body_com_world(model, R, p)
-    I_C = np.einsum("nbij,njk,nblk->nbil", R, model.body_inertia_com, R, optimize=True)
-    cc = np.einsum("...i,...j->...ij", c, c)
-    I_O = I_C + m[..., None] * (np.einsum("...ii", cc)[..., None, None] * np.eye(3) - cc)
-    return WorldInertia(model.body_mass, m * c, I_O)
+    R_I = matmul_bl(R, model.body_inertia_com[..., None])
+    I_O = (R_I[:, :, None] * R[:, None]).sum(axis=-2)  # (R I_C) Rᵀ
+    I_O += np.moveaxis(parallel_axis(model.body_mass[:, None], np.moveaxis(c, 1, -1)), 1, -1)
+    return WorldInertia(model.body_mass, model.body_mass[:, None, None] * c, I_O)
 
 
 def tree_state(model: Model, q: np.ndarray):
-    """What CRBA and RNEA share: world motion subspaces ``s (nv, B, 6)`` and inertias ``D``."""
+    """What CRBA and RNEA share at q ``(B, nq)``: world ``s (nv, 6, B)`` and inertias ``D``."""
     R, p = body_frames(model, q)
-    return motion_subspace_world(model, R, p), body_inertia_world(model, R, p)
+    return motion_subspaces(model, R, p), body_inertias(model, R, p)
 
 
-def _crba(model: Model, s: np.ndarray, D: WorldInertia) -> np.ndarray:
-    # (1) backward recursion D_comp_i = D_i + Σ_children D_comp_j, as a sum over each subtree
-    D_comp = WorldInertia(model.subtree @ D.mass, tree_sum(model.subtree, D.h), tree_sum(model.subtree, D.I_O))
-    cb = model.col_body
-    F = WorldInertia(D_comp.mass[cb], D_comp.h[cb], D_comp.I_O[cb]).times(s)  # D^comp_body(d) s_d
-    # (2) M_cd = s_cᵀ D^comp_body(d) s_d where body(d) is in the subtree of body(c), else M_dc; zero
-    # off the tree (inside one multi-dof joint's block the upper triangle is mirrored: exact symmetry)
-    K = np.swapaxes(s, 0, 1) @ np.moveaxis(F, 0, -1)  # (B, nv, nv): K[c, d] = s_c · F_d
-    M = np.where(model.col_from_K, K, np.swapaxes(K, -1, -2))
-    M *= model.col_on_tree
-    return M
+def _per_body(model: Model, x: np.ndarray) -> np.ndarray:
+    """``Σ_{c of body i} x_c`` for every body: a free joint's six coordinates summed, ``(n, ...)``."""
+    if model.nv == model.n_bodies:  # one coordinate per body
+        return x
+    return np.add.reduceat(x, model.tree.dof_start, axis=0)
 
 
-@batched
-def crba(model: Model, q: np.ndarray) -> np.ndarray:
-    """Joint-space inertia M(q), full and symmetric, by the composite-rigid-body algorithm (slide 11)."""
-    return _crba(model, *tree_state(model, q))
+# ------------------------------------------------------------------ RNEA, pass by pass
 
 
-def _rnea(model: Model, s, D: WorldInertia, qd, qdd, gravity) -> np.ndarray:
-    qd, qdd = qd.T[..., None], qdd.T[..., None]  # (nv, B, 1)
-    v = tree_sum(model.col_ancestor, s * qd)  # (1) ẋ_i
-    s_dot = cross_motion(v[model.col_body], s)  # ṡ_c = ẋ_body(c) × s_c
-    a = tree_sum(model.col_ancestor, s_dot * qd + s * qdd)  # ẍ_i - ẍ_0
-    a[..., 3:] -= gravity
-    f = D.times(a) + cross_force(v, D.times(v))  # (2) Newton-Euler per body ...
-    f_comp = tree_sum(model.subtree, f)  # ... plus the children's forces
-    return np.sum(s * f_comp[model.col_body], axis=-1).T  # (3) τ_c = s_cᵀ f_body(c)
+def spatial_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Forward pass (1a): ``ẋ_i = ẋ_λ(i) + s_i q̇_i`` (seed slide 11), ``ẋ (n, 6, B)``; ``qd (B, nv)``."""
+    return model.tree.sum_over_supports(_per_body(model, s * qd.T[:, None, :]))
+
+
+def spatial_accelerations(model: Model, s: np.ndarray, xd: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                          gravity: np.ndarray) -> np.ndarray:
+    """Forward pass (1b): ``ẍ_i = ẍ_λ(i) + ṡ_i q̇_i + s_i q̈_i`` with ``ṡ_i = ẋ_i × s_i`` (slide 11)
+    and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``."""
+    s_dot = cross_motion_bl(xd[model.tree.dof_body], s)
+    xdd = _per_body(model, s_dot * qd.T[:, None, :] + s * qdd.T[:, None, :])
+    if model.n_bodies:
+        xdd[model.tree.levels[0].bodies, 3:] -= np.asarray(gravity, float)[:, None]
+    return model.tree.sum_over_supports(xdd)
+
+
+def newton_euler(D: WorldInertia, xd: np.ndarray, xdd: np.ndarray) -> np.ndarray:
+    """Each body's own force (2a): ``f_i = D_i ẍ_i + ẋ_i ×* D_i ẋ_i`` (slide 11; Newton–Euler, slide 4)."""
+    return D.times(xdd) + cross_force_bl(xd, D.times(xd))
+
+
+def joint_forces(model: Model, s: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Backward pass (2b) and (3): ``f_i += Σ_{j ∈ children(i)} f_j`` (leaves first), then
+    ``τ_c = s_cᵀ f_body(c)`` (slide 11), ``τ (nv, B)``. Sums into ``f``."""
+    f = model.tree.sum_over_subtrees(f)
+    return np.einsum("cxb,cxb->cb", s, f[model.tree.dof_body])
+
+
+def rnea_passes(model: Model, s, D: WorldInertia, qd, qdd, gravity) -> np.ndarray:
+    """The four passes of RNEA in a row on a tree state ``(s, D)`` (:func:`tree_state`): ``τ (B, nv)``."""
+    xd = spatial_velocities(model, s, qd)
+    xdd = spatial_accelerations(model, s, xd, qd, qdd, gravity)
+    return joint_forces(model, s, newton_euler(D, xd, xdd)).T
 
 
 @batched
 def rnea(model: Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """Inverse dynamics τ = M(q) q̈ + b(q, q̇) by the recursive Newton-Euler algorithm (slide 11).
+    """Inverse dynamics τ = M(q) q̈ + b(q, q̇) by the recursive Newton-Euler algorithm (slide 11):
+    :func:`spatial_velocities`, :func:`spatial_accelerations`, :func:`newton_euler`, :func:`joint_forces`.
 
     With ``qdd = 0`` it returns the bias ``b = c + gravity`` (the seed's ``-c``, sign as in
     CONVENTIONS.md: ``M q̈ + b = τ``).
     """
     s, D = tree_state(model, q)
-    return _rnea(model, s, D, qd, qdd, model.gravity)
+    return rnea_passes(model, s, D, qd, qdd, model.gravity)
 
 
 @batched
@@ -114,7 +134,7 @@ def bias(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
 def coriolis(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``c(q, q̇)`` alone (Coriolis and centrifugal): RNEA with q̈ = 0 and no gravity."""
     s, D = tree_state(model, q)
-    return _rnea(model, s, D, qd, np.zeros_like(qd), np.zeros(3))
+    return rnea_passes(model, s, D, qd, np.zeros_like(qd), np.zeros(3))
 
 
 @batched
@@ -122,20 +142,71 @@ def gravity(model: Model, q: np.ndarray) -> np.ndarray:
     """``gravity(q) = ∂P/∂q``: RNEA with q̇ = q̈ = 0 (the negative of the seed's g(q))."""
     s, D = tree_state(model, q)
     zero = np.zeros((q.shape[0], model.nv))
-    return _rnea(model, s, D, zero, zero, model.gravity)
+    return rnea_passes(model, s, D, zero, zero, model.gravity)
+
+
+# ------------------------------------------------------------------ CRBA, pass by pass
+
+
+def composite_inertias(model: Model, D: WorldInertia) -> WorldInertia:
+    """Backward pass (1): ``D^comp_i = D_i + Σ_{j ∈ children(i)} D^comp_j`` (slide 11), leaves first."""
+    tree = model.tree
+    return WorldInertia(tree.sum_over_subtrees(D.mass.copy()), tree.sum_over_subtrees(D.h.copy()),
+                        tree.sum_over_subtrees(D.I_O.copy()))
+
+
+def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
+    """(2): ``M_cd = s_cᵀ D^comp_body(d) s_d`` for every coordinate c in κ(d), and ``M_dc = M_cd``
+    (slide 11; zero where neither supports the other), ``M (B, nv, nv)``.
+
+    *RBDA* Table 6.2's inner loop: ``F_d = D^comp_body(d) s_d``, then walk from d towards the root
+    along ``dof_parent`` — here every coordinate's walk at once, one step per loop iteration (world
+    coordinates: F needs no transform on the way)."""
+    tree = model.tree
+    F = D_comp.take(tree.dof_body).times(s)
+    M = np.zeros((model.nv, model.nv, s.shape[-1]))
+    d = np.arange(model.nv)
+    M[d, d] = np.einsum("dxb,dxb->db", s, F)
+    c = tree.dof_parent
+    while True:
+        d, c = d[c >= 0], c[c >= 0]
+        if not d.size:
+            break
+        M[c, d] = M[d, c] = np.einsum("dxb,dxb->db", s[c], F[d])
+        c = tree.dof_parent[c]
+    return np.moveaxis(M, -1, 0)
+
+
+def crba_passes(model: Model, s, D: WorldInertia) -> np.ndarray:
+    """The two passes of CRBA in a row on a tree state ``(s, D)``: ``M (B, nv, nv)``."""
+    return mass_matrix(model, s, composite_inertias(model, D))
+
+
+@batched
+def crba(model: Model, q: np.ndarray) -> np.ndarray:
+    """Joint-space inertia M(q), full and symmetric, by the composite-rigid-body algorithm (slide 11):
+    :func:`composite_inertias`, then :func:`mass_matrix`."""
+    return crba_passes(model, *tree_state(model, q))
 
 
 def cholesky_solve(M: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``M⁻¹ y`` for a batch of s.p.d. M by Cholesky (raises LinAlgError if M is not s.p.d.)."""
+    """``M⁻¹ y`` for a batch of s.p.d. M by Cholesky ``M = L Lᵀ`` (raises LinAlgError if M is not
+    s.p.d.), then forward and back substitution, row by row over the whole batch."""
     L = np.linalg.cholesky(M)
-    return scipy.linalg.cho_solve((L, True), y[..., None], check_finite=False)[..., 0]
+    x = np.array(y, dtype=float).T  # (nv, B): solve L z = y, then Lᵀ x = z
+    Lt = np.moveaxis(L, 0, -1)  # (nv, nv, B)
+    for i in range(len(x)):
+        x[i] = (x[i] - np.einsum("jb,jb->b", Lt[i, :i], x[:i])) / Lt[i, i]
+    for i in reversed(range(len(x))):
+        x[i] = (x[i] - np.einsum("jb,jb->b", Lt[i + 1:, i], x[i + 1:])) / Lt[i, i]
+    return x.T
 
 
 @batched
 def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
     """``(M(q), b(q, q̇))`` from one set of body frames (what forward dynamics needs)."""
     s, D = tree_state(model, q)
-    return _crba(model, s, D), _rnea(model, s, D, qd, np.zeros_like(qd), model.gravity)
+    return crba_passes(model, s, D), rnea_passes(model, s, D, qd, np.zeros_like(qd), model.gravity)
 
 
 @batched
@@ -149,13 +220,12 @@ def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarra
 def kinetic_energy(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``K = ½ q̇ᵀ M q̇``, computed as the sum of the bodies' ``½ ẋ_iᵀ D_i ẋ_i``."""
     s, D = tree_state(model, q)
-    v = tree_sum(model.col_ancestor, s * qd.T[..., None])
-    return 0.5 * np.einsum("nbx,nbx->b", v, D.times(v))
+    xd = spatial_velocities(model, s, qd)
+    return 0.5 * np.einsum("nxb,nxb->b", xd, D.times(xd))
 
 
 @batched
 def potential_energy(model: Model, q: np.ndarray) -> np.ndarray:
-    """``P = -Σ m_n gᵀ c_n`` (= Σ 9.81 m_n h_n, seed slide 12) over the moving bodies."""
+    """``P = -Σ m_n gᵀ c_n`` (= Σ 9.81 m_n h_n, seed slide 12) over the moving bodies (0 for none)."""
     R, p = body_frames(model, q)
-    return -np.einsum("n,nbj,j->b", model.body_mass, body_com_world(model, R, p), model.gravity)
-
+    return -np.einsum("n,njb,j->b", model.body_mass, body_com_world(model, R, p), model.gravity)

@@ -15,20 +15,19 @@ import numpy as np
 from .batch import batched
 from .dynamics import tree_state
 from .model import Model
-from .spatial import cross_force, cross_motion, spatial_inertia
+from .spatial import cross_force, cross_motion, parallel_axis, spatial_inertia
 
 
 def _jacobians_and_inertias(model: Model, q: np.ndarray):
-    """``s (B, nv, 6)``; ``J (B, n, 6, nv)``: column c of J_i is ``s_c`` when c moves body i;
-    ``D (B, n, 6, 6)``."""
+    """``s (B, nv, 6)``; ``J (B, n, 6, nv)``: column c of J_i is ``s_c`` when c moves body i
+    (``supports[i, c]``); ``D (B, n, 6, 6)``."""
     s, D = tree_state(model, q)
-    s = np.swapaxes(s, 0, 1)
-    J = np.swapaxes(s, 1, 2)[:, None] * model.col_ancestor[None, :, None, :]
-    com = D.h / np.where(D.mass > 0, D.mass, 1.0)[:, None, None]
+    s = np.moveaxis(s, -1, 0)
+    J = np.swapaxes(s, 1, 2)[:, None] * model.tree.supports()[None, :, None, :]
+    com = np.moveaxis(D.h, -1, 0) / np.where(D.mass > 0, D.mass, 1.0)[:, None]
     # I_O back to the inertia about the com, then the seed's 6×6 spatial inertia
-    cc = np.einsum("...i,...j->...ij", com, com)
-    I_C = D.I_O - D.mass[:, None, None, None] * (np.einsum("...ii", cc)[..., None, None] * np.eye(3) - cc)
-    return s, J, np.swapaxes(spatial_inertia(D.mass[:, None], com, I_C), 0, 1)
+    I_C = np.moveaxis(D.I_O, -1, 0) - parallel_axis(D.mass, com)
+    return s, J, spatial_inertia(D.mass, com, I_C)
 
 
 @batched
@@ -43,8 +42,8 @@ def bias_explicit(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``b = Σ_i J_iᵀ (D_i (J̇_i q̇ + ẍ_0) + ẋ_i ×* D_i ẋ_i)``, ``J̇_i q̇ = Σ_c ṡ_c q̇_c``, ``ẍ_0 = -g``."""
     s, J, D = _jacobians_and_inertias(model, q)
     xd = np.einsum("bnxc,bc->bnx", J, qd)  # ẋ_i = J_i q̇
-    s_dot = cross_motion(xd[:, model.col_body], s)  # ṡ_c = ẋ_body(c) × s_c
-    Jd_qd = np.einsum("nc,bcx,bc->bnx", model.col_ancestor, s_dot, qd)
+    s_dot = cross_motion(xd[:, model.tree.dof_body], s)  # ṡ_c = ẋ_body(c) × s_c
+    Jd_qd = np.einsum("nc,bcx,bc->bnx", model.tree.supports().astype(float), s_dot, qd)
     a0 = np.concatenate([np.zeros(3), -model.gravity])
     f = np.einsum("bnxy,bny->bnx", D, Jd_qd + a0) + cross_force(xd, np.einsum("bnxy,bny->bnx", D, xd))
     return np.einsum("bnxc,bnx->bc", J, f)  # τ = Jᵀ f (slide 8: power is coordinate-independent)

@@ -45,10 +45,10 @@ import numpy as np
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from .dynamics import _crba, _rnea, forward_dynamics, tree_state, tree_sum
+from .dynamics import crba_passes, forward_dynamics, rnea_passes, spatial_velocities, tree_state
 from .kinematics import difference, integrate
 from .model import Model
-from .spatial import cross_motion, quat_exp, quat_multiply, quat_to_matrix, skew
+from .spatial import cross_motion_bl, quat_exp, quat_multiply, quat_to_matrix, skew
 
 # Störmer–Verlet's implicit equation is solved until the update is below this fraction of the step's
 # ξ: its rounding floor is 1e-14 to 5e-14 (measured on double_pendulum, panda, solo12)
@@ -140,14 +140,15 @@ def lagrangian_gradient(model: Model, s: np.ndarray, D, v: np.ndarray) -> np.nda
     hangs from (the world for a root joint: a free base's ``∂T/∂q`` is zero, T is invariant under
     moving the whole robot). ``∂P/∂q`` is the convention's gravity vector.
     """
-    qd = np.asarray(v, float)[:, None, None]  # (nv, B = 1, 1)
-    body_velocity = tree_sum(model.col_ancestor, s * qd)  # (n, 1, 6)
-    subtree_momentum = tree_sum(model.subtree, D.times(body_velocity))
-    parents = model.parents[model.col_body]
+    qd = np.asarray(v, float)[None]  # (B = 1, nv)
+    body_velocity = spatial_velocities(model, s, qd)  # (n, 6, 1)
+    subtree_momentum = model.tree.sum_over_subtrees(D.times(body_velocity))
+    body = model.tree.dof_body
+    parents = model.parents[body]
     carrier = np.where((parents >= 0)[:, None, None], body_velocity[np.maximum(parents, 0)], 0.0)
-    dT = np.sum(subtree_momentum[model.col_body] * cross_motion(carrier, s), axis=-1)[:, 0]
+    dT = np.einsum("cxb,cxb->c", subtree_momentum[body], cross_motion_bl(carrier, s))
     zero = np.zeros((1, model.nv))
-    return dT - _rnea(model, s, D, zero, zero, model.gravity)[0]
+    return dT - rnea_passes(model, s, D, zero, zero, model.gravity)[0]
 
 
 def reference_mechanics(model: Model) -> Mechanics:
@@ -155,7 +156,7 @@ def reference_mechanics(model: Model) -> Mechanics:
 
     def mechanics(q):
         s, D = tree_state(model, np.asarray(q, float)[None])
-        return _crba(model, s, D)[0], lambda v: lagrangian_gradient(model, s, D, v)
+        return crba_passes(model, s, D)[0], lambda v: lagrangian_gradient(model, s, D, v)
 
     return mechanics
 

@@ -1,12 +1,15 @@
-"""Forward kinematics by the seed's forward recursion, with quaternions (seed slide 3).
+"""Forward kinematics by the seed's forward recursion (seed slide 3), Jacobians, centre of mass.
 
-``T_world_n = T_world_parent(n) · T_parent(n)_n(q_(n))``, composed as (quaternion, position)
-pairs: ``quat_w_n = quat_w_p ⊗ quat_p_n``, ``p_w_n = p_w_p + quat_w_p ⊗ p_p_n``. The recursion runs
-over the tree's depth levels, every body of one level at once, and over the batch axis.
-Quaternions are (x, y, z, w); spatial vectors angular first (CONVENTIONS.md).
+``T_world_n = T_world_parent(n) · T_parent(n)_n(q_(n))``: every joint's placement in its parent
+(:func:`joint_placements`, all bodies at once), then the world poses one tree level at a time
+(:func:`body_frames`). A revolute joint about the unit axis ``a`` (in the joint frame) rotates by
+Rodrigues' formula, ``R_parent_body = R_parent_joint (1 + sin θ a~ + (1 - cos θ) a~²)``, the three
+constant products precomputed; a free joint's quaternion (x, y, z, w) is turned into its matrix.
+Spatial vectors angular first (CONVENTIONS.md).
 
-Internal arrays are **body-major**: ``(n_bodies or nv, B, ...)``, so that gathering parents and
-summing over the tree are contiguous operations; the public functions take and return ``(B, ...)``.
+Internal arrays are **body-major and batch-last** (:mod:`reference.spatial`, "batch-last arrays"):
+rotations ``(n, 3, 3, B)``, origins ``(n, 3, B)``, motion subspaces ``(nv, 6, B)``; the public
+functions take and return ``(B, ...)``.
 """
 
 from __future__ import annotations
@@ -15,52 +18,47 @@ import numpy as np
 
 from .batch import batched
 from .model import Model
-from .spatial import (cross, quat_exp, quat_from_axis_angle, quat_log, quat_multiply, quat_rotate,
-                      quat_to_matrix)
+from .spatial import (cross, cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix,
+                      rotate_bl)
 
 
 def joint_placements(model: Model, q: np.ndarray):
-    """Pose of every body in its parent body's frame: ``(quat_p_b (n, B, 4), p_p_b (n, B, 3))``.
+    """Pose of every body in its parent body's frame: ``(R_p_b (n, 3, 3, B), p_p_b (n, 3, B))``.
 
     ``T_parent_body = T_parent_joint · T_joint(q)``: a rotation about the axis (revolute), a
     translation along it (prismatic) or the free joint's (p, quaternion) taken from q directly.
     """
     B, n = q.shape[0], model.n_bodies
-    qT = q.T  # (nq, B): one coordinate per row
-    quat_j = np.zeros((n, B, 4))
-    quat_j[..., 3] = 1.0
-    p_j = np.zeros((n, B, 3))
+    qT = q.T
+    R_pj, p_pj = model.T_parent_joint[:, :3, :3, None], model.T_parent_joint[:, :3, 3, None]
+    R = np.empty((n, 3, 3, B))
+    p = np.empty((n, 3, B))
+    R[:], p[:] = R_pj, p_pj
     idx, qi = model.revolute
     if idx.size:
-        quat_j[idx] = quat_from_axis_angle(model.axes[idx, None, :], qT[qi])
+        K0, K1, K2 = model.rodrigues_terms[:, idx, ..., None]
+        theta = qT[qi][:, None, None, :]
+        R[idx] = K0 + np.sin(theta) * K1 + 2.0 * np.sin(0.5 * theta) ** 2 * K2
     idx, qi = model.prismatic
     if idx.size:
-        p_j[idx] = qT[qi][..., None] * model.axes[idx, None, :]
+        p[idx] += rotate_bl(R_pj[idx], model.axes[idx, :, None]) * qT[qi][:, None, :]
     for body, q0 in zip(*model.floating):
-        p_j[body] = q[:, q0:q0 + 3]
         quat = q[:, q0 + 3:q0 + 7]
-        quat_j[body] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    quat_tree, p_tree = model.quat_parent_joint[:, None], model.T_parent_joint[:, None, :3, 3]
-    p_pb = np.broadcast_to(p_tree, (n, B, 3)).copy()
-    moved = np.concatenate([model.prismatic[0], model.floating[0]])  # revolute joints do not translate
-    p_pb[moved] += quat_rotate(quat_tree[moved], p_j[moved])
-    return quat_multiply(quat_tree, quat_j), p_pb
-
-
-def body_poses(model: Model, q: np.ndarray):
-    """World pose of every body, ``(quat_w_b (n, B, 4), p_w_b (n, B, 3))``, by the forward recursion."""
-    quat_wb, p_wb = joint_placements(model, q)
-    for level in model.levels[1:]:
-        parent = model.parents[level]
-        p_wb[level] = p_wb[parent] + quat_rotate(quat_wb[parent], p_wb[level])
-        quat_wb[level] = quat_multiply(quat_wb[parent], quat_wb[level])
-    return quat_wb, p_wb
+        R_joint = np.moveaxis(quat_to_matrix(quat / np.linalg.norm(quat, axis=-1, keepdims=True)), 0, -1)
+        p[body] += rotate_bl(R_pj[body], qT[q0:q0 + 3])
+        R[body] = matmul_bl(R_pj[body], R_joint)
+    return R, p
 
 
 def body_frames(model: Model, q: np.ndarray):
-    """World rotation matrices and origins of every body: ``(R (n, B, 3, 3), p (n, B, 3))``."""
-    quat_wb, p_wb = body_poses(model, q)
-    return quat_to_matrix(quat_wb), p_wb
+    """World rotation and origin of every body, ``(R (n, 3, 3, B), p (n, 3, B))``, by the forward
+    recursion ``R_w_b = R_w_λ R_λ_b``, ``p_w_b = p_w_λ + R_w_λ p_λ_b`` over the tree levels."""
+    R, p = joint_placements(model, q)
+    for level in model.tree.levels[1:]:
+        R_parent = R[level.parents]
+        p[level.bodies] = p[level.parents] + rotate_bl(R_parent, p[level.bodies])
+        R[level.bodies] = matmul_bl(R_parent, R[level.bodies])
+    return R, p
 
 
 def _homogeneous(R, p):
@@ -74,60 +72,64 @@ def link_poses(model: Model, q: np.ndarray) -> dict[str, np.ndarray]:
     """``{link: 4×4 world pose}`` for every URDF link (fused ones too): ``T_w_link = T_w_body T_body_link``."""
     R, p = body_frames(model, q)
     world = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4))
-    T_wb = _homogeneous(R, p)
+    T_wb = _homogeneous(np.moveaxis(R, -1, 1), np.moveaxis(p, -1, 1))  # (n, B, 4, 4)
     return {name: (T_wb[body] if body >= 0 else world) @ T_bl for name, (body, T_bl) in model.links.items()}
 
 
 def rotate(R: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``R x`` over stacks of rotation matrices and vectors."""
+    """``R x`` over stacks of rotation matrices and vectors (batch first)."""
     return np.einsum("...ij,...j->...i", R, x)
 
 
-def motion_subspace_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The seed's ``s_i`` of every velocity coordinate, in world coordinates: ``(nv, B, 6)``.
+def motion_subspaces(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The seed's ``s_c`` of every velocity coordinate, in world coordinates: ``(nv, 6, B)``.
 
     ``s = X_world_body S``: the angular part rotates, ``ω_w = R S_ω``, and the linear part is the
     velocity of the point at the world origin, ``v_O = R S_v + p × ω_w`` (seed slide 4).
     """
-    Rb, pb = R[model.col_body], p[model.col_body]
-    w = rotate(Rb, model.S_cols[:, None, :3])
-    return np.concatenate([w, rotate(Rb, model.S_cols[:, None, 3:]) + cross(pb, w)], axis=-1)
+    body = model.tree.dof_body
+    Rb, pb = R[body], p[body]
+    w = rotate_bl(Rb, model.S_body[:, :3, None])
+    return np.concatenate([w, rotate_bl(Rb, model.S_body[:, 3:, None]) + cross_bl(pb, w)], axis=-2)
 
 
 @batched
 def jacobian(model: Model, q: np.ndarray, link: str, frame: str = "world") -> np.ndarray:
     """Frame Jacobian of a link (6 × nv, rows ``[ω; v]`` of the link origin; CONVENTIONS.md).
 
-    ``J = Σ_{c moves the link} s_c``, shifted from the world origin to the link origin
+    ``J = Σ_{c ∈ κ(link)} s_c``, shifted from the world origin to the link origin
     (``v_P = v_O + ω × (P - O)``); ``frame`` "world" keeps world axes (Pinocchio's
     LOCAL_WORLD_ALIGNED), "local" rotates into the link axes.
     """
     if frame not in ("world", "local"):
         raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
     body, T_bl = model.links[link]
-    if body < 0:
-        return np.zeros((q.shape[0], 6, model.nv))
-    R, p = body_frames(model, q)
-    R_wl = R[body] @ T_bl[:3, :3]
-    p_wl = p[body] + rotate(R[body], T_bl[:3, 3])
-    s = motion_subspace_world(model, R, p) * model.col_ancestor[body][:, None, None]
-    w, v = s[..., :3], s[..., 3:] - cross(p_wl, s[..., :3])
-    if frame == "local":
-        Rt = np.swapaxes(R_wl, -1, -2)
-        w, v = rotate(Rt, w), rotate(Rt, v)
-    return np.concatenate([w, v], axis=-1).transpose(1, 2, 0)
+    J = np.zeros((6, model.nv, q.shape[0]))
+    if body >= 0:
+        R, p = body_frames(model, q)
+        support = model.tree.support(body)
+        s = motion_subspaces(model, R, p)[support]
+        p_wl = p[body] + rotate_bl(R[body], T_bl[:3, 3, None])
+        w, v = s[:, :3], s[:, 3:] - cross_bl(p_wl, s[:, :3])
+        if frame == "local":
+            R_lw = np.swapaxes(matmul_bl(R[body], T_bl[:3, :3, None]), 0, 1)
+            w, v = rotate_bl(R_lw, w), rotate_bl(R_lw, v)
+        J[:3, support], J[3:, support] = np.swapaxes(w, 0, 1), np.swapaxes(v, 0, 1)
+    return np.moveaxis(J, -1, 0)
 
 
 def body_com_world(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Centre of mass of every body in world, ``(n, B, 3)``."""
-    return rotate(R, model.body_com[:, None]) + p
+    """Centre of mass of every body in world, ``(n, 3, B)``: ``c_i = p_i + R_i com_i``."""
+    return p + rotate_bl(R, model.body_com[:, :, None])
 
 
 @batched
 def center_of_mass(model: Model, q: np.ndarray) -> np.ndarray:
-    """Whole-robot centre of mass in world, ``Σ m_i c_i / Σ m_i`` over the moving bodies."""
+    """Whole-robot centre of mass in world, ``Σ m_i c_i / Σ m_i`` over the moving bodies (the world
+    origin for a robot with no moving mass: nothing moves, nothing to weigh)."""
     R, p = body_frames(model, q)
-    return np.einsum("i,ibj->bj", model.body_mass, body_com_world(model, R, p)) / max(model.mass, 1e-300)
+    weighted = np.einsum("i,ijb->bj", model.body_mass, body_com_world(model, R, p))
+    return weighted / model.mass if model.mass > 0 else weighted
 
 
 # ------------------------------------------------------------------ configurations on the manifold

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from .spatial import inertia_parts, matrix_to_quat, motion_transform, spatial_inertia
+from .spatial import inertia_parts, motion_transform, skew, spatial_inertia
+from .tree import Tree
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating")
@@ -105,41 +106,35 @@ class Model:
         self.nv = sum(j.nv for j in self.joints)
         n = len(self.joints)
         self.parents = np.array([j.parent for j in self.joints], dtype=int)
-        # the tree as matrices, so the recursions of the seed become sums over ancestors/subtrees
-        ancestor = np.zeros((n, n), dtype=bool)  # ancestor[i, k]: body k is on the path world -> i
-        for i, j in enumerate(self.joints):
-            if j.parent >= 0:
-                ancestor[i] = ancestor[j.parent]
-            ancestor[i, i] = True
-        self.ancestor = ancestor
-        self.subtree = ancestor.T.astype(float)  # subtree[k, i]: body i is in the subtree of body k
-        # one row per velocity coordinate ("column" of the motion subspace)
-        self.col_body = np.concatenate([np.full(j.nv, i) for i, j in enumerate(self.joints)]).astype(int) \
-            if n else np.zeros(0, dtype=int)
-        self.S_cols = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
-        self.col_ancestor = ancestor[:, self.col_body].astype(float)
+        #: λ, κ, ν and the tree levels every recursion walks (:mod:`reference.tree`)
+        self.tree = Tree(self.parents, np.array([j.nv for j in self.joints], dtype=int))
+        #: S of every velocity coordinate in its body's frame, (nv, 6): column c of the joint's S
+        self.S_body = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
         # (q index, v index) of each free joint; q and v indices of the one-coordinate joints (q̇ = v)
         self.free_joints = [(j.q_index, j.v_index) for j in self.joints if j.type == "floating"]
         self.scalar_q = np.array([j.q_index for j in self.joints if j.type != "floating"], dtype=int)
-        self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)  # (n, nv): column c moves body i
-        # col_support[c, d]: body of c is an ancestor (or the body) of d's body
-        self.col_support = ancestor[self.col_body][:, self.col_body].T
-        depth = np.array([len(np.flatnonzero(a)) - 1 for a in ancestor], dtype=int)
-        self.levels = [np.flatnonzero(depth == d) for d in range(depth.max() + 1)] if n else []
+        self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)
         self.T_parent_joint = np.array([j.T_parent_joint for j in self.joints]).reshape(n, 4, 4)
-        self.quat_parent_joint = matrix_to_quat(self.T_parent_joint[:, :3, :3])
         self.axes = np.array([j.axis for j in self.joints]).reshape(n, 3)
+        # R_parent_joint (1, a~, a~²) of every joint: Rodrigues' formula for a revolute one (kinematics)
+        R_pj, A = self.T_parent_joint[:, :3, :3], skew(self.axes)
+        self.rodrigues_terms = np.stack([R_pj, R_pj @ A, R_pj @ A @ A])
         # joints by type: (bodies, q indices) of the revolute and prismatic ones, free joints
         q_index = np.array([j.q_index for j in self.joints], dtype=int)
         for jtype in ("revolute", "prismatic", "floating"):
             idx = np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
             setattr(self, jtype, (idx, q_index[idx]))
         self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
-        # for CRBA: M_cd is K_cd where body(d) is in the subtree of body(c) (within one body: c <= d),
-        # else K_dc; and zero where neither body is an ancestor of the other
-        same = self.col_body[:, None] == self.col_body[None, :]
-        self.col_from_K = self.col_support & ~(same & np.tri(self.nv, k=-1, dtype=bool))
-        self.col_on_tree = (self.col_support | self.col_support.T).astype(float)
+
+    @property
+    def subtree(self) -> np.ndarray:
+        """``subtree[k, i] = 1`` where body i is in ν(k), the subtree of body k. Dense (n × n), built on
+        demand; the algorithms use :meth:`Tree.sum_over_subtrees` instead (O(n))."""
+        out = np.zeros((self.n_bodies, self.n_bodies))
+        for i, k in enumerate(self.parents):
+            out[:, i] = 0.0 if k < 0 else out[:, k]
+            out[i, i] = 1.0
+        return out
 
     @property
     def n_bodies(self) -> int:

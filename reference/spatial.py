@@ -74,16 +74,25 @@ def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
+def parallel_axis(mass, com: np.ndarray) -> np.ndarray:
+    """The parallel-axis theorem's term ``m (|c|² 1 - c cᵀ) = -m c~ c~`` (components last):
+    ``I_O = I_C + parallel_axis(m, c)`` moves a rotational inertia from the centre of mass C to a
+    point O with ``c = C - O``. The one place the theorem is written."""
+    c = np.asarray(com, dtype=float)
+    m = np.asarray(mass, dtype=float)[..., None, None]
+    return m * (np.einsum("...i,...i->...", c, c)[..., None, None] * np.eye(3) - c[..., :, None] * c[..., None, :])
+
+
 def spatial_inertia(mass, com: np.ndarray, inertia_com: np.ndarray) -> np.ndarray:
     """The seed's spatial inertia about a frame origin O, in that frame's axes.
 
-    ``Î_O = [[I_O, m c~], [m c~ᵀ, m 1]]`` with ``I_O = I_C - m c~ c~`` (parallel-axis theorem),
+    ``Î_O = [[I_O, m c~], [m c~ᵀ, m 1]]`` with ``I_O = I_C - m c~ c~`` (:func:`parallel_axis`),
     ``c`` the centre of mass and ``I_C`` the rotational inertia about it, both in O's axes.
     """
     c = skew(com)
     m = np.asarray(mass, dtype=float)[..., None, None]
     out = np.zeros(np.broadcast_shapes(np.shape(com)[:-1], np.shape(inertia_com)[:-2]) + (6, 6))
-    out[..., :3, :3] = inertia_com - m * (c @ c)
+    out[..., :3, :3] = inertia_com + parallel_axis(mass, com)
     out[..., :3, 3:] = m * c
     out[..., 3:, :3] = m * np.swapaxes(c, -1, -2)
     out[..., 3:, 3:] = m * np.eye(3)
@@ -104,8 +113,7 @@ def inertia_parts(I_O: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     mass = I_O[..., 5, 5]
     mc = np.stack([I_O[..., 2, 4], I_O[..., 0, 5], I_O[..., 1, 3]], axis=-1)
     com = mc / np.where(mass > 0, mass, 1.0)[..., None]
-    c = skew(com)
-    return mass, com, I_O[..., :3, :3] + mass[..., None, None] * c @ c
+    return mass, com, I_O[..., :3, :3] - parallel_axis(mass, com)
 
 
 # ---------------------------------------------------------------- rotations and quaternions (x, y, z, w)
@@ -195,3 +203,52 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
         q = np.where((k == i)[..., None], b, q)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., 3:] < 0, -q, q)
+
+
+# ---------------------------------------------------------------- batch-last arrays (the recursions' layout)
+#
+# The recursions of :mod:`reference.kinematics` and :mod:`reference.dynamics` keep the batch of states
+# on the LAST axis and the components just before it: a 3-vector per body is ``(n, 3, B)``, a rotation
+# ``(n, 3, 3, B)``, a spatial vector ``(n, 6, B)``. Every elementwise operation then runs over B
+# contiguous numbers (measured: 3-8× faster than components last for B = 1024), and a gather of one
+# tree level is a block copy. The functions below are the ones above in that layout (suffix ``_bl``).
+
+
+def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over axis -2 (components), batch last."""
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0, :])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1, :])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2, :])
+    return out
+
+
+def rotate_bl(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``R x`` for rotations ``(..., 3, 3, B)`` (or constant ``(..., 3, 3, 1)``) and vectors ``(..., 3, B)``."""
+    return (R * x[..., None, :, :]).sum(axis=-2)
+
+
+def matmul_bl(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``A C`` for 3 × 3 matrices, batch last."""
+    return (A[..., :, :, None, :] * C[..., None, :, :, :]).sum(axis=-3)
+
+
+def cross_motion_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b = crm(a) b`` for motion vectors ``(..., 6, B)``: ``[ω_a × ω_b; v_a × ω_b + ω_a × v_b]``."""
+    wa, va, wb, vb = a[..., :3, :], a[..., 3:, :], b[..., :3, :], b[..., 3:, :]
+    return np.concatenate([cross_bl(wa, wb), cross_bl(va, wb) + cross_bl(wa, vb)], axis=-2)
+
+
+def cross_force_bl(a: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``a ×* f = crf(a) f`` for a motion a and a force f ``(..., 6, B)``: ``[ω × n + v × f; ω × f]``."""
+    wa, va, n, fl = a[..., :3, :], a[..., 3:, :], f[..., :3, :], f[..., 3:, :]
+    return np.concatenate([cross_bl(wa, n) + cross_bl(va, fl), cross_bl(wa, fl)], axis=-2)
+
+
+def inertia_times_bl(mass, h: np.ndarray, I_O: np.ndarray, m_vec: np.ndarray) -> np.ndarray:
+    """:func:`inertia_times` batch last: ``[I_O ω + h × v; m v - h × ω]``, ``mass (..., 1, 1)``
+    (or per state), ``h (..., 3, B)``, ``I_O (..., 3, 3, B)``, ``m_vec (..., 6, B)``."""
+    w, v = m_vec[..., :3, :], m_vec[..., 3:, :]
+    return np.concatenate([rotate_bl(I_O, w) + cross_bl(h, v), mass * v - cross_bl(h, w)], axis=-2)
