@@ -1,60 +1,131 @@
-"""The reference's speed: time per state at B = 1 and B = 1024 for CRBA, RNEA and forward
-dynamics, and the ratio to Pinocchio's ``crba`` / ``rnea`` / ``aba`` called once per state from
-Python, all measured in this run on this machine (``harness bench`` or ``python -m benchmarks.bench_reference``).
-Target (issue: the reference): ratio ≤ 1 at B = 1024.
+"""The reference's speed against Pinocchio: time per state for CRBA, RNEA and forward dynamics.
+
+``harness bench`` (or ``python -m benchmarks.bench_reference [robot ...]``). Per robot and algorithm,
+in each of ``rounds`` rounds, interleaved so that the machine's load hits both sides alike:
+
+1. Pinocchio's ``crba`` / ``rnea`` / ``aba``, one Python call per state over the batch's states;
+2. the reference on one state (B = 1), a few calls;
+3. the reference on the whole batch in one call (B = ``batch``), per state;
+
+and the ratios reference / Pinocchio are taken **within the round**; the table gives their median
+and spread (min–max over the rounds). ``rneaInParallel`` / ``abaInParallel`` (a ``pinocchio.ModelPool``,
+one thread) are shown as the fastest any engine offers from Python, as a ratio to the same
+one-call-per-state loop. BLAS is pinned to one thread (threadpoolctl) for the whole benchmark.
+Target (issue 11): ratio ≤ 1 at B = 1024 for every row (stretch: ≤ 0.67).
+
+States are converted to Pinocchio's coordinates here, by joint name (a continuous joint is
+(cos θ, sin θ) in Pinocchio; the free joint's layout is the project's).
 """
 
 from __future__ import annotations
 
+import gc
 import sys
+import time
 import warnings
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import reference as rd
-from harness import engines
-from harness.timing import time_per_call
 from models.catalog import get
 
+ROUNDS = 7
+B1_CALLS = 20  # calls of the reference on one state per round (it costs ~0.2-1 ms a call)
 
-def bench_robot(name: str, batch: int) -> list[dict]:
+
+def _pinocchio_model(robot):
+    import pinocchio as pin
+
+    if robot.floating_base:
+        return pin.buildModelFromUrdf(str(robot.path), pin.JointModelFreeFlyer())
+    return pin.buildModelFromUrdf(str(robot.path))
+
+
+def _to_pinocchio(pm, model: rd.Model, q: np.ndarray, v: np.ndarray):
+    """``(pq (B, pm.nq), pv (B, pm.nv))``: the project's states in Pinocchio's coordinates, joints by name."""
+    pq, pv = np.zeros((len(q), pm.nq)), np.zeros((len(q), pm.nv))
+    for j in model.joints:
+        pj = pm.joints[1 if j.type == "floating" else pm.getJointId(j.name)]
+        pv[:, pj.idx_v:pj.idx_v + pj.nv] = v[:, j.v_index:j.v_index + j.nv]
+        if pj.nq == 2 * pj.nv:  # a continuous joint: (cos θ, sin θ)
+            pq[:, pj.idx_q], pq[:, pj.idx_q + 1] = np.cos(q[:, j.q_index]), np.sin(q[:, j.q_index])
+        else:
+            pq[:, pj.idx_q:pj.idx_q + pj.nq] = q[:, j.q_index:j.q_index + j.nq]
+    return pq, pv
+
+
+def _seconds(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
+    import pinocchio as pin
+
     robot = get(name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = rd.load_urdf(robot.path, robot.floating_base)
-        pin = engines.load("pinocchio", robot.path, robot.floating_base, robot=name)
+        pm = _pinocchio_model(robot)
+    pd = pm.createData()
     rng = np.random.default_rng(0)
     q = rd.random_configuration(model, rng, batch)
     v, a = rng.normal(size=(2, batch, model.nv))
-    import pinocchio
-
-    pm, pd = pin.pm, pin.pd
-    pq = [pin._q(x) for x in q[:16]]
-    pv = [pin._v(x) for x in v[:16]]
+    pq, pv = _to_pinocchio(pm, model, q, v)
+    _, pa = _to_pinocchio(pm, model, q, a)
+    pool = pin.ModelPool(pm, 1)
+    cols = [np.asfortranarray(x.T) for x in (pq, pv, pa)]  # (nq or nv, B): the parallel calls' layout
     cases = {
-        "crba": (lambda B: rd.crba(model, q[:B]), lambda i: pinocchio.crba(pm, pd, pq[i])),
-        "rnea": (lambda B: rd.rnea(model, q[:B], v[:B], a[:B]), lambda i: pinocchio.rnea(pm, pd, pq[i], pv[i], pv[i])),
+        "crba": (lambda B: rd.crba(model, q[:B]), lambda i: pin.crba(pm, pd, pq[i]), None),
+        "rnea": (lambda B: rd.rnea(model, q[:B], v[:B], a[:B]), lambda i: pin.rnea(pm, pd, pq[i], pv[i], pa[i]),
+                 lambda: pin.rneaInParallel(1, pool, *cols)),
         "forward_dynamics": (lambda B: rd.forward_dynamics(model, q[:B], v[:B], a[:B]),
-                             lambda i: pinocchio.aba(pm, pd, pq[i], pv[i], pv[i])),
+                             lambda i: pin.aba(pm, pd, pq[i], pv[i], pa[i]),
+                             lambda: pin.abaInParallel(1, pool, *cols)),
     }
     rows = []
-    for algo, (ref, pin_call) in cases.items():
-        t_pin = time_per_call(pin_call, [(i,) for i in range(16)])["median"]
-        t1 = time_per_call(lambda: ref(1), [()])["median"]
-        tB = time_per_call(lambda: ref(batch), [()], block_seconds=0.1, blocks=5)["median"] / batch
-        rows.append({"robot": name, "nv": model.nv, "algorithm": algo, "pinocchio_us": t_pin * 1e6,
-                     "reference_B1_us": t1 * 1e6, f"reference_B{batch}_us": tB * 1e6,
-                     "ratio_B1": t1 / t_pin, f"ratio_B{batch}": tB / t_pin})
+    for algo, (ref, pin_call, parallel) in cases.items():
+        ref(1), ref(batch), pin_call(0), parallel and parallel()  # warm-up
+        per_round = []
+        for _ in range(rounds):
+            t_pin = _seconds(lambda: [pin_call(i) for i in range(batch)]) / batch
+            t_1 = _seconds(lambda: [ref(1) for _ in range(B1_CALLS)]) / B1_CALLS
+            t_B = _seconds(lambda: ref(batch)) / batch
+            t_par = _seconds(parallel) / batch if parallel else np.nan
+            per_round.append((t_pin, t_1, t_B, t_par, t_1 / t_pin, t_B / t_pin, t_par / t_pin))
+        r = np.array(per_round)
+        med = np.median(r, axis=0)
+        rows.append({"robot": name, "nv": model.nv, "algorithm": algo, "pinocchio_us": med[0] * 1e6,
+                     "reference_B1_us": med[1] * 1e6, "reference_B_us": med[2] * 1e6, "parallel_us": med[3] * 1e6,
+                     "ratio_B1": med[4], "ratio_B1_range": (r[:, 4].min(), r[:, 4].max()),
+                     "ratio_B": med[5], "ratio_B_range": (r[:, 5].min(), r[:, 5].max()),
+                     "ratio_parallel": med[6]})
     return rows
 
 
-def main(robots=("panda", "talos_reduced"), batch: int = 1024) -> int:
-    print(f"{'robot':14} {'nv':>3} {'algorithm':17} {'pinocchio':>10} {'ref B=1':>10} {f'ref B={batch}':>11} "
-          f"{'ratio B=1':>9} {f'ratio B={batch}':>11}   (µs per state; ratio = reference / pinocchio)")
-    for name in robots:
-        for r in bench_robot(name, batch):
-            print(f"{r['robot']:14} {r['nv']:3} {r['algorithm']:17} {r['pinocchio_us']:10.2f} {r['reference_B1_us']:10.1f} "
-                  f"{r[f'reference_B{batch}_us']:11.2f} {r['ratio_B1']:9.0f} {r[f'ratio_B{batch}']:11.2f}")
+def main(robots=("panda", "talos_reduced"), batch: int = 1024, rounds: int = ROUNDS) -> int:
+    print(f"µs per state; ratio = reference / Pinocchio's one call per state, median [min–max] of {rounds} "
+          f"interleaved rounds; BLAS on one thread; pinocchio ‖ = rneaInParallel / abaInParallel, 1 thread")
+    print(f"{'robot':14} {'nv':>3} {'algorithm':17} {'pinocchio':>9} {'ref B=1':>8} {f'ref B={batch}':>10} "
+          f"{'ratio B=1':>18} {f'ratio B={batch}':>18} {'pinocchio ‖':>11}")
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        with threadpool_limits(limits=1):
+            for name in robots:
+                for r in bench_robot(name, batch, rounds):
+                    lo1, hi1 = r["ratio_B1_range"]
+                    lo, hi = r["ratio_B_range"]
+                    par = "" if np.isnan(r["ratio_parallel"]) else f"{r['ratio_parallel']:.2f}"
+                    print(f"{r['robot']:14} {r['nv']:3} {r['algorithm']:17} {r['pinocchio_us']:9.2f} "
+                          f"{r['reference_B1_us']:8.1f} {r['reference_B_us']:10.2f} "
+                          f"{r['ratio_B1']:6.0f} [{lo1:4.0f}–{hi1:4.0f}] {r['ratio_B']:6.2f} [{lo:4.2f}–{hi:4.2f}] "
+                          f"{par:>11}", flush=True)
+    finally:
+        if enabled:
+            gc.enable()
     return 0
 
 

@@ -46,8 +46,9 @@ def link_bias_acceleration(model: Model, q: np.ndarray, v: np.ndarray, link: str
         return np.zeros((q.shape[0], 3))
     R, p = body_frames(model, q)
     s = motion_subspaces(model, R, p)
-    xd = spatial_velocities(model, s, v)  # ẋ_i of every body
-    xdd = spatial_accelerations(model, s, xd, v, np.zeros_like(v), np.zeros(3))[body]
+    qd = np.ascontiguousarray(v.T)
+    xd = spatial_velocities(model, s, qd)  # ẋ_i of every body
+    xdd = spatial_accelerations(model, s, xd, qd, np.zeros_like(qd), np.zeros(3))[body]
     w, point = xd[body, :3], p[body] + rotate_bl(R[body], T_bl[:3, 3, None])
     v_point = xd[body, 3:] + cross_bl(w, point)
     return (xdd[3:] + cross_bl(xdd[:3], point) + cross_bl(w, v_point)).T

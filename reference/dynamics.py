@@ -33,7 +33,7 @@ import numpy as np
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspaces
 from .model import Model
-from .spatial import cross_force_bl, cross_motion_bl, inertia_times_bl, matmul_bl, parallel_axis
+from .spatial import cross_force_bl, cross_motion_bl, inertia_times_bl, parallel_axis
 
 
 class WorldInertia(NamedTuple):
@@ -55,9 +55,9 @@ def body_inertias(model: Model, R: np.ndarray, p: np.ndarray) -> WorldInertia:
     """Each body's ``D_i`` about the world origin, world axes: ``I_O = R I_C Rᵀ + m (|c|² 1 - c cᵀ)``
     (parallel-axis theorem), ``h = m c``, c the body's centre of mass in world."""
     c = body_com_world(model, R, p)
-    R_I = matmul_bl(R, model.body_inertia_com[..., None])
-    I_O = (R_I[:, :, None] * R[:, None]).sum(axis=-2)  # (R I_C) Rᵀ
-    I_O += np.moveaxis(parallel_axis(model.body_mass[:, None], np.moveaxis(c, 1, -1)), 1, -1)
+    R_I = np.swapaxes(model.body_inertia_com, 1, 2)[:, None] @ R  # [n, i, l, b] = Σ_k R_ik I_kl (a matmul over k)
+    I_O = np.einsum("nilb,njlb->nijb", R_I, R)  # (R I_C) Rᵀ
+    I_O += parallel_axis(model.body_mass, c, batch_last=True)
     return WorldInertia(model.body_mass, model.body_mass[:, None, None] * c, I_O)
 
 
@@ -71,23 +71,31 @@ def _per_body(model: Model, x: np.ndarray) -> np.ndarray:
     """``Σ_{c of body i} x_c`` for every body: a free joint's six coordinates summed, ``(n, ...)``."""
     if model.nv == model.n_bodies:  # one coordinate per body
         return x
-    return np.add.reduceat(x, model.tree.dof_start, axis=0)
+    out = np.zeros((model.n_bodies,) + x.shape[1:])
+    for bodies, coords in model.tree.columns:
+        out[bodies] += x[coords]
+    return out
 
 
 # ------------------------------------------------------------------ RNEA, pass by pass
+# states batch-last here: q̇, q̈ and τ are (nv, B)
+
+
+def joint_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """``v_J,i = s_i q̇_i``: each body's velocity relative to its parent, ``(n, 6, B)``."""
+    return _per_body(model, s * qd[:, None, :])
 
 
 def spatial_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """Forward pass (1a): ``ẋ_i = ẋ_λ(i) + s_i q̇_i`` (seed slide 11), ``ẋ (n, 6, B)``; ``qd (B, nv)``."""
-    return model.tree.sum_over_supports(_per_body(model, s * qd.T[:, None, :]))
+    """Forward pass (1a): ``ẋ_i = ẋ_λ(i) + s_i q̇_i`` (seed slide 11), ``ẋ (n, 6, B)``."""
+    return model.tree.sum_over_supports(joint_velocities(model, s, qd))
 
 
 def spatial_accelerations(model: Model, s: np.ndarray, xd: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                           gravity: np.ndarray) -> np.ndarray:
-    """Forward pass (1b): ``ẍ_i = ẍ_λ(i) + ṡ_i q̇_i + s_i q̈_i`` with ``ṡ_i = ẋ_i × s_i`` (slide 11)
-    and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``."""
-    s_dot = cross_motion_bl(xd[model.tree.dof_body], s)
-    xdd = _per_body(model, s_dot * qd.T[:, None, :] + s * qdd.T[:, None, :])
+    """Forward pass (1b): ``ẍ_i = ẍ_λ(i) + ṡ_i q̇_i + s_i q̈_i`` (slide 11) with ``ṡ_i = ẋ_i × s_i``,
+    so ``ṡ_i q̇_i = ẋ_i × v_J,i``, and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``."""
+    xdd = cross_motion_bl(xd, joint_velocities(model, s, qd)) + _per_body(model, s * qdd[:, None, :])
     if model.n_bodies:
         xdd[model.tree.levels[0].bodies, 3:] -= np.asarray(gravity, float)[:, None]
     return model.tree.sum_over_supports(xdd)
@@ -102,11 +110,16 @@ def joint_forces(model: Model, s: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Backward pass (2b) and (3): ``f_i += Σ_{j ∈ children(i)} f_j`` (leaves first), then
     ``τ_c = s_cᵀ f_body(c)`` (slide 11), ``τ (nv, B)``. Sums into ``f``."""
     f = model.tree.sum_over_subtrees(f)
-    return np.einsum("cxb,cxb->cb", s, f[model.tree.dof_body])
+    tau = np.empty((model.nv, f.shape[-1]))
+    for bodies, coords in model.tree.columns:
+        tau[coords] = np.einsum("cxb,cxb->cb", s[coords], f[bodies])
+    return tau
 
 
 def rnea_passes(model: Model, s, D: WorldInertia, qd, qdd, gravity) -> np.ndarray:
-    """The four passes of RNEA in a row on a tree state ``(s, D)`` (:func:`tree_state`): ``τ (B, nv)``."""
+    """The four passes of RNEA in a row on a tree state ``(s, D)`` (:func:`tree_state`), states
+    ``(B, nv)`` in and out."""
+    qd, qdd = np.ascontiguousarray(qd.T), np.ascontiguousarray(qdd.T)
     xd = spatial_velocities(model, s, qd)
     xdd = spatial_accelerations(model, s, xd, qd, qdd, gravity)
     return joint_forces(model, s, newton_euler(D, xd, xdd)).T
@@ -163,7 +176,9 @@ def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray
     along ``dof_parent`` — here every coordinate's walk at once, one step per loop iteration (world
     coordinates: F needs no transform on the way)."""
     tree = model.tree
-    F = D_comp.take(tree.dof_body).times(s)
+    F = np.empty_like(s)
+    for bodies, coords in tree.columns:
+        F[coords] = D_comp.take(bodies).times(s[coords])
     M = np.zeros((model.nv, model.nv, s.shape[-1]))
     d = np.arange(model.nv)
     M[d, d] = np.einsum("dxb,dxb->db", s, F)
@@ -220,7 +235,7 @@ def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarra
 def kinetic_energy(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``K = ½ q̇ᵀ M q̇``, computed as the sum of the bodies' ``½ ẋ_iᵀ D_i ẋ_i``."""
     s, D = tree_state(model, q)
-    xd = spatial_velocities(model, s, qd)
+    xd = spatial_velocities(model, s, np.ascontiguousarray(qd.T))
     return 0.5 * np.einsum("nxb,nxb->b", xd, D.times(xd))
 
 

@@ -140,7 +140,7 @@ def lagrangian_gradient(model: Model, s: np.ndarray, D, v: np.ndarray) -> np.nda
     hangs from (the world for a root joint: a free base's ``∂T/∂q`` is zero, T is invariant under
     moving the whole robot). ``∂P/∂q`` is the convention's gravity vector.
     """
-    qd = np.asarray(v, float)[None]  # (B = 1, nv)
+    qd = np.asarray(v, float)[:, None]  # (nv, B = 1)
     body_velocity = spatial_velocities(model, s, qd)  # (n, 6, 1)
     subtree_momentum = model.tree.sum_over_subtrees(D.times(body_velocity))
     body = model.tree.dof_body

@@ -18,6 +18,7 @@ import numpy as np
 
 from .batch import batched
 from .model import Model
+from .tree import as_index
 from .spatial import (cross, cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix,
                       rotate_bl)
 
@@ -35,10 +36,10 @@ def joint_placements(model: Model, q: np.ndarray):
     p = np.empty((n, 3, B))
     R[:], p[:] = R_pj, p_pj
     idx, qi = model.revolute
-    if idx.size:
-        K0, K1, K2 = model.rodrigues_terms[:, idx, ..., None]
-        theta = qT[qi][:, None, None, :]
-        R[idx] = K0 + np.sin(theta) * K1 + 2.0 * np.sin(0.5 * theta) ** 2 * K2
+    if idx.size:  # R_parent_joint (1 + sin θ a~ + (1 - cos θ) a~²)
+        theta = qT[qi]
+        coefficients = np.stack([np.ones_like(theta), np.sin(theta), 1.0 - np.cos(theta)], axis=1)  # (k, 3, B)
+        R[as_index(idx)] = (model.rodrigues_terms[idx] @ coefficients).reshape(idx.size, 3, 3, B)
     idx, qi = model.prismatic
     if idx.size:
         p[idx] += rotate_bl(R_pj[idx], model.axes[idx, :, None]) * qT[qi][:, None, :]
@@ -87,10 +88,12 @@ def motion_subspaces(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
     ``s = X_world_body S``: the angular part rotates, ``ω_w = R S_ω``, and the linear part is the
     velocity of the point at the world origin, ``v_O = R S_v + p × ω_w`` (seed slide 4).
     """
-    body = model.tree.dof_body
-    Rb, pb = R[body], p[body]
-    w = rotate_bl(Rb, model.S_body[:, :3, None])
-    return np.concatenate([w, rotate_bl(Rb, model.S_body[:, 3:, None]) + cross_bl(pb, w)], axis=-2)
+    s = np.empty((model.nv, 6, R.shape[-1]))
+    for bodies, coords in model.tree.columns:
+        R_b, S = R[bodies], model.S_body[coords, :, None]
+        s[coords, :3] = w = rotate_bl(R_b, S[:, :3])
+        s[coords, 3:] = rotate_bl(R_b, S[:, 3:]) + cross_bl(p[bodies], w)
+    return s
 
 
 @batched

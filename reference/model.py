@@ -116,9 +116,9 @@ class Model:
         self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)
         self.T_parent_joint = np.array([j.T_parent_joint for j in self.joints]).reshape(n, 4, 4)
         self.axes = np.array([j.axis for j in self.joints]).reshape(n, 3)
-        # R_parent_joint (1, a~, a~²) of every joint: Rodrigues' formula for a revolute one (kinematics)
+        # R_parent_joint (1, a~, a~²) of every joint, (n, 9, 3): Rodrigues' formula for a revolute one
         R_pj, A = self.T_parent_joint[:, :3, :3], skew(self.axes)
-        self.rodrigues_terms = np.stack([R_pj, R_pj @ A, R_pj @ A @ A])
+        self.rodrigues_terms = np.stack([R_pj, R_pj @ A, R_pj @ A @ A], axis=-1).reshape(n, 9, 3)
         # joints by type: (bodies, q indices) of the revolute and prismatic ones, free joints
         q_index = np.array([j.q_index for j in self.joints], dtype=int)
         for jtype in ("revolute", "prismatic", "floating"):

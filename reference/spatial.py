@@ -74,11 +74,17 @@ def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def parallel_axis(mass, com: np.ndarray) -> np.ndarray:
-    """The parallel-axis theorem's term ``m (|c|² 1 - c cᵀ) = -m c~ c~`` (components last):
-    ``I_O = I_C + parallel_axis(m, c)`` moves a rotational inertia from the centre of mass C to a
-    point O with ``c = C - O``. The one place the theorem is written."""
+def parallel_axis(mass, com: np.ndarray, batch_last: bool = False) -> np.ndarray:
+    """The parallel-axis theorem's term ``m (|c|² 1 - c cᵀ) = -m c~ c~``: ``I_O = I_C + parallel_axis(m, c)``
+    moves a rotational inertia from the centre of mass C to a point O with ``c = C - O``. The one
+    place the theorem is written; components last (``com (..., 3)`` gives ``(..., 3, 3)``), or
+    ``batch_last`` (``com (..., 3, B)`` gives ``(..., 3, 3, B)``, mass ``(...)``)."""
     c = np.asarray(com, dtype=float)
+    if batch_last:
+        m = np.asarray(mass, dtype=float)[..., None, None, None]
+        out = -m * np.einsum("...ib,...jb->...ijb", c, c)
+        out[..., [0, 1, 2], [0, 1, 2], :] += m[..., 0, :, :] * np.einsum("...ib,...ib->...b", c, c)[..., None, :]
+        return out
     m = np.asarray(mass, dtype=float)[..., None, None]
     return m * (np.einsum("...i,...i->...", c, c)[..., None, None] * np.eye(3) - c[..., :, None] * c[..., None, :])
 
@@ -210,8 +216,10 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 # The recursions of :mod:`reference.kinematics` and :mod:`reference.dynamics` keep the batch of states
 # on the LAST axis and the components just before it: a 3-vector per body is ``(n, 3, B)``, a rotation
 # ``(n, 3, 3, B)``, a spatial vector ``(n, 6, B)``. Every elementwise operation then runs over B
-# contiguous numbers (measured: 3-8× faster than components last for B = 1024), and a gather of one
-# tree level is a block copy. The functions below are the ones above in that layout (suffix ``_bl``).
+# contiguous numbers, and a gather of one tree level is a block copy. The products are einsums:
+# no temporary of the broadcast product (several MB at B = 1024, which numpy backs with huge pages
+# that are slow to fault in: the issue's "a fresh 98 KB temporary costs 21–48 µs"). The functions
+# below are the ones above in that layout (suffix ``_bl``).
 
 
 def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -227,12 +235,12 @@ def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def rotate_bl(R: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``R x`` for rotations ``(..., 3, 3, B)`` (or constant ``(..., 3, 3, 1)``) and vectors ``(..., 3, B)``."""
-    return (R * x[..., None, :, :]).sum(axis=-2)
+    return np.einsum("...ijb,...jb->...ib", R, x)
 
 
 def matmul_bl(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """``A C`` for 3 × 3 matrices, batch last."""
-    return (A[..., :, :, None, :] * C[..., None, :, :, :]).sum(axis=-3)
+    return np.einsum("...ijb,...jkb->...ikb", A, C)
 
 
 def cross_motion_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -70,6 +70,11 @@ class Tree:
         body_first = self.dof_body[first]
         last_of_parent = np.array([self.last_dof(self.parent[i]) for i in body_first], dtype=int)
         self.dof_parent[first] = last_of_parent
+        #: ``(bodies, coordinates)`` pairs that cover every coordinate once, ``coordinates[k]`` one of
+        #: ``bodies[k]``'s (the j-th of every joint with as many coordinates): per-coordinate work
+        #: then reads each body's arrays through a slice, without gathering them per coordinate
+        self.columns = [(as_index(bodies), as_index(self.dof_start[bodies] + j))
+                        for k in np.unique(self.dofs) for bodies in [np.flatnonzero(self.dofs == k)] for j in range(k)]
 
     def _level(self, bodies: np.ndarray) -> Level:
         parents = self.parent[bodies]
