@@ -218,7 +218,7 @@ def stormer_verlet(system: System, q, v, h):
         mu0, mu1 = M0 @ V0, M1 @ V1
         residual = p0 + 0.5 * (Ja0.T @ mu0 - Jb1.T @ mu1) + h / 2 * (grad0(V0) + tau)
         step = h * scipy.linalg.solve(0.5 * (M0 + M1), residual, assume_a="pos")
-        if np.max(np.abs(step)) <= SOLVE_RTOL * np.max(np.abs(xi)):
+        if np.abs(step).max(initial=0.0) <= SOLVE_RTOL * np.abs(xi).max(initial=0.0):  # nv = 0: at once
             break
         xi = xi + step
     else:

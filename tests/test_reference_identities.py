@@ -3,12 +3,16 @@ trees; each formulation of the reference against the others (seed slides 7-16)."
 
 from __future__ import annotations
 
+import time
+import tracemalloc
+
 import numpy as np
 import pytest
 
 import reference as rd
-from reference import explicit, lagrangian
-from reference.spatial import matrix_to_quat, quat_log
+from reference import explicit, integrators, lagrangian
+from reference.batch import BODY_STATES_PER_CHUNK
+from reference.spatial import matrix_to_quat, quat_log, spatial_inertia
 
 from .conftest import catalog_model, random_tree_model
 
@@ -167,3 +171,85 @@ def test_integrate_difference_roundtrip(model, rng):
     q0 = rd.random_configuration(model, rng)
     dv = 0.3 * rng.normal(size=model.nv)
     np.testing.assert_allclose(rd.difference(model, q0, rd.integrate(model, q0, dv)), dv, atol=1e-10)
+
+
+def test_a_batch_in_chunks_equals_single_states(rng):
+    """A batch larger than one chunk (reference.batch) gives, state by state, what one state gives."""
+    model = catalog_model("talos_reduced")
+    B = max(64, BODY_STATES_PER_CHUNK // model.n_bodies) + 3
+    q = rd.random_configuration(model, rng, B)
+    v, a = rng.normal(size=(2, B, model.nv))
+    M, tau, poses = rd.crba(model, q), rd.rnea(model, q, v, a), rd.link_poses(model, q)
+    for i in (0, B // 2, B - 2, B - 1):  # either side of the chunk boundary
+        np.testing.assert_allclose(M[i], rd.crba(model, q[i]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tau[i], rd.rnea(model, q[i], v[i], a[i]), rtol=0, atol=1e-10)
+        assert all(np.abs(P[i] - rd.link_poses(model, q[i])[k]).max() < 1e-14 for k, P in poses.items())
+
+
+# ------------------------------------------------------------------ trees of every shape
+
+NO_MOVING_JOINTS = {
+    "one_link": '<robot name="one"><link name="base"><inertial><mass value="2"/>'
+                '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link></robot>',
+    "all_fixed": '<robot name="fixed"><link name="base"/><link name="tool"><inertial><mass value="1"/>'
+                 '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+                 '<joint name="weld" type="fixed"><parent link="base"/><child link="tool"/>'
+                 '<origin xyz="0 0 1" rpy="0 0 1.5"/></joint></robot>',
+}
+
+
+@pytest.mark.parametrize("case", NO_MOVING_JOINTS)
+def test_no_moving_joints_gives_empty_dynamics_and_every_link_pose(case, tmp_path, rng):
+    """nv = 0: M (0, 0), τ (0,), every link's fixed pose, no moving mass (P = 0, com at the origin)."""
+    path = tmp_path / f"{case}.urdf"
+    path.write_text(NO_MOVING_JOINTS[case])
+    model = rd.load_urdf(path)
+    assert (model.nq, model.nv, model.n_bodies) == (0, 0, 0)
+    for q, v, lead in [(np.zeros(0), np.zeros(0), ()), (np.zeros((3, 0)), np.zeros((3, 0)), (3,))]:
+        assert rd.crba(model, q).shape == lead + (0, 0)
+        for tau in (rd.rnea(model, q, v, v), rd.bias(model, q, v), rd.gravity(model, q), rd.coriolis(model, q, v),
+                    rd.forward_dynamics(model, q, v, v), explicit.bias_explicit(model, q, v)):
+            assert tau.shape == lead + (0,)
+        assert rd.jacobian(model, q, model.link_names[-1]).shape == lead + (6, 0)
+        np.testing.assert_array_equal(rd.potential_energy(model, q), np.zeros(lead))
+        np.testing.assert_array_equal(rd.kinetic_energy(model, q, v), np.zeros(lead))
+        np.testing.assert_array_equal(rd.center_of_mass(model, q), np.zeros(lead + (3,)))
+        poses = rd.link_poses(model, q)
+        assert set(poses) == set(model.link_names)
+        for link, (body, T_bl) in model.links.items():
+            assert body == -1
+            np.testing.assert_array_equal(poses[link], np.broadcast_to(T_bl, lead + (4, 4)))
+    system = integrators.reference_system(model)
+    for method in integrators.INTEGRATORS:
+        qs, vs = integrators.simulate(system, np.zeros(0), np.zeros(0), 1e-3, 2, method)
+        assert qs.shape == vs.shape == (3, 0)
+
+
+def _serial_chain(n: int) -> rd.Model:
+    """A chain of n revolute joints (axes cycling x, y, z), each link 10 cm long, 1 kg at its middle."""
+    axes = np.eye(3)
+    T = np.eye(4)
+    T[2, 3] = 0.1
+    joints = [rd.Joint(f"j{i}", "revolute", "revolute", i - 1, f"l{i}", T, axes[i % 3], i, i) for i in range(n)]
+    inertia = spatial_inertia(1.0, np.array([0.0, 0.0, 0.05]), np.diag([1e-3, 1e-3, 5e-4]))
+    links = {"l_base": (-1, np.eye(4))} | {f"l{i}": (i, np.eye(4)) for i in range(n)}
+    return rd.Model("chain", "", False, "l_base", joints, np.broadcast_to(inertia, (n, 6, 6)).copy(), links)
+
+
+def test_a_5000_link_chain_takes_under_a_minute_and_a_gigabyte(rng):
+    """Deep trees: recursions over ``parent``, no n × n table but M itself (issue 9, part 4)."""
+    start = time.perf_counter()
+    tracemalloc.start()
+    try:
+        model = _serial_chain(5000)
+        q, v, a = rng.uniform(-1, 1, size=(3, model.nv))
+        M, b, tau, poses = rd.crba(model, q), rd.bias(model, q, v), rd.rnea(model, q, v, a), rd.link_poses(model, q)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    seconds = time.perf_counter() - start
+    assert seconds < 60 and peak < 1e9, f"{seconds:.1f} s, {peak / 1e6:.0f} MB"
+    np.testing.assert_allclose(tau, M @ a + b, rtol=0, atol=1e-9 * np.abs(tau).max())  # RNEA = M q̈ + b
+    assert len(poses) == 5001
+    # stretched out (q = 0) the tip is 5000 links of 10 cm above the base
+    np.testing.assert_allclose(rd.link_poses(model, np.zeros(model.nq))["l4999"][:3, 3], [0, 0, 500.0], atol=1e-9)
