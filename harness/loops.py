@@ -46,8 +46,8 @@ import numpy as np
 import reference as rd
 from harness import engines as engine_registry
 from models import synthetic
-from reference.constraints import (LoopClosure, constrained_dynamics, project_configuration, project_velocity,
-                                   rk4_step)
+from reference.constraints import LoopClosure, constrained_dynamics, project_configuration, project_velocity
+from reference.integrators import System, rk4
 
 DT = 1e-3  # s, every integrator and engine step
 STEPS = 1000  # one simulated second
@@ -130,8 +130,9 @@ def trajectory(advance, q, v, steps: int):
 
 
 def rk4_trajectory(accel, q, v, steps: int):
-    """``steps`` RK4 steps of DT of ``q̈ = accel(q, v)`` from ``(q, v)``."""
-    return trajectory(lambda q, v: rk4_step(accel, q, v, DT), q, v, steps)
+    """``steps`` RK4 steps of DT of ``q̈ = accel(q, v)`` from ``(q, v)`` (fixed base: q is a vector space)."""
+    system = System(None, lambda q, v, _: accel(q, v), 0.0)
+    return trajectory(lambda q, v: rk4(system, q, v, DT), q, v, steps)
 
 
 @dataclass

@@ -113,16 +113,6 @@ def project_velocity(model: Model, constraint: LoopClosure, q, v) -> np.ndarray:
     return v - np.linalg.lstsq(J, J @ v, rcond=None)[0]
 
 
-def rk4_step(accel, q, v, dt):
-    """One classical Runge-Kutta step of ``(q̇, v̇) = (v, accel(q, v))`` (fixed base: q is a vector space)."""
-    k1v, k1a = v, accel(q, v)
-    k2v, k2a = v + dt / 2 * k1a, accel(q + dt / 2 * k1v, v + dt / 2 * k1a)
-    k3v, k3a = v + dt / 2 * k2a, accel(q + dt / 2 * k2v, v + dt / 2 * k2a)
-    k4v, k4a = v + dt * k3a, accel(q + dt * k3v, v + dt * k3a)
-    return (q + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
-            v + dt / 6 * (k1a + 2 * k2a + 2 * k3a + k4a))
-
-
 def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred: np.ndarray,
                        q_start: np.ndarray | None = None, axes=(0, 1, 2), tol: float = 1e-10) -> np.ndarray:
     """``q = argmin_{q̂ : x = h(q̂)} ‖q̂ - q*‖`` (slide 2): of all configurations that put the link
@@ -148,4 +138,4 @@ def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred:
 
 
 __all__ = ["LoopClosure", "constrained_dynamics", "inverse_kinematics", "kkt_dynamics", "link_bias_acceleration",
-           "project_configuration", "project_velocity", "rk4_step"]
+           "project_configuration", "project_velocity"]

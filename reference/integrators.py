@@ -62,12 +62,13 @@ Mechanics = Callable[[np.ndarray], tuple[np.ndarray, Callable[[np.ndarray], np.n
 class System:
     """One robot's dynamics as the integrators see them.
 
-    ``model`` gives the manifold (``integrate``, ``difference``, the free joints); ``forward_dynamics``
+    ``model`` gives the manifold (``integrate``, ``difference``, the free joints; None: q is a vector
+    space, for :func:`rk4` only); ``forward_dynamics``
     is any engine's ``(q, v, tau) -> v̇``; ``tau`` the constant generalized force. ``mechanics``,
     needed by ``stormer_verlet`` only, maps q to ``(M(q), v ↦ ∂L/∂q(q, v))``.
     """
 
-    model: Model
+    model: Model | None
     forward_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
     tau: np.ndarray
     mechanics: Mechanics | None = None
@@ -180,19 +181,22 @@ def semi_implicit_euler(system: System, q, v, h):
 
 
 def rk4(system: System, q, v, h):
-    """Classical RK4 on ``(ξ, v)`` with ``ξ(0) = 0``, ``q = q₀ ⊕ ξ`` (:func:`chart_rate`)."""
+    """Classical RK4 on ``(ξ, v)`` with ``ξ(0) = 0``, ``q = q₀ ⊕ ξ`` (:func:`chart_rate`); the one
+    RK4 of the project (with ``system.model`` None, q is a vector space and ``q₀ ⊕ ξ = q₀ + ξ``).
+    One state or, on a fixed base, a batch of them."""
     model = system.model
 
     def rate(xi, w):
+        if model is None:
+            return w, system.acceleration(q + xi, w)
         return chart_rate(model, xi, w), system.acceleration(integrate(model, q, xi), w)
 
-    zero = np.zeros(model.nv)
-    k1 = rate(zero, v)
+    k1 = rate(np.zeros_like(v), v)
     k2 = rate(h / 2 * k1[0], v + h / 2 * k1[1])
     k3 = rate(h / 2 * k2[0], v + h / 2 * k2[1])
     k4 = rate(h * k3[0], v + h * k3[1])
     xi, dv = ((a + 2 * b + 2 * c + d) * (h / 6) for a, b, c, d in zip(k1, k2, k3, k4))
-    return integrate(model, q, xi), v + dv
+    return (q + xi if model is None else integrate(model, q, xi)), v + dv
 
 
 def stormer_verlet(system: System, q, v, h):

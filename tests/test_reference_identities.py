@@ -93,28 +93,17 @@ def test_hamilton_equations(model, rng):
         assert rel(pd, expected) < FD
 
 
-def rk4_step(model, q, v, tau, dt):
-    def f(q, v):
-        return v, rd.forward_dynamics(model, q, v, tau)
-
-    k1 = f(q, v)
-    k2 = f(rd.integrate(model, q, 0.5 * dt * k1[0]), v + 0.5 * dt * k1[1])
-    k3 = f(rd.integrate(model, q, 0.5 * dt * k2[0]), v + 0.5 * dt * k2[1])
-    k4 = f(rd.integrate(model, q, dt * k3[0]), v + dt * k3[1])
-    dq = (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]) / 6
-    return rd.integrate(model, q, dt * dq), v + dt * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]) / 6
-
-
 def test_power_balance(model, rng):
     """dH/dt = q̇ᵀτ (slide 13): energy change over 0.05 s equals the work of a constant τ."""
     q, v, tau = next(states(model, rng, 1))
     v *= 0.3
     dt, steps = 1e-3, 50
+    system = integrators.reference_system(model, tau)
     H0 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
     work = 0.0
     for _ in range(steps):
         p0 = v @ tau
-        q, v = rk4_step(model, q, v, tau, dt)
+        q, v = integrators.rk4(system, q, v, dt)
         work += 0.5 * dt * (p0 + v @ tau)  # trapezoid: O(dt²) of the power's curvature
     H1 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
     assert abs((H1 - H0) - work) < 1e-3 * max(1.0, abs(work), abs(H0))
