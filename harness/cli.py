@@ -268,8 +268,8 @@ def parser() -> argparse.ArgumentParser:
     sub.add_parser("robots", help=cmd_robots.__doc__).set_defaults(fn=cmd_robots)
     sub.add_parser("engines", help=cmd_engines.__doc__).set_defaults(fn=cmd_engines)
     p = sub.add_parser("bench", help=cmd_bench.__doc__, description=cmd_bench.__doc__)
-    p.add_argument("--robots", default="panda,talos_reduced")
-    p.add_argument("--batch", type=int, default=1024)
+    p.add_argument("--robots", default="panda,talos_reduced", help="comma-separated catalog robots (default panda,talos_reduced)")
+    p.add_argument("--batch", type=int, default=1024, help="states in the reference's batched call (default 1024)")
     p.set_defaults(fn=cmd_bench)
     from harness import identities, loops, simulate
 
