@@ -9,7 +9,7 @@ after its step; the algorithms are the passes in a row:
   → :func:`joint_forces` (Featherstone, *RBDA*, Table 5.1, here in the seed's world-frame form);
 - :func:`crba` = :func:`composite_inertias` → :func:`mass_matrix` (*RBDA*, Table 6.2);
 - :func:`forward_dynamics` = CRBA and RNEA (q̈ = 0) → Cholesky (slide 11: "once M and c are
-  computed, q̈ = M⁻¹ (τ - c)"; *RBDA* §6.1).
+  computed, q̈ = M⁻¹ (τ - c)"), the tree's sparse one (*RBDA* §6.5: :func:`ltl_factorization`).
 
 **Why the world frame, why numpy.** In world coordinates every recursion is a plain sum over the
 tree (``ẋ_i = ẋ_λ(i) + s_i q̇_i``, ``D^comp_λ(i) += D^comp_i``, ``f_λ(i) += f_i``): no transform
@@ -204,16 +204,38 @@ def crba(model: Model, q: np.ndarray) -> np.ndarray:
     return crba_passes(model, *tree_state(model, q))
 
 
-def cholesky_solve(M: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``M⁻¹ y`` for a batch of s.p.d. M by Cholesky ``M = L Lᵀ`` (raises LinAlgError if M is not
-    s.p.d.), then forward and back substitution, row by row over the whole batch."""
-    L = np.linalg.cholesky(M)
-    x = np.array(y, dtype=float).T  # (nv, B): solve L z = y, then Lᵀ x = z
-    Lt = np.moveaxis(L, 0, -1)  # (nv, nv, B)
-    for i in range(len(x)):
-        x[i] = (x[i] - np.einsum("jb,jb->b", Lt[i, :i], x[:i])) / Lt[i, i]
-    for i in reversed(range(len(x))):
-        x[i] = (x[i] - np.einsum("jb,jb->b", Lt[i + 1:, i], x[i + 1:])) / Lt[i, i]
+def ltl_factorization(model: Model, M: np.ndarray) -> np.ndarray:
+    """``M = Lᵀ L`` with L lower triangular and as sparse as M (*RBDA* Table 6.3, the LTL
+    factorization: a Cholesky factorization in reverse order, which creates no fill-in on a tree):
+    for k from the last coordinate up, ``L_kk = √H_kk``, ``L_ki = H_ki / L_kk`` and
+    ``H_ij -= L_ki L_kj`` for i, j in ``dof_ancestors[k]``. ``M (B, nv, nv)``; returns L batch-last,
+    ``(nv, nv, B)``, read only on the pattern of M's lower triangle. Raises LinAlgError, naming the
+    joint, if M is not positive definite."""
+    H = np.array(np.moveaxis(M, 0, -1))
+    for k in reversed(range(model.nv)):
+        if np.any(~(H[k, k] > 0)):
+            joint = model.joints[model.tree.dof_body[k]].name
+            raise np.linalg.LinAlgError(f"M(q) is not positive definite (joint {joint!r} moves no inertia)")
+        H[k, k] = np.sqrt(H[k, k])
+        ancestors = model.tree.dof_ancestors[k]
+        if ancestors.size:
+            H[k, ancestors] /= H[k, k]
+            row = H[k, ancestors]
+            H[ancestors[:, None], ancestors[None, :]] -= row[:, None] * row[None, :]
+    return H
+
+
+def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``M⁻¹ y`` from :func:`ltl_factorization`'s ``L (nv, nv, B)`` (*RBDA* Table 6.4):
+    ``x = L⁻ᵀ y`` from the last coordinate up, then ``x = L⁻¹ x`` from the root down. ``y (B, nv)``."""
+    x = np.array(y, dtype=float).T
+    ancestors = model.tree.dof_ancestors
+    for i in reversed(range(model.nv)):
+        x[i] /= L[i, i]
+        x[ancestors[i]] -= L[i, ancestors[i]] * x[i]
+    for i in range(model.nv):
+        x[i] -= np.einsum("jb,jb->b", L[i, ancestors[i]], x[ancestors[i]])
+        x[i] /= L[i, i]
     return x.T
 
 
@@ -226,9 +248,10 @@ def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
 
 @batched
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky of M."""
+    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by the sparse Cholesky
+    factorization ``M = Lᵀ L`` (:func:`ltl_factorization`, :func:`ltl_solve`)."""
     M, b = mass_and_bias(model, q, qd)
-    return cholesky_solve(M, tau - b)
+    return ltl_solve(model, ltl_factorization(model, M), tau - b)
 
 
 @batched

@@ -19,7 +19,7 @@ import numpy as np
 from .batch import batched
 from .model import Model
 from .tree import as_index
-from .spatial import (cross, cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix,
+from .spatial import (cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix,
                       rotate_bl)
 
 

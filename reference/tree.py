@@ -18,6 +18,7 @@ expanded tree, which is what the mass matrix's walk towards the root needs.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -101,6 +102,16 @@ class Tree:
             out.append(c)
             c = self.dof_parent[c]
         return np.array(out[::-1], dtype=int)
+
+    @cached_property
+    def dof_ancestors(self) -> list[np.ndarray]:
+        """``dof_ancestors[c]``: the coordinates strictly above c on its path, nearest first
+        (λ(c), λ(λ(c)), …): the sparsity pattern of row c of M and of its factor (*RBDA* §6.5).
+        Built on first use (O(Σ depth): what the factorization walks anyway)."""
+        out: list[np.ndarray] = []
+        for c, p in enumerate(self.dof_parent):
+            out.append(np.concatenate([[p], out[p]]).astype(int) if p >= 0 else np.zeros(0, dtype=int))
+        return out
 
     def supports(self) -> np.ndarray:
         """``supports[i, c]``: coordinate c is in κ(i), it moves body i. Dense (n × nv): for the

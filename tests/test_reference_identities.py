@@ -3,6 +3,7 @@ trees; each formulation of the reference against the others (seed slides 7-16)."
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import tracemalloc
 
@@ -242,3 +243,12 @@ def test_a_5000_link_chain_takes_under_a_minute_and_a_gigabyte(rng):
     assert len(poses) == 5001
     # stretched out (q = 0) the tip is 5000 links of 10 cm above the base
     np.testing.assert_allclose(rd.link_poses(model, np.zeros(model.nq))["l4999"][:3, 3], [0, 0, 500.0], atol=1e-9)
+
+
+def test_forward_dynamics_names_the_joint_that_moves_no_inertia(rng):
+    """M singular: the sparse Cholesky factorization stops at the pivot of the joint that carries nothing."""
+    model = _serial_chain(4)
+    model = dataclasses.replace(model, body_inertia=np.concatenate([model.body_inertia[:3], np.zeros((1, 6, 6))]))
+    q, v = rng.uniform(-1, 1, size=(2, model.nv))
+    with pytest.raises(np.linalg.LinAlgError, match="joint 'j3'"):
+        rd.forward_dynamics(model, q, v, v)
