@@ -18,9 +18,8 @@ import numpy as np
 
 from .batch import batched
 from .model import Model
+from .spatial import cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix, rotate_bl
 from .tree import as_index
-from .spatial import (cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix,
-                      rotate_bl)
 
 
 def joint_placements(model: Model, q: np.ndarray):

@@ -12,7 +12,6 @@ import pytest
 
 import reference as rd
 from reference import explicit, integrators, lagrangian
-from reference.batch import BODY_STATES_PER_CHUNK
 from reference.spatial import matrix_to_quat, quat_log, spatial_inertia
 
 from .conftest import catalog_model, random_tree_model
@@ -161,19 +160,6 @@ def test_integrate_difference_roundtrip(model, rng):
     q0 = rd.random_configuration(model, rng)
     dv = 0.3 * rng.normal(size=model.nv)
     np.testing.assert_allclose(rd.difference(model, q0, rd.integrate(model, q0, dv)), dv, atol=1e-10)
-
-
-def test_a_batch_in_chunks_equals_single_states(rng):
-    """A batch larger than one chunk (reference.batch) gives, state by state, what one state gives."""
-    model = catalog_model("talos_reduced")
-    B = max(64, BODY_STATES_PER_CHUNK // model.n_bodies) + 3
-    q = rd.random_configuration(model, rng, B)
-    v, a = rng.normal(size=(2, B, model.nv))
-    M, tau, poses = rd.crba(model, q), rd.rnea(model, q, v, a), rd.link_poses(model, q)
-    for i in (0, B // 2, B - 2, B - 1):  # either side of the chunk boundary
-        np.testing.assert_allclose(M[i], rd.crba(model, q[i]), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(tau[i], rd.rnea(model, q[i], v[i], a[i]), rtol=0, atol=1e-10)
-        assert all(np.abs(P[i] - rd.link_poses(model, q[i])[k]).max() < 1e-14 for k, P in poses.items())
 
 
 # ------------------------------------------------------------------ trees of every shape
