@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 import reference as rd
 from models.catalog import get
 
-ROUNDS = 7
+ROUNDS = 21
 B1_CALLS = 20  # calls of the reference on one state per round (it costs ~0.2-1 ms a call)
 
 

@@ -16,8 +16,11 @@ tree (``ẋ_i = ẋ_λ(i) + s_i q̇_i``, ``D^comp_λ(i) += D^comp_i``, ``f_λ(i)
 inside a loop, so each loop step is one numpy addition over all the bodies of one tree level and
 the whole batch (:mod:`reference.tree`), and everything else (motion subspaces, inertias,
 Newton–Euler) runs over every body at once. Arrays are batch-last (``(n, 6, B)``, see
-:mod:`reference.spatial`), so each of those operations runs over B contiguous numbers. Measured
-timings against Pinocchio: ``harness bench`` (``benchmarks/bench_reference.py``).
+:mod:`reference.spatial`), so each of those operations runs over B contiguous numbers; products are
+einsums and matmuls (no broadcast temporaries). numba (the issue's prototype of RNEA as plain loops:
+0.37× Pinocchio on panda) was not taken: it would be a second implementation of every pass, and
+``import numba`` alone costs what numpy and scipy together cost (0.16 s of CPU, measured here) in
+every worker process of the CLI. Timings against Pinocchio, measured in rounds: ``harness bench``.
 
 ``D_i`` is kept as its parameters (:class:`WorldInertia`: mass m, first moment h = m c, rotational
 inertia I_O about the world origin), which is what the 6×6 product needs. Gravity enters as the

@@ -27,7 +27,7 @@ import numpy as np
 def as_index(idx: np.ndarray) -> slice | np.ndarray:
     """A run of consecutive indices as a slice (a view, no gather copy), anything else unchanged."""
     idx = np.asarray(idx, dtype=int)
-    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+    if idx.size and idx[0] >= 0 and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
         return slice(int(idx[0]), int(idx[0]) + idx.size)
     return idx
 
