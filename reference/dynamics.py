@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.linalg
 
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspaces
@@ -215,16 +216,17 @@ def ltl_factorization(model: Model, M: np.ndarray) -> np.ndarray:
     ``(nv, nv, B)``, read only on the pattern of M's lower triangle. Raises LinAlgError, naming the
     joint, if M is not positive definite."""
     H = np.array(np.moveaxis(M, 0, -1))
-    for k in reversed(range(model.nv)):
-        if np.any(~(H[k, k] > 0)):
-            joint = model.joints[model.tree.dof_body[k]].name
-            raise np.linalg.LinAlgError(f"M(q) is not positive definite (joint {joint!r} moves no inertia)")
-        H[k, k] = np.sqrt(H[k, k])
-        ancestors = model.tree.dof_ancestors[k]
-        if ancestors.size:
-            H[k, ancestors] /= H[k, k]
-            row = H[k, ancestors]
-            H[ancestors[:, None], ancestors[None, :]] -= row[:, None] * row[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a non-positive pivot: found below, named
+        for k in reversed(range(model.nv)):
+            H[k, k] = pivot = np.sqrt(H[k, k])
+            ancestors = model.tree.dof_ancestors[k]
+            if ancestors.size:
+                H[k, ancestors] = row = H[k, ancestors] / pivot
+                H[np.ix_(ancestors, ancestors)] -= row[:, None] * row[None, :]
+    bad = np.flatnonzero(~np.all(np.diagonal(H) > 0, axis=0))  # the factorization's first failure: the last
+    if bad.size:
+        joint = model.joints[model.tree.dof_body[bad[-1]]].name
+        raise np.linalg.LinAlgError(f"M(q) is not positive definite (joint {joint!r} moves no inertia)")
     return H
 
 
@@ -242,6 +244,29 @@ def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
     return x.T
 
 
+# below this many states LAPACK's dense Cholesky, state by state, beats the sparse one's Python loop
+# over coordinates. Measured, forward dynamics, sparse against dense: talos_reduced 1.46 against
+# 0.79 ms at B = 1, 1.99 against 1.54 ms at B = 32; panda 0.47 against 0.34 ms at B = 1, 0.60
+# against 0.70 ms at B = 32. At B = 1024 the sparse one takes half the time of numpy's batched
+# dense Cholesky alone.
+SPARSE_CHOLESKY_MIN_BATCH = 64
+
+
+def spd_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``M⁻¹ y`` for ``M (B, nv, nv)`` positive definite, ``y (B, nv)``, by a Cholesky factorization:
+    the tree's sparse ``M = Lᵀ L`` for a batch (:func:`ltl_factorization`), LAPACK's dense ``L Lᵀ``
+    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`). Raises LinAlgError naming the joint whose
+    pivot is not positive."""
+    if len(M) >= SPARSE_CHOLESKY_MIN_BATCH:
+        return ltl_solve(model, ltl_factorization(model, M), y)
+    try:
+        return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
+                                                check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
+    except np.linalg.LinAlgError:
+        ltl_factorization(model, M)  # names the joint
+        raise
+
+
 @batched
 def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
     """``(M(q), b(q, q̇))`` from one set of body frames (what forward dynamics needs)."""
@@ -251,10 +276,9 @@ def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
 
 @batched
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by the sparse Cholesky
-    factorization ``M = Lᵀ L`` (:func:`ltl_factorization`, :func:`ltl_solve`)."""
+    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky (:func:`spd_solve`)."""
     M, b = mass_and_bias(model, q, qd)
-    return ltl_solve(model, ltl_factorization(model, M), tau - b)
+    return spd_solve(model, M, tau - b)
 
 
 @batched

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import reference as rd
-from reference import explicit, integrators, lagrangian
+from reference import dynamics, explicit, integrators, lagrangian
 from reference.spatial import matrix_to_quat, quat_log, spatial_inertia
 
 from .conftest import catalog_model, random_tree_model
@@ -235,6 +235,19 @@ def test_forward_dynamics_names_the_joint_that_moves_no_inertia(rng):
     """M singular: the sparse Cholesky factorization stops at the pivot of the joint that carries nothing."""
     model = _serial_chain(4)
     model = dataclasses.replace(model, body_inertia=np.concatenate([model.body_inertia[:3], np.zeros((1, 6, 6))]))
-    q, v = rng.uniform(-1, 1, size=(2, model.nv))
-    with pytest.raises(np.linalg.LinAlgError, match="joint 'j3'"):
-        rd.forward_dynamics(model, q, v, v)
+    for B in (1, dynamics.SPARSE_CHOLESKY_MIN_BATCH):  # the dense and the sparse factorization
+        q, v = rng.uniform(-1, 1, size=(2, B, model.nv))
+        with pytest.raises(np.linalg.LinAlgError, match="joint 'j3'"):
+            rd.forward_dynamics(model, q, v, v)
+
+
+def test_sparse_and_dense_cholesky_agree(rng):
+    """Forward dynamics of a batch (sparse M = LᵀL) and of its states one by one (LAPACK's L Lᵀ)."""
+    model = catalog_model("talos_reduced")
+    B = dynamics.SPARSE_CHOLESKY_MIN_BATCH
+    q = rd.random_configuration(model, rng, B)
+    v, tau = rng.normal(size=(2, B, model.nv))
+    batch = rd.forward_dynamics(model, q, v, tau)
+    for i in (0, B - 1):
+        single = rd.forward_dynamics(model, q[i], v[i], tau[i])
+        assert np.abs(batch[i] - single).max() <= EXACT * max(1.0, np.abs(single).max())
