@@ -52,6 +52,7 @@ class WorldInertia(NamedTuple):
         return inertia_times_bl(self.mass[:, None, None], self.h, self.I_O, x)
 
     def take(self, index) -> WorldInertia:
+        """The inertias of the bodies ``index`` (a slice or an index array)."""
         return WorldInertia(self.mass[index], self.h[index], self.I_O[index])
 
 

@@ -216,10 +216,11 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 # The recursions of :mod:`reference.kinematics` and :mod:`reference.dynamics` keep the batch of states
 # on the LAST axis and the components just before it: a 3-vector per body is ``(n, 3, B)``, a rotation
 # ``(n, 3, 3, B)``, a spatial vector ``(n, 6, B)``. Every elementwise operation then runs over B
-# contiguous numbers, and a gather of one tree level is a block copy. The products are einsums:
-# no temporary of the broadcast product (several MB at B = 1024, which numpy backs with huge pages
-# that are slow to fault in: the issue's "a fresh 98 KB temporary costs 21–48 µs"). The functions
-# below are the ones above in that layout (suffix ``_bl``).
+# contiguous numbers, and a gather of one tree level is a block copy. The products are einsums, not
+# broadcast-and-sum: the broadcast temporary is several MB at B = 1024, and fresh memory is what costs
+# (measured: a fresh 2.4 MB product 0.4-0.5 ms, 0.06 ms into a reused buffer; matmul_bl on talos'
+# 33 bodies 0.32 ms by einsum, 0.44 ms by broadcasting). The functions below are the ones above in
+# that layout (suffix ``_bl``).
 
 
 def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
