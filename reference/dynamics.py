@@ -209,21 +209,23 @@ def crba(model: Model, q: np.ndarray) -> np.ndarray:
     return crba_passes(model, *tree_state(model, q))
 
 
-def ltl_factorization(model: Model, M: np.ndarray) -> np.ndarray:
+def ltl_factorization(model: Model, M: np.ndarray, overwrite: bool = False) -> np.ndarray:
     """``M = Lᵀ L`` with L lower triangular and as sparse as M (*RBDA* Table 6.3, the LTL
     factorization: a Cholesky factorization in reverse order, which creates no fill-in on a tree):
     for k from the last coordinate up, ``L_kk = √H_kk``, ``L_ki = H_ki / L_kk`` and
     ``H_ij -= L_ki L_kj`` for i, j in ``dof_ancestors[k]``. ``M (B, nv, nv)``; returns L batch-last,
-    ``(nv, nv, B)``, read only on the pattern of M's lower triangle. Raises LinAlgError, naming the
-    joint, if M is not positive definite."""
-    H = np.array(np.moveaxis(M, 0, -1))
+    ``(nv, nv, B)``, read only on the pattern of M's lower triangle (``overwrite``: in M's memory).
+    Raises LinAlgError, naming the joint, if M is not positive definite."""
+    H = np.moveaxis(M, 0, -1)
+    H = H if overwrite and H.flags.c_contiguous else np.array(H)
     with np.errstate(invalid="ignore", divide="ignore"):  # a non-positive pivot: found below, named
         for k in reversed(range(model.nv)):
             H[k, k] = pivot = np.sqrt(H[k, k])
             ancestors = model.tree.dof_ancestors[k]
             if ancestors.size:
                 H[k, ancestors] = row = H[k, ancestors] / pivot
-                H[np.ix_(ancestors, ancestors)] -= row[:, None] * row[None, :]
+                x, y = np.triu_indices(ancestors.size)  # H_ij for j on the path from i up: y ≥ x
+                H[ancestors[x], ancestors[y]] -= row[x] * row[y]
     bad = np.flatnonzero(~np.all(np.diagonal(H) > 0, axis=0))  # the factorization's first failure: the last
     if bad.size:
         joint = model.joints[model.tree.dof_body[bad[-1]]].name
@@ -253,13 +255,13 @@ def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
 SPARSE_CHOLESKY_MIN_BATCH = 64
 
 
-def spd_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
+def spd_solve(model: Model, M: np.ndarray, y: np.ndarray, overwrite: bool = False) -> np.ndarray:
     """``M⁻¹ y`` for ``M (B, nv, nv)`` positive definite, ``y (B, nv)``, by a Cholesky factorization:
     the tree's sparse ``M = Lᵀ L`` for a batch (:func:`ltl_factorization`), LAPACK's dense ``L Lᵀ``
-    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`). Raises LinAlgError naming the joint whose
-    pivot is not positive."""
+    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`); ``overwrite``: M's memory may be used.
+    Raises LinAlgError naming the joint whose pivot is not positive."""
     if len(M) >= SPARSE_CHOLESKY_MIN_BATCH:
-        return ltl_solve(model, ltl_factorization(model, M), y)
+        return ltl_solve(model, ltl_factorization(model, M, overwrite), y)
     try:
         return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
                                                 check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
@@ -279,7 +281,7 @@ def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky (:func:`spd_solve`)."""
     M, b = mass_and_bias(model, q, qd)
-    return spd_solve(model, M, tau - b)
+    return spd_solve(model, M, tau - b, overwrite=True)
 
 
 @batched
