@@ -17,10 +17,10 @@ import numpy as np
 import scipy.optimize
 
 from .batch import batched
-from .dynamics import mass_and_bias, tree_sum
-from .kinematics import body_frames, integrate, jacobian, link_poses, motion_subspace_world, rotate
+from .dynamics import mass_and_bias, spatial_accelerations, spatial_velocities
+from .kinematics import body_frames, integrate, jacobian, link_poses, motion_subspaces
 from .model import Model
-from .spatial import cross, cross_motion
+from .spatial import cross_bl, rotate_bl
 
 
 def kkt_dynamics(M, b, tau, J, drift, rhs_stab=None):
@@ -45,12 +45,13 @@ def link_bias_acceleration(model: Model, q: np.ndarray, v: np.ndarray, link: str
     if body < 0:
         return np.zeros((q.shape[0], 3))
     R, p = body_frames(model, q)
-    s, qd = motion_subspace_world(model, R, p), v.T[..., None]  # (nv, B, 6), (nv, B, 1)
-    xd = tree_sum(model.col_ancestor, s * qd)  # ẋ_i of every body
-    xdd = tree_sum(model.col_ancestor, cross_motion(xd[model.col_body], s) * qd)[body]
-    w, point = xd[body, :, :3], p[body] + rotate(R[body], T_bl[:3, 3])
-    v_point = xd[body, :, 3:] + cross(w, point)
-    return xdd[:, 3:] + cross(xdd[:, :3], point) + cross(w, v_point)
+    s = motion_subspaces(model, R, p)
+    qd = np.ascontiguousarray(v.T)
+    xd = spatial_velocities(model, s, qd)  # ẋ_i of every body
+    xdd = spatial_accelerations(model, s, xd, qd, np.zeros_like(qd), np.zeros(3))[body]
+    w, point = xd[body, :3], p[body] + rotate_bl(R[body], T_bl[:3, 3, None])
+    v_point = xd[body, 3:] + cross_bl(w, point)
+    return (xdd[3:] + cross_bl(xdd[:3], point) + cross_bl(w, v_point)).T
 
 
 @dataclass(frozen=True)
@@ -112,16 +113,6 @@ def project_velocity(model: Model, constraint: LoopClosure, q, v) -> np.ndarray:
     return v - np.linalg.lstsq(J, J @ v, rcond=None)[0]
 
 
-def rk4_step(accel, q, v, dt):
-    """One classical Runge-Kutta step of ``(q̇, v̇) = (v, accel(q, v))`` (fixed base: q is a vector space)."""
-    k1v, k1a = v, accel(q, v)
-    k2v, k2a = v + dt / 2 * k1a, accel(q + dt / 2 * k1v, v + dt / 2 * k1a)
-    k3v, k3a = v + dt / 2 * k2a, accel(q + dt / 2 * k2v, v + dt / 2 * k2a)
-    k4v, k4a = v + dt * k3a, accel(q + dt * k3v, v + dt * k3a)
-    return (q + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
-            v + dt / 6 * (k1a + 2 * k2a + 2 * k3a + k4a))
-
-
 def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred: np.ndarray,
                        q_start: np.ndarray | None = None, axes=(0, 1, 2), tol: float = 1e-10) -> np.ndarray:
     """``q = argmin_{q̂ : x = h(q̂)} ‖q̂ - q*‖`` (slide 2): of all configurations that put the link
@@ -147,4 +138,4 @@ def inverse_kinematics(model: Model, link: str, target: np.ndarray, q_preferred:
 
 
 __all__ = ["LoopClosure", "constrained_dynamics", "inverse_kinematics", "kkt_dynamics", "link_bias_acceleration",
-           "project_configuration", "project_velocity", "rk4_step"]
+           "project_configuration", "project_velocity"]
