@@ -60,6 +60,7 @@ def captured_output(lines: list[str]):
 
 class DartEngine(Engine):
     name = "dart"
+    known_traits = {"default_inertia": "as loaded, DartLoader gives a link without <inertial> 1 kg and unit inertia", "damping": "as loaded, DoFs keep the URDF's damping (in forward dynamics)", "friction": "as loaded, DoFs keep the URDF's friction (in forward dynamics)"}
     integrators = ("step",)
 
     @staticmethod

@@ -83,6 +83,7 @@ def _set_spec_inertia(body, mass, com, I):
 
 class MujocoEngine(Engine):
     name = "mujoco"
+    known_traits = {"damping": "as loaded, the URDF's damping (in forward dynamics, not in the bias)", "friction": "as loaded, the URDF's friction loss (in forward dynamics, not in the bias)", "armature": "as loaded, armature from the URDF (in forward dynamics)"}
     integrators = tuple(INTEGRATORS)
 
     @staticmethod

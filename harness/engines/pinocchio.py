@@ -20,6 +20,7 @@ import pinocchio as pin  # noqa: E402  (the adapter imports only its own engine)
 
 class PinocchioEngine(Engine):
     name = "pinocchio"
+    known_traits: dict[str, str] = {}  # reads the URDF's inertias as written: no expected differences
     integrators = tuple(schemes.INTEGRATORS)
 
     @staticmethod

@@ -12,6 +12,7 @@ from .base import Engine
 
 class ReferenceEngine(Engine):
     name = "reference"
+    known_traits: dict[str, str] = {}  # the reference itself
     integrators = tuple(schemes.INTEGRATORS)
 
     @staticmethod

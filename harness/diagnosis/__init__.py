@@ -1,0 +1,112 @@
+"""Diagnosis: name the engine, the body or joint, the parameter and its value behind a disagreement
+with the reference, and prove it by re-running the reference with the cause applied (issue 8).
+
+Data in, data out: :func:`diagnose_engine` takes the sampled states, the reference's and one engine's
+results (the worker's arrays) and what the engine says about itself, and returns an
+:class:`EngineDiagnosis` whose ``to_json()`` is the per-engine entry of ``summary.json``.
+
+Causes are searched in the order that keeps each step's evidence clean: coordinate conventions (a
+swapped joint pair, the free-flyer velocity frame), kinematics (joint origins and axes, root first),
+gravity, dropped velocity terms, then the inertial parameters (the engine's imported ones, or
+identified from its outputs) and the joint terms (armature, damping, friction). Every cause is a
+change to the reference (:class:`~harness.diagnosis.prove.Cause`); all of them applied give the
+residual, and each one's size is what it alone changes in the results.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from harness.quantities import QUANTITIES, errors
+
+from .coordinates import find_missing_velocity_terms, find_permutation, find_velocity_frame
+from .findings import AFFECTS, DYNAMICS, KINDS, EngineDiagnosis, Finding, vector
+from .kinematics import localize
+from .parameters import ROWS, compare_bodies, fit_gravity, identify, urdf_links
+from .prove import Cause, predict, quantity_errors, within
+
+__all__ = ["KINDS", "EngineDiagnosis", "Finding", "diagnose_engine"]
+
+
+def _gravity_finding(model, g) -> Finding:
+    g0 = model.gravity
+    rel = (np.linalg.norm(g) - np.linalg.norm(g0)) / np.linalg.norm(g0) * 100
+    return Finding("gravity", f"gravity {vector(g, 7)} m/s² vs {vector(g0, 7)} "
+                   f"({rel:+.3g} % in magnitude)", parameter="gravity", engine_value=np.asarray(g),
+                   reference_value=g0, apply=lambda c: c.with_(model=replace(c.model, gravity=np.asarray(g))))
+
+
+def _fold(model, findings) -> Cause:
+    cause = Cause(model)
+    for f in findings:
+        cause = f.apply(cause)
+    return cause
+
+
+def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=None, notes=(),
+                    known_traits=None, status=None) -> EngineDiagnosis:
+    """One engine against the reference (see the module docstring; arrays in the worker's layout)."""
+    known = dict(known_traits or {})
+    if status is not None:
+        return EngineDiagnosis(engine, status[0], reason=status[1])
+    states = {k: np.asarray(states[k], float) for k in ("q", "v", "a", "tau")}
+    names = [k for k in QUANTITIES if k in ref and k in eng and np.shape(ref[k]) == np.shape(eng[k])]
+    eng = {k: np.asarray(eng[k], float) for k in names}
+    M_ref = ref.get("mass_matrix")
+    before = {k: float(errors(k, np.asarray(ref[k]), eng[k], M_ref)[1].max()) for k in names}
+    tol = {k: QUANTITIES[k].tolerance for k in names}
+    if all(before[k] <= tol[k] for k in names):
+        quantities = {k: {"error": before[k], "tolerance": tol[k], "verdict": "agree"} for k in names}
+        return EngineDiagnosis(engine, "agree", [], quantities, dict(before), expected=True)
+    leaf = model.leaf_links
+    links = urdf_links(urdf_path)
+    findings: list[Finding] = []
+    cause = Cause(model)
+
+    def add(f):
+        nonlocal cause
+        if f is not None:
+            findings.append(f)
+            cause = f.apply(cause)
+
+    add(find_permutation(cause, states, eng, leaf, M_ref))
+    add(find_velocity_frame(cause, states, eng, leaf, M_ref))
+    cause, kin = localize(cause, states, eng, leaf)
+    findings += kin
+    if "gravity" in eng and not within(quantity_errors(predict(cause, states, ["gravity"], leaf), eng)):
+        g = fit_gravity(cause, states, eng, leaf)
+        if g is not None and np.abs(g - cause.model.gravity).max() > 0:
+            add(_gravity_finding(cause.model, g))
+    add(find_missing_velocity_terms(cause, states, eng, leaf, M_ref))
+    if body_parameters:
+        for f in compare_bodies(cause.model, links, body_parameters):
+            add(f)
+    rows = [k for k in ROWS if k in eng]
+    if rows and not within(quantity_errors(predict(cause, states, rows, leaf), eng, M_ref)):
+        cause, found = identify(cause, states, {k: eng[k] for k in rows}, links, leaf,
+                                bodies=not body_parameters, ref_mass_matrix=M_ref)
+        findings += found
+    # the proof: every finding applied to the reference, run again; each finding's size is what
+    # removing it alone changes
+    full = _fold(model, findings)
+    final = predict(full, states, names, leaf)
+    residual = quantity_errors(final, eng, M_ref)
+    for i, f in enumerate(findings):
+        without = predict(_fold(model, findings[:i] + findings[i + 1:]), states, names, leaf)
+        f.size = max(float(errors(k, without[k], final[k], M_ref)[1].max()) for k in names)
+        touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
+        f.explained = all(residual[k] <= tol[k] for k in touched)
+    findings.sort(key=lambda f: -f.size)
+    for k in names:
+        if residual[k] > tol[k]:
+            findings.append(Finding("unknown", f"{k}: {residual[k]:.3g} left unexplained (tolerance {tol[k]:g}; "
+                                    f"{before[k]:.3g} before the findings)", parameter=k,
+                                    size=residual[k]))
+    quantities = {k: {"error": before[k], "tolerance": tol[k],
+                      "verdict": "agree" if before[k] <= tol[k] else
+                      ("explained" if residual[k] <= tol[k] else "disagree")} for k in names}
+    verdict = "disagree" if any(q["verdict"] == "disagree" for q in quantities.values()) else "explained"
+    expected = verdict == "explained" and all(f.kind in known for f in findings)
+    return EngineDiagnosis(engine, verdict, findings, quantities, residual, expected=expected)

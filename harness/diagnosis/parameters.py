@@ -1,0 +1,495 @@
+"""Inertial and joint parameters: the engine's (read from its importer, or identified from its outputs)
+against the URDF's, each difference classified and turned into a cause that can be applied.
+
+Identification uses that the dynamics are linear in each body's ten standard parameters
+``π = (m, h = m c, I_O)`` (Atkeson, An, Hollerbach 1986: ``τ = Y(q, q̇, q̈) π``) and in the joint terms
+(armature ``M + diag(a)``, damping ``b + D q̇``, friction ``b + F sign(q̇)``). The columns of ``Y`` are
+differences of two reference runs whose parameters differ by a unit step (exact, by linearity).
+A greedy least-squares pursuit picks, one at a time, the body or joint parameter group that best
+explains what is left of the engine's difference; inside a group only the combinations the data
+identifies are fitted (least squares by SVD, minimum norm).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import replace
+
+import numpy as np
+from lxml import etree
+
+from reference.spatial import axis_angle_matrix, inertia_parts, motion_transform, skew, spatial_inertia
+
+from .findings import Finding, digits, relative, vector
+from .prove import Cause, predict, quantity_errors, within
+
+ROWS = ("mass_matrix", "gravity", "bias", "inverse_dynamics")
+DENSITY = 1000.0  # kg/m³: the solid sphere Drake replaces an inertia with
+
+
+# ------------------------------------------------------------------------------------- the URDF's links
+
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """URDF ``rpy``: ``R = R_z(yaw) R_y(pitch) R_x(roll)``."""
+    e = np.eye(3)
+    return axis_angle_matrix(e[2], rpy[2]) @ axis_angle_matrix(e[1], rpy[1]) @ axis_angle_matrix(e[0], rpy[0])
+
+
+def urdf_links(urdf_path) -> dict[str, dict]:
+    """Per link: ``inertial`` (has the element), ``mass``, ``origin`` (4×4 inertial frame),
+    ``inertia`` (3×3 in the inertial frame), ``collision`` (has collision geometry)."""
+    out = {}
+    for link in etree.parse(str(urdf_path)).getroot().iter("link"):
+        el = link.find("inertial")
+        info = {"inertial": el is not None, "mass": 0.0, "origin": np.eye(4), "inertia": np.zeros((3, 3)),
+                "collision": link.find("collision") is not None}
+        if el is not None:
+            m = el.find("mass")
+            info["mass"] = float(m.get("value", 0)) if m is not None else 0.0
+            o = el.find("origin")
+            if o is not None:
+                info["origin"][:3, :3] = rpy_to_matrix(np.array(o.get("rpy", "0 0 0").split(), float))
+                info["origin"][:3, 3] = np.array(o.get("xyz", "0 0 0").split(), float)
+            i = el.find("inertia")
+            if i is not None:
+                g = {k: float(i.get(k, 0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+                info["inertia"] = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                                            [g["ixz"], g["iyz"], g["izz"]]])
+        out[link.get("name")] = info
+    return out
+
+
+def fused_links(model, body: int) -> list[str]:
+    """The links welded to ``body`` by fixed joints (not its own link), in URDF order."""
+    own = model.joints[body].child_link
+    return [name for name, (b, _) in model.links.items() if b == body and name != own]
+
+
+def link_inertia_in_body(model, link: str, info: dict) -> np.ndarray:
+    """The 6×6 spatial inertia of one URDF link about its body's origin, body axes."""
+    _, T_bl = model.links[link]
+    R, c = info["origin"][:3, :3], info["origin"][:3, 3]
+    I_link = spatial_inertia(info["mass"], c, R @ info["inertia"] @ R.T)
+    X = motion_transform(T_bl[:3, :3], T_bl[:3, 3])
+    return X.T @ I_link @ X
+
+
+# ------------------------------------------------------------------------ bodies as (m, c, I_C) and π
+
+def body_parts(model, b: int):
+    return float(model.body_mass[b]), model.body_com[b].copy(), model.body_inertia_com[b].copy()
+
+
+def set_body(cause: Cause, b: int, mass=None, com=None, inertia=None) -> Cause:
+    """``cause`` with body ``b``'s mass, centre of mass or rotational inertia (about the com) replaced."""
+    m, c, I = body_parts(cause.model, b)
+    m, c, I = (m if mass is None else mass), (c if com is None else np.asarray(com, float)), \
+        (I if inertia is None else np.asarray(inertia, float))
+    inertias = cause.model.body_inertia.copy()
+    inertias[b] = spatial_inertia(m, c, I)
+    return cause.with_(model=replace(cause.model, body_inertia=inertias))
+
+
+def set_body_inertia(cause: Cause, b: int, spatial: np.ndarray) -> Cause:
+    inertias = cause.model.body_inertia.copy()
+    inertias[b] = spatial
+    return cause.with_(model=replace(cause.model, body_inertia=inertias))
+
+
+SYM = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+
+
+def unit_inertia(k: int) -> np.ndarray:
+    """The 6×6 spatial inertia of the k-th standard parameter (m, h_x, h_y, h_z, I_xx, …, I_yz) at 1."""
+    E = np.zeros((6, 6))
+    if k == 0:
+        E[3:, 3:] = np.eye(3)
+    elif k <= 3:
+        h = np.eye(3)[k - 1]
+        E[:3, 3:], E[3:, :3] = skew(h), skew(h).T
+    else:
+        i, j = SYM[k - 4]
+        E[i, j] = E[j, i] = 1.0
+    return E
+
+
+def directions(m: float, c: np.ndarray) -> dict[str, np.ndarray]:
+    """dπ (10 × k) of a mass change (c, I_C kept), of a com shift (m, I_C kept), of an I_C change."""
+    d_mass = np.zeros((10, 1))
+    d_mass[0, 0], d_mass[1:4, 0] = 1.0, c
+    P = np.dot(c, c) * np.eye(3) - np.outer(c, c)
+    d_com, d_I = np.zeros((10, 3)), np.zeros((10, 6))
+    for i in range(3):
+        e = np.eye(3)[i]
+        d_com[1 + i, i] = m
+        dP = m * (2 * c[i] * np.eye(3) - np.outer(e, c) - np.outer(c, e))
+        d_com[4:, i] = [dP[a, b] for a, b in SYM]
+    for k in range(6):
+        d_I[4 + k, k] = 1.0
+    for k, (a, b) in enumerate(SYM):
+        d_mass[4 + k, 0] = P[a, b]
+    return {"mass": d_mass, "com": d_com, "inertia": d_I}
+
+
+# ----------------------------------------------------------------------- classifying one body's change
+
+def _eig(I):
+    w, V = np.linalg.eigh(I)
+    return w, V
+
+
+def _axes_angle(Va, Vb) -> float:
+    """The largest angle between corresponding principal axes (rad)."""
+    return float(np.max(np.arccos(np.clip(np.abs(np.sum(Va * Vb, axis=0)), 0.0, 1.0))))
+
+
+def _rest(model, links, b, link) -> np.ndarray:
+    """The URDF's spatial inertia (body frame) of body ``b``'s links other than ``link``."""
+    others = [k for k in [model.joints[b].child_link] + fused_links(model, b) if k != link and k in links]
+    return sum((link_inertia_in_body(model, k, links[k]) for k in others), np.zeros((6, 6)))
+
+
+def level_parts(model, links, b, link, S) -> tuple:
+    """``(mass, com, inertia)`` within the body spatial inertia ``S``: of the whole body (``link`` None:
+    com in the body frame, inertia about it in body axes) or of one of its links, the others taken as the
+    URDF has them (com in the link frame, inertia in the link's inertial frame)."""
+    if link is None:
+        m, c, I = inertia_parts(S)
+        return float(m), c, I
+    T_lb = np.linalg.inv(model.links[link][1])
+    X = motion_transform(T_lb[:3, :3], T_lb[:3, 3])  # body -> link coordinates
+    m, c, I = inertia_parts(X.T @ (S - _rest(model, links, b, link)) @ X)
+    R = links[link]["origin"][:3, :3]
+    return float(m), c, R.T @ I @ R
+
+
+def set_part(cause: Cause, links, b, link, mass=None, com=None, inertia=None) -> Cause:
+    """``cause`` with the mass, com or inertia of body ``b`` (``link`` None) or of one of its links set."""
+    model = cause.model
+    m, c, I = level_parts(model, links, b, link, model.body_inertia[b])
+    m, c, I = (m if mass is None else mass), (c if com is None else np.asarray(com, float)), \
+        (I if inertia is None else np.asarray(inertia, float))
+    if link is None:
+        return set_body_inertia(cause, b, spatial_inertia(m, c, I))
+    origin = links[link]["origin"].copy()
+    origin[:3, 3] = c
+    mine = link_inertia_in_body(model, link, {"mass": m, "origin": origin, "inertia": I})
+    return set_body_inertia(cause, b, _rest(model, links, b, link) + mine)
+
+
+def _differences(ref: tuple, eng: tuple, mass_scale: float, precision: float) -> dict:
+    """The relative size of each parameter's change above ``precision`` (how exactly they are known)."""
+    (m_r, c_r, I_r), (m_e, c_e, I_e) = ref, eng
+    out = {}
+    if abs(m_e - m_r) > precision * mass_scale:
+        out["mass"] = abs(m_e - m_r) / mass_scale
+    if max(m_r, m_e) > 0 and np.abs(c_e - c_r).max() > precision * max(1.0, np.abs(c_r).max()):
+        out["com"] = float(np.abs(c_e - c_r).max())
+    scale = np.abs(I_r).max() + m_r * float(np.dot(c_r, c_r))
+    dI = float(np.abs(I_e - I_r).max() / max(scale, 1e-300))
+    if max(m_r, m_e) > 0 and dI > max(precision, 1e-11):
+        out["inertia"] = dI
+    return out
+
+
+def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, note: str = "",
+                  precision: float = 1e-12) -> list[Finding]:
+    """Findings for body ``b`` whose engine parameters are ``eng = (mass, com, inertia about com)``.
+
+    Every check is made (mass, centre of mass, inertia), one finding per parameter that differs, each
+    applicable on its own; links without ``<inertial>`` given 1 kg and a fused link's mass lost are
+    named as such (the URDF says which links the body is made of). In a body of several links, the
+    change is put on the link that explains it with the fewest parameters."""
+    name = model.joints[b].child_link
+    m_r, c_r, _ = body_parts(model, b)
+    m_e, c_e, I_e = float(eng[0]), np.asarray(eng[1], float), np.asarray(eng[2], float)
+    S_r, S_e = model.body_inertia[b], spatial_inertia(m_e, c_e, I_e)
+    whole = lambda cause: set_body_inertia(cause, b, S_e)  # noqa: E731
+    dm = m_e - m_r
+    given = _defaulted(model, b, links, m_e, c_e, m_r, c_r)
+    if given:
+        return [Finding("default_inertia", f"body {name!r}: massless link(s) {', '.join(given)} given 1 kg and a "
+                        f"unit inertia each: mass {m_e:#.6g} kg vs URDF {m_r:#.6g} kg (the URDF says massless){note}",
+                        link=given[0] if len(given) == 1 else name, parameter="mass", engine_value=m_e,
+                        reference_value=m_r, apply=whole)]
+    for child in fused_links(model, b):
+        mc = links.get(child, {}).get("mass", 0.0)
+        if mc > 0 and abs(dm + mc) < 1e-9 * max(1.0, m_r):
+            return [Finding("lost_link", f"body {name!r}: the fixed-joint child link {child!r} ({mc:#.6g} kg) is "
+                            f"lost: mass {m_e:#.6g} kg vs URDF {m_r:#.6g} kg{note}", link=child, parameter="mass",
+                            engine_value=m_e, reference_value=m_r, apply=whole)]
+    massive = [k for k in [name] + fused_links(model, b) if links.get(k, {}).get("mass", 0.0) > 0]
+    levels = massive + [None]  # a link's share (com in its frame, tensor in its inertial frame), or the body
+    atol = 1e-12 * np.abs(S_r[:3, :3]).max()  # what extracting a link's share from its body rounds to
+    options = []
+    for rank, level in enumerate(levels):
+        ref, mine = level_parts(model, links, b, level, S_r), level_parts(model, links, b, level, S_e)
+        if mine[0] < -1e-12 * max(m_r, 1e-300):
+            continue
+        diff = _differences(ref, mine, max(ref[0], 1e-6 * total_mass, 1e-300), precision)
+        where = f"body {name!r}" if level is None or level == name else f"link {level!r} (body {name!r})"
+        label = name if level is None else level
+        inertia = None
+        if "inertia" in diff:
+            info = links.get(label, {}) if level is not None else {}
+            inertia = _inertia_finding(where, label, info, mine[2], ref[2], diff["inertia"], mine[0], note, atol,
+                                       lambda cause, level=level, I=mine[2]: set_part(cause, links, b, level, inertia=I))
+        # the fewest parameters changed, a link before the body, the smallest change, the body's own link
+        options.append(((len(diff), level is None, diff.get("inertia", 0.0), rank),
+                        level, diff, ref, mine, where, label, inertia))
+    _, level, diff, (m0, c0, I0), (m1, c1, I1), where, label, inertia = min(options, key=lambda o: o[0])
+    if inertia is not None and inertia.kind == "inertia" and set(diff) == {"inertia"} and len(massive) > 1:
+        both = _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision)
+        if both:
+            return both
+    out: list[Finding] = []
+    if "mass" in diff:
+        d = digits(m1, m0)
+        out.append(Finding("mass", f"{where} mass {m1:#.{d}g} kg vs URDF {m0:#.{d}g} kg {relative(m1, m0)}{note}",
+                           link=label, parameter="mass", engine_value=m1, reference_value=m0,
+                           apply=lambda cause: set_part(cause, links, b, level, mass=m1)))
+    if "com" in diff:
+        dc = c1 - c0
+        out.append(Finding("com", f"{where} centre of mass {vector(c1, 6)} m vs URDF {vector(c0, 6)} m: off by "
+                           f"{vector(dc, 3)} m ({np.linalg.norm(dc) * 1e3:.3g} mm, link axes){note}", link=label,
+                           parameter="com", engine_value=c1, reference_value=c0,
+                           apply=lambda cause: set_part(cause, links, b, level, com=c1)))
+    if inertia is not None:
+        out.append(inertia)
+    return out
+
+
+def _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision) -> list[Finding]:
+    """Two of a body's links changed: one link's tensor zeroed (PyBullet does it to a tensor breaking
+    the triangle inequality), and what is left a recognizable change of another link; [] otherwise."""
+    for link in massive:
+        if not np.any(links[link]["inertia"]):
+            continue
+        zeroed = dict(links, **{link: dict(links[link], inertia=np.zeros((3, 3)))})
+        cause = set_part(Cause(model), links, b, link, inertia=np.zeros((3, 3)))
+        rest = classify_body(cause.model, zeroed, b, inertia_parts(S_e), total_mass, note, precision)
+        if all(f.kind not in ("inertia", "mass", "com") for f in rest):
+            w = np.linalg.eigvalsh(links[link]["inertia"])
+            first = Finding("inertia_zeroed", f"link {link!r} (body {model.joints[b].child_link!r}) inertia: the "
+                            f"engine's tensor is zero (URDF principal moments {vector(w, 4)} kg m²){note}", link=link,
+                            parameter="inertia", engine_value=np.zeros((3, 3)), reference_value=links[link]["inertia"],
+                            apply=lambda c, link=link: set_part(c, links, b, link, inertia=np.zeros((3, 3))))
+            return [first] + rest
+    return []
+
+
+def _defaulted(model, b, links, m_e, c_e, m_r, c_r) -> list[str]:
+    """The massless links of body ``b`` (no ``<inertial>``, or mass 0) whose being given 1 kg at their
+    origin accounts for the engine's extra mass and first moment; [] when none do."""
+    own = [model.joints[b].child_link] + fused_links(model, b)
+    bare = [k for k in own if links.get(k, {}).get("mass", 0.0) == 0.0]
+    k = round(m_e - m_r)
+    if not bare or k < 1 or k > len(bare) or abs(m_e - m_r - k) > 1e-9 * max(1.0, m_e):
+        return []
+    dh = m_e * c_e - m_r * c_r
+    for chosen in itertools.combinations(bare, k):
+        if np.abs(sum(model.links[n][1][:3, 3] for n in chosen) - dh).max() <= 1e-6 * max(1.0, np.abs(dh).max()):
+            return list(chosen)
+    return []
+
+
+def default_link_inertia(model, link: str) -> np.ndarray:
+    """The 6×6 inertia (body frame) of 1 kg and a unit tensor at ``link``'s origin: what PyBullet and DART
+    give a link without mass."""
+    return link_inertia_in_body(model, link, {"mass": 1.0, "origin": np.eye(4), "inertia": np.eye(3)})
+
+
+def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) -> Finding:
+    """One link's (or body's) rotational inertia change, sub-classified by what the tensors show
+    (``atol``: the rounding of the engine's tensor)."""
+    w_e, V_e = _eig(I_e)
+    w_r, V_r = _eig(I_r)
+    tr = max(np.abs(w_r).sum(), np.abs(w_e).sum(), 1e-300)
+    base = dict(link=name, parameter="inertia", engine_value=I_e, reference_value=I_r, apply=apply)
+    text = f"{where} inertia differs by {dI:.3g} relative"
+    if np.abs(I_e).max() <= max(1e-12 * tr, atol):
+        return Finding("inertia_zeroed", f"{text}: the engine's tensor is zero (URDF principal moments "
+                       f"{vector(w_r, 4)} kg m²){note}", **base)
+    if np.abs(w_e - w_r).max() <= 1e-6 * tr:
+        diagonal = np.abs(I_e - np.diag(np.diag(I_e))).max() <= 1e-12 * tr
+        where = "diagonal in its inertial axes, which are" if diagonal else "principal axes"
+        return Finding("inertia_diagonalized", f"{text}: same principal moments {vector(w_r, 6)} kg m², "
+                       f"{where} rotated by {_axes_angle(V_e, V_r):.3g} rad from the URDF's (diagonalized){note}",
+                       **base)
+    r = (3 * m_e / (4 * np.pi * DENSITY)) ** (1 / 3)
+    sphere = 0.4 * m_e * r * r
+    if m_e > 0 and np.abs(I_e - sphere * np.eye(3)).max() <= 1e-6 * sphere:
+        return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {sphere:.6g} kg m² "
+                       f"(radius {r:.4g} m at {DENSITY:.0f} kg/m³){note}", **base)
+    R = info.get("origin", np.eye(4))[:3, :3]
+    local = R.T @ I_e @ R
+    if info.get("collision") and np.abs(local - np.diag(np.diag(local))).max() <= 1e-7 * tr:
+        return Finding("inertia_from_geometry", f"{text}: diagonal in the inertial frame, principal moments "
+                       f"{vector(w_e, 4)} vs URDF {vector(w_r, 4)} kg m² (from the collision geometry){note}",
+                       **base)
+    return Finding("inertia", f"{text}: principal moments {vector(w_e, 6)} vs URDF {vector(w_r, 6)} kg m²{note}",
+                   **base)
+
+
+def compare_bodies(model, links, body_parameters: dict) -> list[Finding]:
+    """Findings from the engine's imported parameters (``{link: {"mass", "com", "inertia"}}``)."""
+    out = []
+    for b, j in enumerate(model.joints):
+        p = body_parameters.get(j.child_link)
+        if p is not None:
+            out += classify_body(model, links, b, (p["mass"], p["com"], p["inertia"]), model.mass)
+    return out
+
+
+# --------------------------------------------------------------------------------- identification
+
+def _rows(pred: dict, names, scale: dict) -> np.ndarray:
+    return np.concatenate([np.asarray(pred[k]).ravel() / scale[k] for k in names])
+
+
+def _joint_finding(model, kind: str, k: int, value: float, note="") -> Finding:
+    joint = next(j.name for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+    unit = {"armature": "kg m²", "damping": "N m s/rad", "friction": "N m"}[kind]
+    return Finding(kind, f"joint {joint!r}: {kind} {value:.6g} {unit} (the URDF's rigid body has none){note}",
+                   joint=joint, parameter=kind, engine_value=value, reference_value=0.0,
+                   apply=lambda cause: cause.joint_term(kind, k, value))
+
+
+def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: bool = True,
+             ref_mass_matrix=None, max_steps: int = 40):
+    """``(cause, findings)``: the body parameters (when ``bodies``) and joint terms that best explain the
+    engine's ``mass_matrix``/``gravity``/``bias``/``inverse_dynamics``, by greedy least squares."""
+    model0 = cause.model
+    names = [k for k in ROWS if k in eng]
+    if not names:
+        return cause, []
+    y_eng = {k: np.asarray(eng[k], float) for k in names}
+    scale = {k: max(np.abs(y_eng[k]).max(), 1e-300) for k in names}
+    target = _rows(y_eng, names, scale)
+    run = lambda c: _rows(predict(c, states, names, leaf_links), names, scale)  # noqa: E731
+    base = run(cause)
+    # columns of Y: body b's ten standard parameters, by linearity (a unit mass and inertia keep it valid)
+    Y = {}
+    if bodies:
+        for b in range(model0.n_bodies):
+            offset = set_body_inertia(cause, b, model0.body_inertia[b] + unit_inertia(0) + _unit_rot())
+            y0 = run(offset)
+            Y[b] = np.stack([run(set_body_inertia(offset, b, offset.model.body_inertia[b] + unit_inertia(k))) - y0
+                             for k in range(10)], axis=1)
+    joints = {}
+    for kind in ("armature", "damping", "friction"):
+        for k in model0.scalar_v:
+            joints[(kind, int(k))] = (run(cause.joint_term(kind, int(k), 1.0)) - base)[:, None]
+    lost = {}
+    if bodies:
+        for b in range(model0.n_bodies):
+            for child in fused_links(model0, b):
+                if links.get(child, {}).get("mass", 0.0) > 0:
+                    I_child = link_inertia_in_body(model0, child, links[child])
+                    lost[(b, child)] = (run(set_body_inertia(cause, b, model0.body_inertia[b] - I_child)) - base)[:, None]
+            for link in [model0.joints[b].child_link] + fused_links(model0, b):
+                if links.get(link, {}).get("mass", 0.0) == 0.0:
+                    I_def = default_link_inertia(model0, link)
+                    lost[(b, link)] = (run(set_body_inertia(cause, b, model0.body_inertia[b] + I_def)) - base)[:, None]
+    current, fitted_joint = cause, {}
+    r = target - base
+    for _ in range(max_steps):
+        if within(quantity_errors(predict(current, states, names, leaf_links), eng, ref_mass_matrix)):
+            break
+        rr = float(r @ r)
+        options = []  # (residual, n params, key, x)
+        for b, Yb in Y.items():
+            for level in _levels(model0, links, b):  # a link's mass or com (the body's, for one link)
+                m, c = _level_com(current.model, links, b, level)
+                for fam, D in directions(m, c).items():
+                    if fam == "inertia" and level != _levels(model0, links, b)[0] or fam == "com" and m <= 0:
+                        continue
+                    x, res = _fit(Yb @ D, r)
+                    options.append((res, D.shape[1], ("body", b, fam, level), x))
+        for key, A in list(joints.items()) + list(lost.items()):
+            x, res = _fit(A, r)
+            options.append((res, 1, key, x))
+        if not options:
+            break
+        best = min(o[0] for o in options)
+        if rr - best < 1e-6 * rr:
+            break
+        res, _, key, x = min((o for o in options if o[0] <= max(10 * best, 1e-28 * rr)), key=lambda o: (o[1], o[0]))
+        if key[0] == "body":
+            _, b, fam, level = key
+            m, c, I = level_parts(current.model, links, b, level, current.model.body_inertia[b])
+            if fam == "mass":
+                current = set_part(current, links, b, level, mass=m + x[0])
+            elif fam == "com":
+                R = np.eye(3) if level is None else model0.links[level][1][:3, :3]
+                current = set_part(current, links, b, level, com=c + R.T @ x)
+            else:  # a change of the rotational inertia is the body's, whichever link has it
+                dI = np.zeros((3, 3))
+                for v, (i, j) in zip(x, SYM):
+                    dI[i, j] = dI[j, i] = v
+                m, c, I = level_parts(current.model, links, b, None, current.model.body_inertia[b])
+                current = set_part(current, links, b, None, inertia=I + dI)
+        elif key[0] in ("armature", "damping", "friction"):
+            fitted_joint[key] = fitted_joint.get(key, 0.0) + float(x[0])
+            current = current.joint_term(key[0], key[1], fitted_joint[key])
+        else:
+            b, link = key  # a fused link lost, or a massless one given the default inertia
+            change = default_link_inertia(model0, link) if links[link]["mass"] == 0.0 else \
+                -link_inertia_in_body(model0, link, links[link])
+            current = set_body_inertia(current, b, current.model.body_inertia[b] + change)
+            lost.pop(key)
+        r = target - run(current)
+    findings = []
+    note = " (identified from the engine's outputs)"
+    for b in range(model0.n_bodies):
+        if not np.array_equal(current.model.body_inertia[b], model0.body_inertia[b]):
+            findings += classify_body(model0, links, b, body_parts(current.model, b), model0.mass, note, 1e-9)
+    for (kind, k), value in fitted_joint.items():
+        findings.append(_joint_finding(model0, kind, k, value, note))
+    return current, findings
+
+
+def _levels(model, links, b) -> list:
+    """Where a body's mass or com can change: each of its links with mass, or the body (one link)."""
+    massive = [k for k in [model.joints[b].child_link] + fused_links(model, b) if links.get(k, {}).get("mass", 0.0) > 0]
+    return massive if len(massive) > 1 else [None]
+
+
+def _level_com(model, links, b, level):
+    """``(mass, com in the body frame)`` of body ``b`` or of one of its links."""
+    m, c, _ = level_parts(model, links, b, level, model.body_inertia[b])
+    if level is not None:
+        T = model.links[level][1]
+        c = T[:3, :3] @ c + T[:3, 3]
+    return m, c
+
+
+def _unit_rot() -> np.ndarray:
+    E = np.zeros((6, 6))
+    E[:3, :3] = np.eye(3)
+    return E
+
+
+def _fit(A: np.ndarray, r: np.ndarray):
+    """Least squares on the combinations ``A`` identifies (SVD, relative cut 1e-9): ``(x, |r - A x|²)``."""
+    if not np.any(A):
+        return np.zeros(A.shape[1]), float(r @ r)
+    x, *_ = np.linalg.lstsq(A, r, rcond=1e-9)
+    e = r - A @ x
+    return x, float(e @ e)
+
+
+# ----------------------------------------------------------------------------------------- gravity
+
+def fit_gravity(cause: Cause, states, eng: dict, leaf_links):
+    """The gravity vector (world) that reproduces the engine's ``gravity`` quantity, by least squares
+    (gravity(q) is linear in it), or None when no vector does."""
+    if "gravity" not in eng:
+        return None
+    cols = [predict(cause.with_(model=replace(cause.model, gravity=np.eye(3)[k])), states, ["gravity"],
+                    leaf_links)["gravity"].ravel() for k in range(3)]
+    g, *_ = np.linalg.lstsq(np.stack(cols, axis=1), np.asarray(eng["gravity"], float).ravel(), rcond=None)
+    trial = cause.with_(model=replace(cause.model, gravity=g))
+    if not within(quantity_errors(predict(trial, states, ["gravity"], leaf_links), eng)):
+        return None
+    return g

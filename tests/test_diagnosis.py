@@ -1,0 +1,230 @@
+"""The diagnosis names the engine, the body or joint, the kind and the value of every seeded fault
+(tests/fault_engines.py: Pinocchio with one importer bug), proves it, and finds nothing on the real
+engines in aligned mode (issue 8)."""
+
+from __future__ import annotations
+
+import functools
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import reference as rd
+from harness import engines
+from harness.diagnosis import KINDS, diagnose_engine
+from harness.diagnosis.parameters import urdf_links
+from harness.quantities import QUANTITIES, evaluate
+from harness.worker import sample_states
+
+from . import fault_engines as fe
+
+N = 12
+ROBOTS = ("panda", "solo12")
+INERTIAL = {"mass", "com", "inertia", "lost_link", "default_inertia", "inertia_from_geometry", "inertia_replaced",
+            "inertia_zeroed", "inertia_diagonalized"}
+
+
+@functools.lru_cache(maxsize=None)
+def robot_setup(name):
+    from models.catalog import get
+
+    robot = get(name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(robot.path, robot.floating_base)
+    listed = sample_states(model, N, seed=7)
+    states = {k: np.array([s[k] for s in listed]) for k in ("q", "v", "a", "tau")}
+    ref = arrays(engines.load("reference", robot.path, robot.floating_base), model, listed)
+    return robot, model, listed, states, ref
+
+
+def arrays(engine, model, listed) -> dict:
+    """Every quantity the engine computes, over the states (the worker's layout)."""
+    out = {}
+    for name in QUANTITIES:
+        try:
+            out[name] = np.array([evaluate(engine, name, s, model.leaf_links) for s in listed])
+        except engines.Unsupported:
+            pass
+    return out
+
+
+def diagnose(engine, robot_name, read=True):
+    robot, model, listed, states, ref = robot_setup(robot_name)
+    try:
+        body = engine.body_parameters() if read else None
+    except engines.Unsupported:
+        body = None
+    return diagnose_engine(model, robot.path, engine.name, states, ref, arrays(engine, model, listed),
+                           body_parameters=body, notes=engine.notes, known_traits=getattr(engine, "known_traits", {}))
+
+
+def seeded(cls, robot_name):
+    robot = robot_setup(robot_name)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return cls(robot.path, floating_base=robot.floating_base, robot=robot_name)
+
+
+CASES = [(cls, robot, read) for cls in fe.SEEDED for robot in ROBOTS for read in (False, True)
+         if (read is False or cls.__name__ in {"MassFault", "ComFault", "InertiaFault", "LostLinkFault",
+                                                "DefaultInertiaFault", "InertiaZeroedFault"})
+         and not (cls is fe.WorldVelocityFault and robot == "panda")]
+
+
+def _skip_unseedable(cls, robot_name):
+    if cls is fe.DefaultInertiaFault:
+        model = robot_setup(robot_name)[1]
+        links = urdf_links(robot_setup(robot_name)[0].path)
+        if not any(v["mass"] == 0 and model.links[k][0] >= 0 for k, v in links.items()):
+            pytest.skip(f"{robot_name} has no massless moving link to give a default inertia")
+
+
+def _expected_value(engine, finding, model):
+    """Check the finding's value against what was seeded (closed forms from the URDF, not constants)."""
+    s = engine.seeded
+    kind = s["kind"]
+    links = urdf_links(engine.urdf_path)
+    if kind == "mass":
+        assert finding.engine_value == pytest.approx(s["value"], rel=1e-9)
+        assert finding.reference_value == pytest.approx(links[s["link"]]["mass"], rel=1e-12)
+    elif kind == "com":  # the link's own centre of mass (link frame), also in a body with fused links
+        np.testing.assert_allclose(finding.engine_value - finding.reference_value, s["value"], atol=1e-9)
+    elif kind in ("inertia", "inertia_zeroed", "inertia_diagonalized", "inertia_replaced", "inertia_from_geometry"):
+        b = model.body_names.index(s["link"])
+        faulty = rd.load_urdf(engine.prepared_urdf(), model.floating_base)
+        candidates = (s["value"], faulty.body_inertia_com[b])  # the link's own tensor, or the body's
+        assert any(np.allclose(finding.engine_value, c, rtol=1e-6, atol=1e-12) for c in candidates)
+    elif kind == "lost_link":
+        assert finding.reference_value - finding.engine_value == pytest.approx(s["value"], rel=1e-9)
+    elif kind == "default_inertia":
+        assert finding.engine_value - finding.reference_value == pytest.approx(s["value"], rel=1e-9)
+    elif kind == "joint_axis":
+        np.testing.assert_allclose(finding.engine_value, s["value"], atol=1e-9)
+    elif kind == "joint_origin":
+        np.testing.assert_allclose(finding.engine_value - finding.reference_value, s["value"], atol=1e-9)
+    elif kind == "gravity":
+        np.testing.assert_allclose(finding.engine_value, s["value"], atol=1e-9)
+    elif kind in ("armature", "damping", "friction"):
+        assert finding.engine_value == pytest.approx(s["value"], rel=1e-6)
+    elif kind == "joint_order":
+        assert finding.engine_value == s["value"]
+    elif kind == "velocity_frame":
+        assert finding.engine_value == s["value"]
+    elif kind == "missing_velocity_terms":
+        assert finding.engine_value <= 1e-9 * finding.reference_value
+
+
+@pytest.mark.parametrize("cls, robot, read", CASES,
+                         ids=[f"{c.name}-{r}-{'imported' if i else 'identified'}" for c, r, i in CASES])
+def test_seeded_fault_named_and_proven(cls, robot, read):
+    _skip_unseedable(cls, robot)
+    engine = seeded(cls, robot)
+    d = diagnose(engine, robot, read)
+    s = engine.seeded
+    assert d.verdict == "explained", [f.message for f in d.findings]
+    assert d.engine == cls.name
+    assert [f.kind for f in d.findings] == [s["kind"]], [f.message for f in d.findings]
+    finding = d.findings[0]
+    assert finding.explained and finding.size > 0
+    if "link" in s:
+        assert finding.link == s["link"]
+    if "joint" in s:
+        assert finding.joint == s["joint"]
+    _expected_value(engine, finding, robot_setup(robot)[1])
+    assert not d.expected  # Pinocchio has no such trait: a new bug, not a known one
+    assert all(d.residual[k] <= QUANTITIES[k].tolerance for k in d.residual)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("read", [True, False], ids=["imported", "identified"])
+def test_a_1e6_relative_mass_change_is_named_on_its_body(robot, read):
+    class Tiny(fe.MassFault):
+        factor = 1 + 1e-6
+
+    engine = seeded(Tiny, robot)
+    d = diagnose(engine, robot, read)
+    assert [(f.kind, f.link) for f in d.findings] == [("mass", engine.seeded["link"])]
+    assert d.findings[0].engine_value == pytest.approx(engine.seeded["value"], rel=1e-10)
+    assert "+0.0001 %" in d.findings[0].message  # the digits show the difference
+
+
+def test_every_check_of_a_body_is_made_after_one_fails():
+    class MassAndCom(fe.ComFault):
+        factor = fe.MassFault.factor
+
+        def seed(self, root):
+            fe.MassFault.seed(self, root)
+            fe.ComFault.seed(self, root)
+            return True
+
+    engine = seeded(MassAndCom, "panda")
+    d = diagnose(engine, "panda", read=True)
+    assert d.verdict == "explained"
+    assert sorted(f.kind for f in d.findings) == ["com", "mass"]
+    assert {f.link for f in d.findings} == {engine.target_link()}
+    sizes = [f.size for f in d.findings]
+    assert sizes == sorted(sizes, reverse=True)
+
+
+def _installed(name):
+    return engines.available().get(name) is not None
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "dart", "pybullet"])
+def test_real_engines_aligned_have_no_unexplained_finding(name, robot):
+    if not _installed(name):
+        pytest.skip(f"{name} is not installed")
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load(name, r.path, r.floating_base, "aligned", robot)
+    d = diagnose(engine, robot)
+    assert d.verdict in ("agree", "explained"), [f.message for f in d.findings]
+    assert d.expected
+    assert all(f.explained and f.kind != "unknown" for f in d.findings)
+
+
+def test_a_small_fault_is_found_on_its_engine_next_to_pybullets_known_differences():
+    """hyq: PyBullet legitimately zeroes and diagonalizes inertias; 1e-6 armature on one joint of
+    another engine is still named, on that engine, and PyBullet's findings stay its known traits."""
+    robot = "hyq_no_sensors"
+
+    class SmallArmature(fe.ArmatureFault):
+        value = 1e-6
+
+    faulty = seeded(SmallArmature, robot)
+    d = diagnose(faulty, robot)
+    assert [(f.kind, f.joint) for f in d.findings] == [("armature", faulty.seeded["joint"])]
+    assert d.findings[0].engine_value == pytest.approx(1e-6, rel=1e-4)
+    if _installed("pybullet"):
+        r = robot_setup(robot)[0]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pb = engines.load("pybullet", r.path, r.floating_base, "aligned", robot)
+        dp = diagnose(pb, robot)
+        assert dp.verdict == "explained", [f.message for f in dp.findings]
+        assert dp.expected and "armature" not in {f.kind for f in dp.findings}
+        assert {f.kind for f in dp.findings} <= {"inertia_zeroed", "inertia_diagonalized"}
+
+
+def test_findings_json_is_the_issue_8_layout():
+    engine = seeded(fe.MassFault, "panda")
+    out = json.loads(json.dumps(diagnose(engine, "panda").to_json()))
+    assert out["verdict"] == "explained" and out["expected"] is False
+    assert set(out["findings"][0]) == {"kind", "link", "joint", "parameter", "engine_value", "reference_value",
+                                       "size", "explained", "message"}
+    assert out["findings"][0]["kind"] in KINDS
+    assert set(out["quantities"]["mass_matrix"]) == {"error", "tolerance", "verdict"}
+    assert out["quantities"]["mass_matrix"]["verdict"] == "explained"
+    assert out["quantities"]["link_position"]["verdict"] == "agree"
+
+
+def test_an_engine_that_produced_nothing_keeps_its_reason():
+    robot, model, _, states, ref = robot_setup("panda")
+    d = diagnose_engine(model, robot.path, "x", states, ref, {}, status=("failed", "the worker crashed"))
+    assert (d.verdict, d.reason, d.findings, d.expected) == ("failed", "the worker crashed", [], False)
+    assert d.to_json()["verdict"] == "failed"
