@@ -318,6 +318,18 @@ class DampingFault(_JointTermFault):
         return out
 
 
+class ForwardDampingFault(DampingFault):
+    """Damping in forward dynamics only, not in the bias (MuJoCo's and DART's as-loaded URDF damping)."""
+
+    name = "fault_forward_damping"
+
+    def bias(self, q, v):
+        return PinocchioEngine.bias(self, q, v)
+
+    def inverse_dynamics(self, q, v, a):
+        return PinocchioEngine.inverse_dynamics(self, q, v, a)
+
+
 class FrictionFault(_JointTermFault):
     name, kind, value = "fault_friction", "friction", 0.3
 
@@ -422,6 +434,6 @@ class DroppedCoriolisFault(SeededEngine):
 
 SEEDED = (MassFault, ComFault, InertiaFault, InertiaZeroedFault, InertiaDiagonalizedFault, InertiaReplacedFault,
           InertiaFromGeometryFault, LostLinkFault, DefaultInertiaFault, AxisFault, OriginFault, GravityFault,
-          ArmatureFault, DampingFault, FrictionFault, SwapFault, WorldVelocityFault, DroppedCoriolisFault)
+          ArmatureFault, DampingFault, ForwardDampingFault, FrictionFault, SwapFault, WorldVelocityFault, DroppedCoriolisFault)
 PLUGINS = ",".join(f"{c.name}=tests.fault_engines:{c.__name__}" for c in
                    (CrashingEngine, HangingEngine, NoisyEngine, BiasedEngine) + SEEDED)

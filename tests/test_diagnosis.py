@@ -6,15 +6,19 @@ from __future__ import annotations
 
 import functools
 import json
+import tempfile
+import types
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
+from lxml import etree
 
 import reference as rd
 from harness import engines
 from harness.diagnosis import KINDS, diagnose_engine
-from harness.diagnosis.parameters import urdf_links
+from harness.diagnosis.parameters import fused_links, urdf_links
 from harness.quantities import QUANTITIES, evaluate
 from harness.worker import sample_states
 
@@ -28,9 +32,14 @@ INERTIAL = {"mass", "com", "inertia", "lost_link", "default_inertia", "inertia_f
 
 @functools.lru_cache(maxsize=None)
 def robot_setup(name):
+    """``(robot, model, states as a list, states stacked, reference arrays)``; ``name+massless``: the
+    robot with the first of its fused links made massless (no ``<inertial>``), for robots that have none."""
     from models.catalog import get
 
-    robot = get(name)
+    base, _, variant = name.partition("+")
+    robot = get(base)
+    if variant:
+        robot = types.SimpleNamespace(path=_without_inertial(robot), floating_base=robot.floating_base)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = rd.load_urdf(robot.path, robot.floating_base)
@@ -38,6 +47,19 @@ def robot_setup(name):
     states = {k: np.array([s[k] for s in listed]) for k in ("q", "v", "a", "tau")}
     ref = arrays(engines.load("reference", robot.path, robot.floating_base), model, listed)
     return robot, model, listed, states, ref
+
+
+def _without_inertial(robot) -> Path:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(robot.path, robot.floating_base)
+    link = next(k for b in range(model.n_bodies) for k in fused_links(model, b))
+    root = etree.parse(str(robot.path)).getroot()
+    element = next(el for el in root.iter("link") if el.get("name") == link)
+    element.remove(element.find("inertial"))
+    out = Path(tempfile.mkdtemp(prefix="rbd-diagnosis-")) / Path(robot.path).name
+    out.write_bytes(etree.tostring(root))
+    return out
 
 
 def arrays(engine, model, listed) -> dict:
@@ -65,7 +87,7 @@ def seeded(cls, robot_name):
     robot = robot_setup(robot_name)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return cls(robot.path, floating_base=robot.floating_base, robot=robot_name)
+        return cls(robot.path, floating_base=robot.floating_base, robot=robot_name.partition("+")[0])
 
 
 CASES = [(cls, robot, read) for cls in fe.SEEDED for robot in ROBOTS for read in (False, True)
@@ -74,12 +96,14 @@ CASES = [(cls, robot, read) for cls in fe.SEEDED for robot in ROBOTS for read in
          and not (cls is fe.WorldVelocityFault and robot == "panda")]
 
 
-def _skip_unseedable(cls, robot_name):
+def _robot_for(cls, robot_name) -> str:
+    """The robot, or its variant with a massless fused link where a default inertia needs one."""
     if cls is fe.DefaultInertiaFault:
         model = robot_setup(robot_name)[1]
         links = urdf_links(robot_setup(robot_name)[0].path)
         if not any(v["mass"] == 0 and model.links[k][0] >= 0 for k, v in links.items()):
-            pytest.skip(f"{robot_name} has no massless moving link to give a default inertia")
+            return robot_name + "+massless"
+    return robot_name
 
 
 def _expected_value(engine, finding, model):
@@ -120,7 +144,7 @@ def _expected_value(engine, finding, model):
 @pytest.mark.parametrize("cls, robot, read", CASES,
                          ids=[f"{c.name}-{r}-{'imported' if i else 'identified'}" for c, r, i in CASES])
 def test_seeded_fault_named_and_proven(cls, robot, read):
-    _skip_unseedable(cls, robot)
+    robot = _robot_for(cls, robot)
     engine = seeded(cls, robot)
     d = diagnose(engine, robot, read)
     s = engine.seeded

@@ -24,7 +24,7 @@ from harness.quantities import QUANTITIES, errors
 from .coordinates import find_missing_velocity_terms, find_permutation, find_velocity_frame
 from .findings import AFFECTS, DYNAMICS, KINDS, EngineDiagnosis, Finding, vector
 from .kinematics import localize
-from .parameters import ROWS, compare_bodies, fit_gravity, identify, urdf_links
+from .parameters import ROWS, compare_bodies, fit_gravity, identify, identify_forward_terms, urdf_links
 from .prove import Cause, predict, quantity_errors, within
 
 __all__ = ["KINDS", "EngineDiagnosis", "Finding", "diagnose_engine"]
@@ -88,6 +88,10 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         cause, found = identify(cause, states, {k: eng[k] for k in rows}, links, leaf,
                                 bodies=not body_parameters, ref_mass_matrix=M_ref)
         findings += found
+    if "forward_dynamics" in eng and not within(quantity_errors(predict(cause, states, ["forward_dynamics"], leaf),
+                                                                 eng, M_ref)):
+        for f in identify_forward_terms(cause, states, eng, leaf, M_ref):
+            add(f)
     # the proof: every finding applied to the reference, run again; each finding's size is what
     # removing it alone changes
     full = _fold(model, findings)
@@ -99,10 +103,11 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
     findings.sort(key=lambda f: -f.size)
+    said = f" (the adapter's notes: {'; '.join(notes)})" if notes else ""
     for k in names:
         if residual[k] > tol[k]:
             findings.append(Finding("unknown", f"{k}: {residual[k]:.3g} left unexplained (tolerance {tol[k]:g}; "
-                                    f"{before[k]:.3g} before the findings)", parameter=k,
+                                    f"{before[k]:.3g} before the findings){said}", parameter=k,
                                     size=residual[k]))
     quantities = {k: {"error": before[k], "tolerance": tol[k],
                       "verdict": "agree" if before[k] <= tol[k] else

@@ -78,6 +78,10 @@ class EngineDiagnosis:
     expected: bool = False
     reason: str | None = None  # why a failed or refused engine produced nothing
 
+    def __post_init__(self):
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"unknown verdict {self.verdict!r}; valid: {', '.join(VERDICTS)}")
+
     def to_json(self) -> dict:
         out = {"verdict": self.verdict, "expected": self.expected,
                "findings": [f.to_json() for f in self.findings],

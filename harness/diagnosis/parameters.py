@@ -80,16 +80,6 @@ def body_parts(model, b: int):
     return float(model.body_mass[b]), model.body_com[b].copy(), model.body_inertia_com[b].copy()
 
 
-def set_body(cause: Cause, b: int, mass=None, com=None, inertia=None) -> Cause:
-    """``cause`` with body ``b``'s mass, centre of mass or rotational inertia (about the com) replaced."""
-    m, c, I = body_parts(cause.model, b)
-    m, c, I = (m if mass is None else mass), (c if com is None else np.asarray(com, float)), \
-        (I if inertia is None else np.asarray(inertia, float))
-    inertias = cause.model.body_inertia.copy()
-    inertias[b] = spatial_inertia(m, c, I)
-    return cause.with_(model=replace(cause.model, body_inertia=inertias))
-
-
 def set_body_inertia(cause: Cause, b: int, spatial: np.ndarray) -> Cause:
     inertias = cause.model.body_inertia.copy()
     inertias[b] = spatial
@@ -347,12 +337,12 @@ def _rows(pred: dict, names, scale: dict) -> np.ndarray:
     return np.concatenate([np.asarray(pred[k]).ravel() / scale[k] for k in names])
 
 
-def _joint_finding(model, kind: str, k: int, value: float, note="") -> Finding:
+def _joint_finding(model, kind: str, k: int, value: float, note="", apply=None) -> Finding:
     joint = next(j.name for j in model.joints if j.v_index <= k < j.v_index + j.nv)
     unit = {"armature": "kg m²", "damping": "N m s/rad", "friction": "N m"}[kind]
     return Finding(kind, f"joint {joint!r}: {kind} {value:.6g} {unit} (the URDF's rigid body has none){note}",
                    joint=joint, parameter=kind, engine_value=value, reference_value=0.0,
-                   apply=lambda cause: cause.joint_term(kind, k, value))
+                   apply=apply or (lambda cause: cause.joint_term(kind, k, value)))
 
 
 def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: bool = True,
@@ -372,7 +362,7 @@ def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: b
     Y = {}
     if bodies:
         for b in range(model0.n_bodies):
-            offset = set_body_inertia(cause, b, model0.body_inertia[b] + unit_inertia(0) + _unit_rot())
+            offset = set_body_inertia(cause, b, model0.body_inertia[b] + unit_inertia(0) + sum(unit_inertia(k) for k in (4, 5, 6)))
             y0 = run(offset)
             Y[b] = np.stack([run(set_body_inertia(offset, b, offset.model.body_inertia[b] + unit_inertia(k))) - y0
                              for k in range(10)], axis=1)
@@ -464,10 +454,28 @@ def _level_com(model, links, b, level):
     return m, c
 
 
-def _unit_rot() -> np.ndarray:
-    E = np.zeros((6, 6))
-    E[:3, :3] = np.eye(3)
-    return E
+def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None) -> list[Finding]:
+    """Damping and friction that appear in the engine's forward dynamics alone (its bias and inverse
+    dynamics agree): q̈ = M⁻¹(τ - b - D q̇ - F sign(q̇)) is linear in D and F, so one least-squares fit
+    over every joint's two columns; the terms it needs, as findings, or [] when they do not reproduce
+    the engine."""
+    if "forward_dynamics" not in eng:
+        return []
+    model = cause.model
+    fd = lambda c: predict(c, states, ["forward_dynamics"], leaf_links)["forward_dynamics"].ravel()  # noqa: E731
+    base = fd(cause)
+    keys = [(kind, int(k)) for kind in ("damping", "friction") for k in model.scalar_v]
+    A = np.stack([fd(cause.forward_term(kind, k, 1.0)) - base for kind, k in keys], axis=1)
+    x, *_ = np.linalg.lstsq(A, np.asarray(eng["forward_dynamics"], float).ravel() - base, rcond=1e-12)
+    kept = [(key, float(v)) for key, v in zip(keys, x) if abs(v) > 1e-9 * max(1.0, np.abs(x).max())]
+    trial = cause
+    for (kind, k), v in kept:
+        trial = trial.forward_term(kind, k, v)
+    errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
+    if not kept or not within(errs):
+        return []
+    return [_joint_finding(model, kind, k, v, " (in forward dynamics only)",
+                           apply=lambda c, kind=kind, k=k, v=v: c.forward_term(kind, k, v)) for (kind, k), v in kept]
 
 
 def _fit(A: np.ndarray, r: np.ndarray):

@@ -9,7 +9,7 @@ permuted, the free-flyer's linear velocity in world axes, the velocity-product t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,10 +28,16 @@ class Cause:
     perm: tuple | None = None  # engine column c (a scalar joint, in project order) moves joint perm[c]
     world_velocity: bool = False  # the free flyer's linear velocity (and its dual force) in world axes
     no_velocity_terms: bool = False  # bias = gravity: Coriolis and centrifugal terms dropped
-    extra: dict = field(default_factory=dict, compare=False)
+    forward_only: tuple = ()  # ((kind, k, value), ...): damping or friction in forward dynamics alone
 
     def with_(self, **changes) -> "Cause":
         return replace(self, **changes)
+
+    def forward_term(self, kind: str, k: int, value: float) -> "Cause":
+        """This cause with ``damping``/``friction`` of coordinate ``k`` in forward dynamics only (MuJoCo's
+        and DART's as-loaded URDF damping: not in the bias or inverse dynamics)."""
+        rest = tuple(t for t in self.forward_only if t[:2] != (kind, k))
+        return replace(self, forward_only=rest + ((kind, k, value),))
 
     def joint_term(self, name: str, k: int, value: float) -> "Cause":
         """This cause with ``armature``/``damping``/``friction`` of velocity coordinate ``k`` set."""
@@ -116,7 +122,10 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
         elif name == "inverse_dynamics":
             out[name] = back(np.einsum("bij,bj->bi", Ma, ae) + b)
         elif name == "forward_dynamics":
-            acc = np.linalg.solve(Ma, (te - b)[..., None])[..., 0]  # a cause left out may make M indefinite
+            f = te - b
+            for kind, k, value in cause.forward_only:
+                f[:, k] -= value * (ve[:, k] if kind == "damping" else np.sign(ve[:, k]))
+            acc = np.linalg.solve(Ma, f[..., None])[..., 0]  # a cause left out may make M indefinite
             if T is not None:
                 R, w = _base_frame(m, qe, ve)
                 acc = acc.copy()
