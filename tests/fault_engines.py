@@ -161,8 +161,9 @@ class InertiaFault(_TensorFault):
     name = "fault_inertia"
 
     def tensor(self, I, mass):
+        """A product of inertia typed wrong: ixy changed by 10 % of the smaller moment it couples."""
         J = I.copy()
-        J[0, 0] *= 1.05
+        J[0, 1] = J[1, 0] = I[0, 1] + 0.1 * min(I[0, 0], I[1, 1])
         return J
 
 

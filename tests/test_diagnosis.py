@@ -193,6 +193,26 @@ def test_every_check_of_a_body_is_made_after_one_fails():
     assert sizes == sorted(sizes, reverse=True)
 
 
+@pytest.mark.parametrize("read", [True, False], ids=["imported", "identified"])
+def test_two_faults_on_two_bodies_are_both_named(read):
+    """A 2 % mass change on one body and armature on the next joint: both found, each on its own."""
+    class MassAndArmature(fe.ArmatureFault):
+        factor = 1.02
+
+        def seed(self, root):
+            self.body, _ = 2, fe.MassFault.seed(self, root)
+            self.mass_link, self.mass, self.body = self.seeded["link"], self.seeded["value"], 3
+            return True
+
+    engine = seeded(MassAndArmature, "solo12")
+    d = diagnose(engine, "solo12", read)
+    assert d.verdict == "explained"
+    named = {(f.kind, f.link or f.joint): f.engine_value for f in d.findings}
+    assert set(named) == {("mass", engine.mass_link), ("armature", engine.target_joint())}
+    assert named[("mass", engine.mass_link)] == pytest.approx(engine.mass, rel=1e-9)
+    assert named[("armature", engine.target_joint())] == pytest.approx(engine.value, rel=1e-6)
+
+
 def _installed(name):
     return engines.available().get(name) is not None
 

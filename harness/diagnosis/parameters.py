@@ -381,7 +381,7 @@ def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: b
                 if links.get(link, {}).get("mass", 0.0) == 0.0:
                     I_def = default_link_inertia(model0, link)
                     lost[(b, link)] = (run(set_body_inertia(cause, b, model0.body_inertia[b] + I_def)) - base)[:, None]
-    current, fitted_joint = cause, {}
+    current, fitted_joint, tensors = cause, {}, set()  # tensors: the bodies whose inertia was fitted
     r = target - base
     for _ in range(max_steps):
         if within(quantity_errors(predict(current, states, names, leaf_links), eng, ref_mass_matrix)):
@@ -419,6 +419,7 @@ def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: b
                     dI[i, j] = dI[j, i] = v
                 m, c, I = level_parts(current.model, links, b, None, current.model.body_inertia[b])
                 current = set_part(current, links, b, None, inertia=I + dI)
+                tensors.add(b)
         elif key[0] in ("armature", "damping", "friction"):
             fitted_joint[key] = fitted_joint.get(key, 0.0) + float(x[0])
             current = current.joint_term(key[0], key[1], fitted_joint[key])
@@ -429,6 +430,7 @@ def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: b
             current = set_body_inertia(current, b, current.model.body_inertia[b] + change)
             lost.pop(key)
         r = target - run(current)
+    current = _exact_tensors(current, model0, links, tensors, states, eng, names, leaf_links, ref_mass_matrix)
     findings = []
     note = " (identified from the engine's outputs)"
     for b in range(model0.n_bodies):
@@ -437,6 +439,28 @@ def identify(cause: Cause, states, eng: dict, links: dict, leaf_links, bodies: b
     for (kind, k), value in fitted_joint.items():
         findings.append(_joint_finding(model0, kind, k, value, note))
     return current, findings
+
+
+def _exact_tensors(cause, model0, links, bodies, states, eng, names, leaf_links, ref_mass_matrix):
+    """Where a body's identified rotational inertia changed, the named tensors an importer puts in (zero,
+    the URDF's principal moments on the inertial axes, a solid sphere), tried on one of its links each:
+    one that reproduces the engine replaces the identified tensor (which the data may fix only in part)."""
+    for b in sorted(bodies):
+        for link in [k for k in [model0.joints[b].child_link] + fused_links(model0, b) if links.get(k, {}).get("mass", 0) > 0]:
+            m, I = links[link]["mass"], links[link]["inertia"]
+            r = (3 * m / (4 * np.pi * DENSITY)) ** (1 / 3)
+            w = np.linalg.eigvalsh(I)
+            candidates = [np.zeros((3, 3)), 0.4 * m * r * r * np.eye(3)] + \
+                [np.diag(p) for p in set(itertools.permutations(w))]
+            for tensor in candidates:
+                trial = set_part(cause, links, b, link, inertia=tensor)
+                if within(quantity_errors(predict(trial, states, names, leaf_links), eng, ref_mass_matrix)):
+                    cause = trial
+                    break
+            else:
+                continue
+            break
+    return cause
 
 
 def _levels(model, links, b) -> list:
