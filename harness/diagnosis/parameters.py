@@ -123,6 +123,12 @@ def directions(m: float, c: np.ndarray) -> dict[str, np.ndarray]:
 
 # ----------------------------------------------------------------------- classifying one body's change
 
+def sphere(mass: float) -> tuple[float, float]:
+    """``(radius, moment)`` of a solid sphere of ``mass`` at :data:`DENSITY`: ``2/5 m r²`` about any axis."""
+    r = (3 * mass / (4 * np.pi * DENSITY)) ** (1 / 3)
+    return r, 0.4 * mass * r * r
+
+
 def _eig(I):
     w, V = np.linalg.eigh(I)
     return w, V
@@ -306,10 +312,9 @@ def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) ->
         return Finding("inertia_diagonalized", f"{text}: same principal moments {vector(w_r, 6)} kg m², "
                        f"{where} rotated by {_axes_angle(V_e, V_r):.3g} rad from the URDF's (diagonalized){note}",
                        **base)
-    r = (3 * m_e / (4 * np.pi * DENSITY)) ** (1 / 3)
-    sphere = 0.4 * m_e * r * r
-    if m_e > 0 and np.abs(I_e - sphere * np.eye(3)).max() <= 1e-6 * sphere:
-        return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {sphere:.6g} kg m² "
+    r, moment = sphere(m_e)
+    if m_e > 0 and np.abs(I_e - moment * np.eye(3)).max() <= 1e-6 * moment:
+        return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {moment:.6g} kg m² "
                        f"(radius {r:.4g} m at {DENSITY:.0f} kg/m³){note}", **base)
     R = info.get("origin", np.eye(4))[:3, :3]
     local = R.T @ I_e @ R
@@ -448,9 +453,8 @@ def _exact_tensors(cause, model0, links, bodies, states, eng, names, leaf_links,
     for b in sorted(bodies):
         for link in [k for k in [model0.joints[b].child_link] + fused_links(model0, b) if links.get(k, {}).get("mass", 0) > 0]:
             m, I = links[link]["mass"], links[link]["inertia"]
-            r = (3 * m / (4 * np.pi * DENSITY)) ** (1 / 3)
             w = np.linalg.eigvalsh(I)
-            candidates = [np.zeros((3, 3)), 0.4 * m * r * r * np.eye(3)] + \
+            candidates = [np.zeros((3, 3)), sphere(m)[1] * np.eye(3)] + \
                 [np.diag(p) for p in set(itertools.permutations(w))]
             for tensor in candidates:
                 trial = set_part(cause, links, b, link, inertia=tensor)
