@@ -203,6 +203,34 @@ class InertiaFromGeometryFault(_TensorFault):
         return mass / 12 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
 
 
+class RotatedInertiaFault(SeededEngine):
+    """The inertial frame turned by 0.2 rad about its z axis (a wrong ``rpy``): same principal
+    moments, other axes; a rotated tensor, not a diagonalized one."""
+
+    name, angle = "fault_inertia_rotated", 0.2
+
+    def seed(self, root):
+        from harness.diagnosis.parameters import rpy_to_matrix, urdf_links
+
+        inertial = self._link(root, self.target_link()).find("inertial")
+        origin = inertial.find("origin")
+        if origin is None:
+            origin = etree.SubElement(inertial, "origin")
+        rpy = np.array(origin.get("rpy", "0 0 0").split(), float)
+        R_old = rpy_to_matrix(rpy)
+        R_new = R_old @ rpy_to_matrix(np.array([0.0, 0.0, self.angle]))
+        origin.set("rpy", _xyz(_matrix_rpy(R_new)))
+        I = urdf_links(self.urdf_path)[self.target_link()]["inertia"]
+        self.seeded = {"kind": "inertia", "link": self.target_link(),
+                       "value": R_old.T @ R_new @ I @ R_new.T @ R_old}  # in the URDF's inertial axes
+        return True
+
+
+def _matrix_rpy(R) -> np.ndarray:
+    """URDF roll, pitch, yaw of ``R = R_z(y) R_y(p) R_x(r)``."""
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(np.clip(R[2, 0], -1, 1)), np.arctan2(R[1, 0], R[0, 0])])
+
+
 class LostLinkFault(SeededEngine):
     """The first fixed-joint child link with mass loses its ``<inertial>``."""
 
@@ -433,7 +461,8 @@ class DroppedCoriolisFault(SeededEngine):
         return np.linalg.solve(self.mass_matrix(q), np.asarray(tau) - self.gravity(q))
 
 
-SEEDED = (MassFault, ComFault, InertiaFault, InertiaZeroedFault, InertiaDiagonalizedFault, InertiaReplacedFault,
+SEEDED = (MassFault, ComFault, InertiaFault, RotatedInertiaFault, InertiaZeroedFault, InertiaDiagonalizedFault,
+          InertiaReplacedFault,
           InertiaFromGeometryFault, LostLinkFault, DefaultInertiaFault, AxisFault, OriginFault, GravityFault,
           ArmatureFault, DampingFault, ForwardDampingFault, FrictionFault, SwapFault, WorldVelocityFault, DroppedCoriolisFault)
 PLUGINS = ",".join(f"{c.name}=tests.fault_engines:{c.__name__}" for c in

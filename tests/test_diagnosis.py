@@ -175,6 +175,14 @@ def test_a_1e6_relative_mass_change_is_named_on_its_body(robot, read):
     assert "+0.0001 %" in d.findings[0].message  # the digits show the difference
 
 
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_a_rotated_tensor_is_not_called_diagonalized(robot):
+    engine = seeded(fe.RotatedInertiaFault, robot)
+    (finding,) = diagnose(engine, robot).findings
+    assert finding.kind == "inertia" and "rotated by 0.2 rad" in finding.message
+    assert "diagonaliz" not in finding.message
+
+
 def test_every_check_of_a_body_is_made_after_one_fails():
     class MassAndCom(fe.ComFault):
         factor = fe.MassFault.factor

@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 from lxml import etree
 
+from harness.quantities import rotation_angle
 from reference.spatial import axis_angle_matrix, inertia_parts, motion_transform, skew, spatial_inertia
 
 from .findings import Finding, digits, relative, vector
@@ -135,8 +136,12 @@ def _eig(I):
 
 
 def _axes_angle(Va, Vb) -> float:
-    """The largest angle between corresponding principal axes (rad)."""
-    return float(np.max(np.arccos(np.clip(np.abs(np.sum(Va * Vb, axis=0)), 0.0, 1.0))))
+    """The angle (rad) of the rotation taking the principal axes ``Vb`` (columns, by moment) to ``Va``."""
+    dots = np.sum(Va * Vb, axis=0)
+    Va = Va * np.where(dots < 0, -1.0, 1.0)
+    if np.linalg.det(Va) * np.linalg.det(Vb) < 0:  # keep both right-handed: flip the least aligned axis
+        Va[:, np.argmin(np.abs(dots))] *= -1
+    return float(rotation_angle(Va[None], Vb[None])[0])
 
 
 def _rest(model, links, b, link) -> np.ndarray:
@@ -307,11 +312,20 @@ def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) ->
         return Finding("inertia_zeroed", f"{text}: the engine's tensor is zero (URDF principal moments "
                        f"{vector(w_r, 4)} kg m²){note}", **base)
     if np.abs(w_e - w_r).max() <= 1e-6 * tr:
-        diagonal = np.abs(I_e - np.diag(np.diag(I_e))).max() <= 1e-12 * tr
-        where = "diagonal in its inertial axes, which are" if diagonal else "principal axes"
-        return Finding("inertia_diagonalized", f"{text}: same principal moments {vector(w_r, 6)} kg m², "
-                       f"{where} rotated by {_axes_angle(V_e, V_r):.3g} rad from the URDF's (diagonalized){note}",
-                       **base)
+        # the same tensor in other axes: diagonalized when the engine's is diagonal in the inertial
+        # axes and the URDF's is not, or when its principal axes moved by a diagonalization's rounding
+        # (Jacobi rotations stopped early); rotated otherwise (another inertial-frame orientation)
+        off = lambda I: np.abs(I - np.diag(np.diag(I))).max() <= 1e-12 * tr  # noqa: E731
+        angle = _axes_angle(V_e, V_r)
+        moments = f"same principal moments {vector(w_r, 6)} kg m²"
+        if off(I_e) and not off(I_r):
+            return Finding("inertia_diagonalized", f"{text}: {moments}, put on the inertial axes (the URDF's "
+                           f"tensor has products of inertia: diagonalized){note}", **base)
+        if dI <= 1e-6 or angle <= 1e-4:
+            return Finding("inertia_diagonalized", f"{text}: {moments}, principal axes turned by {angle:.3g} rad "
+                           f"(a diagonalization's rounding){note}", **base)
+        return Finding("inertia", f"{text}: {moments}, principal axes rotated by {angle:.3g} rad (the inertial "
+                       f"frame's orientation differs){note}", **base)
     r, moment = sphere(m_e)
     if m_e > 0 and np.abs(I_e - moment * np.eye(3)).max() <= 1e-6 * moment:
         return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {moment:.6g} kg m² "
