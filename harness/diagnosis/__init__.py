@@ -102,13 +102,13 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         f.size = max(float(errors(k, without[k], final[k], M_ref)[1].max()) for k in names)
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
-    findings.sort(key=lambda f: -f.size)
     said = f" (the adapter's notes: {'; '.join(notes)})" if notes else ""
     for k in names:
         if residual[k] > tol[k]:
             findings.append(Finding("unknown", f"{k}: {residual[k]:.3g} left unexplained (tolerance {tol[k]:g}; "
                                     f"{before[k]:.3g} before the findings){said}", parameter=k,
                                     size=residual[k]))
+    findings.sort(key=lambda f: -f.size)  # largest first, what is left unexplained among them
     quantities = {k: {"error": before[k], "tolerance": tol[k],
                       "verdict": "agree" if before[k] <= tol[k] else
                       ("explained" if residual[k] <= tol[k] else "disagree")} for k in names}
