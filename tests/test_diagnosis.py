@@ -20,7 +20,7 @@ from harness import engines
 from harness.diagnosis import KINDS, diagnose_engine
 from harness.diagnosis.parameters import fused_links, urdf_links
 from harness.quantities import QUANTITIES, evaluate
-from harness.worker import sample_states
+from harness.sampling import sample_states
 
 from . import fault_engines as fe
 
@@ -44,7 +44,7 @@ def robot_setup(name):
         warnings.simplefilter("ignore")
         model = rd.load_urdf(robot.path, robot.floating_base)
     listed = sample_states(model, N, seed=7)
-    states = {k: np.array([s[k] for s in listed]) for k in ("q", "v", "a", "tau")}
+    states = {k: np.array([getattr(s, k) for s in listed]) for k in ("q", "v", "a", "tau")}
     ref = arrays(engines.load("reference", robot.path, robot.floating_base), model, listed)
     return robot, model, listed, states, ref
 

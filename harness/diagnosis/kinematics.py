@@ -13,11 +13,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from harness.quantities import POSE, rotation_angle
+from harness.quantities import QUANTITIES, rotation_angle
 from reference.spatial import axis_angle_matrix, quat_log, matrix_to_quat
 
 from .findings import Finding, vector
 from .prove import Cause, _q_permuted, predict
+
+POSE = QUANTITIES["link_position"].tolerance  # m: a link whose pose differs by more has moved
 
 
 def _poses(pos, rot):

@@ -65,7 +65,7 @@ def _q_permuted(model, q, perm):
 def _base_frame(model, q, v):
     """``(R (B, 3, 3), ω (B, 3))`` of the free-flying base: rotation in world, body angular velocity."""
     R, _ = body_frames(model, q)
-    return R[0], v[:, 3:6]
+    return np.moveaxis(R[0], -1, 0), v[:, 3:6]  # body_frames is batch-last: (n, 3, 3, B)
 
 
 def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarray]:
