@@ -16,6 +16,8 @@ ENGINES = {
     "mujoco": ("mujoco", "MujocoEngine", "mujoco"),
     "pybullet": ("pybullet", "PybulletEngine", "pybullet"),
     "dart": ("dart", "DartEngine", "dartpy"),
+    "drake": ("drake", "DrakeEngine", "pydrake"),
+    "idyntree": ("idyntree", "IdyntreeEngine", "idyntree"),
 }
 
 

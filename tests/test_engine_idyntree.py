@@ -1,0 +1,164 @@
+"""The iDynTree adapter against the reference (aligned mode) on seeded random states, and what
+iDynTree's URDF parser does as loaded: massless links become frames (ur5's ``world``, bolt's feet,
+whose rotational inertia is then dropped)."""
+
+from __future__ import annotations
+
+import warnings
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from lxml import etree
+
+pytest.importorskip("idyntree")
+
+import reference as rd  # noqa: E402
+from harness import engines  # noqa: E402
+from harness.worker import TIMED, sample_states  # noqa: E402
+from models.catalog import get  # noqa: E402
+
+# fixed-base arms (ur5's root link "world" is a frame of base_link in iDynTree), floating-base legged
+# robots (bolt's feet; anymal_c's massless root link "base", a frame of its inertia link)
+ROBOTS = ["ur5", "panda", "solo12", "bolt", "anymal_c"]
+N_STATES = 4
+# Exact recursions in double precision over the same parameters on both sides: ≤ 4e-15 of the
+# quantity's largest entry is what we see; 1e-12 leaves room for other BLAS/CPU paths, not for a bug.
+RTOL = 1e-12
+
+
+@lru_cache(maxsize=None)
+def pair(robot: str, mode: str = "aligned"):
+    r = get(robot)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rd.URDFWarning)
+        return (engines.load("idyntree", r.path, r.floating_base, mode=mode, robot=robot),
+                engines.load("reference", r.path, r.floating_base, robot=robot))
+
+
+def states(model, seed=0):
+    rng = np.random.default_rng(seed)
+    for _ in range(N_STATES):
+        yield rd.random_configuration(model, rng), rng.normal(size=model.nv), rng.normal(size=model.nv)
+
+
+QUANTITIES = {
+    "mass_matrix": lambda e, q, v, a: e.mass_matrix(q),
+    "bias": lambda e, q, v, a: e.bias(q, v),
+    "gravity": lambda e, q, v, a: e.gravity(q),
+    "inverse_dynamics": lambda e, q, v, a: e.inverse_dynamics(q, v, a),
+    "link_poses": lambda e, q, v, a: np.array([e.link_poses(q)[link] for link in e.link_names]),
+    "jacobian_world": lambda e, q, v, a: np.array([e.jacobian(q, link, "world") for link in e.link_names]),
+    "jacobian_local": lambda e, q, v, a: np.array([e.jacobian(q, link, "local") for link in e.link_names]),
+    "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
+}
+
+
+def assert_close(actual, expected, rtol, what):
+    """Agreement to ``rtol`` of the largest entry of ``expected`` (at least 1: zero rows of a link
+    welded to the world are compared absolutely)."""
+    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
+    assert actual.shape == expected.shape, f"mismatch: {what}: shape {actual.shape} != {expected.shape}"
+    scale = max(np.abs(expected).max(initial=0.0), 1.0)
+    np.testing.assert_allclose(actual, expected, rtol=0, atol=rtol * scale, err_msg=f"mismatch: {what}")
+
+
+@pytest.mark.parametrize("quantity", QUANTITIES)
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_matches_reference(robot, quantity):
+    idyn, ref = pair(robot)
+    f = QUANTITIES[quantity]
+    for k, (q, v, a) in enumerate(states(ref.model)):
+        assert_close(f(idyn, q, v, a), f(ref, q, v, a), RTOL, f"{robot} {quantity} state {k}")
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_forward_dynamics_backward_error(robot):
+    idyn, ref = pair(robot)
+    for k, (q, v, tau) in enumerate(states(ref.model, seed=1)):
+        M = ref.mass_matrix(q)
+        assert_close(M @ idyn.forward_dynamics(q, v, tau), M @ ref.forward_dynamics(q, v, tau), RTOL,
+                     f"{robot} M·forward_dynamics state {k}")
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_aligned_body_parameters_are_the_urdfs(robot):
+    idyn, ref = pair(robot)
+    got, want = idyn.body_parameters(), ref.body_parameters()
+    assert list(got) == list(want)
+    for body in want:
+        for key in ("mass", "com", "inertia"):
+            assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}")
+
+
+def test_velocity_representation_is_body_fixed():
+    """The adapter switches KinDynComputations from its default (MIXED) to BODY_FIXED."""
+    import idyntree.bindings as idt
+
+    assert idt.KinDynComputations().getFrameVelocityRepresentation() == idt.MIXED_REPRESENTATION
+    idyn, _ = pair("solo12")
+    assert idyn.kd.getFrameVelocityRepresentation() == idt.BODY_FIXED_REPRESENTATION
+
+
+def test_link_named_world_is_a_frame_at_the_world():
+    """ur5's massless root link "world" becomes a frame of base_link: the base is placed so that it
+    stays at the identity, and its Jacobian is zero."""
+    idyn, ref = pair("ur5")
+    assert idyn.idm.getFrameIndex("world") >= idyn.idm.getNrOfLinks()  # a frame, not a link
+    assert idyn.base_link == "base_link"
+    q = next(states(ref.model))[0]
+    np.testing.assert_allclose(idyn.link_poses(q)["world"], np.eye(4), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(idyn.jacobian(q, "world"), np.zeros((6, ref.nv)), rtol=0, atol=1e-15)
+
+
+def urdf_inertia(robot, link):
+    el = next(el for el in etree.parse(str(get(robot).path)).getroot().iter("link") if el.get("name") == link)
+    inertia = el.find("inertial/inertia")
+    return float(el.find("inertial/mass").get("value")), \
+        np.array([float(inertia.get(k)) for k in ("ixx", "iyy", "izz")])
+
+
+def test_zero_mass_link_loses_its_inertia_as_loaded():
+    """bolt's FL_FOOT has zero mass and a non-zero rotational inertia: as loaded, iDynTree makes it a
+    frame of the lower leg and drops that inertia (the lower leg's inertia is short of it, M differs),
+    the note names the body and the foot; aligned mode brings it back."""
+    loaded, ref = pair("bolt", "as_loaded")
+    aligned, _ = pair("bolt")
+    mass, moments = urdf_inertia("bolt", "FL_FOOT")
+    assert mass == 0.0 and moments.any()
+    assert loaded.idm.getFrameIndex("FL_FOOT") >= loaded.idm.getNrOfLinks()
+    got, want = loaded.body_parameters()["FL_LOWER_LEG"], ref.body_parameters()["FL_LOWER_LEG"]
+    assert got["mass"] == pytest.approx(want["mass"], rel=1e-12)
+    # the foot's frame is the lower leg's rotated and moved: compare the traces (rotation-invariant)
+    assert np.trace(want["inertia"]) - np.trace(got["inertia"]) == pytest.approx(moments.sum(), rel=1e-9)
+    assert any("'FL_LOWER_LEG'" in n and "'FL_FOOT'" in n for n in loaded.notes), loaded.notes
+    q = next(states(ref.model))[0]
+    M_ref = ref.mass_matrix(q)
+    assert np.abs(loaded.mass_matrix(q) - M_ref).max() > 1e-9 * np.abs(M_ref).max()
+    assert_close(aligned.mass_matrix(q), M_ref, RTOL, "aligned bolt mass_matrix")
+
+
+def test_native_calls_compute_each_quantity_at_their_own_state():
+    """Each native closure sets iDynTree's state: the same result again after another state's closures
+    ran, a different one from the other state's. KinDynComputations has no forward dynamics."""
+    idyn, ref = pair("solo12")
+    first, second = (idyn.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(ref.model, 2, 3))
+    assert set(first) == set(TIMED) - {"forward_dynamics"}
+
+    def arrays(out):
+        if isinstance(out, list):  # Transforms
+            return [np.array([X.asHomogeneousTransform().toNumPy() for X in out])]
+        if hasattr(out, "baseWrench"):  # generalized torques
+            return [out.baseWrench().toNumPy(), out.jointTorques().toNumPy()]
+        return [out.toNumPy().copy()]
+
+    for name in first:
+        out = arrays(first[name]())
+        other = arrays(second[name]())
+        again = arrays(first[name]())
+        assert all(np.array_equal(x, y) for x, y in zip(out, again)), name
+        assert not all(np.array_equal(x, y) for x, y in zip(out, other)), name
+
+
+def test_version():
+    assert engines.available()["idyntree"] == engines.engine_class("idyntree").version()
