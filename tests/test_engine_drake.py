@@ -4,6 +4,7 @@ zero-mass link, the link named ``world``, its mimic refusals, the damping it kee
 
 from __future__ import annotations
 
+import re
 import warnings
 from functools import lru_cache
 
@@ -158,7 +159,7 @@ def test_mimic_refusals_carry_drakes_message():
     joint that does not exist: Drake refuses both as loaded, with its own words; aligned (mimic
     removed) loads them."""
     for robot, words in [("talos_reduced", "which has 0 DOF cannot mimic"), ("alex_psyonic_hands", "does not exist")]:
-        with pytest.raises(EngineError, match=f"drake: {robot}: cannot load: .*{words}"):
+        with pytest.raises(EngineError, match=f"drake: {robot}: cannot load: {re.escape(str(get(robot).path))}:.*{words}"):
             pair(robot, "as_loaded")
         drake, ref = pair(robot)
         assert drake.joint_names == ref.joint_names

@@ -135,7 +135,8 @@ class DrakeEngine(Engine):
         try:
             Parser(self.plant).AddModels(str(path))
         except Exception as exc:  # Drake raises RuntimeError with "<file>:<line>: error: <why>"
-            raise self.error(f"cannot load: {' '.join(str(exc).split())}") from exc
+            reason = " ".join(str(exc).replace(str(path), self.urdf_path).split())  # the user's file, not our copy
+            raise self.error(f"cannot load: {reason}") from exc
         finally:
             logger.removeHandler(handler)
             logger.propagate = propagate
@@ -179,6 +180,10 @@ class DrakeEngine(Engine):
         mass, com, inertia = inertia_parts(self.model.body_inertia)
         fused = dict(zip(self.model.body_names, zip(mass, com, inertia)))
         zero = (0.0, np.zeros(3), np.zeros((3, 3)))
+        lost = [name for name, (m, _, I) in fused.items() if m <= 0 and np.any(I)]
+        if lost:  # a Drake body's rotational inertia is m G: none without mass
+            self.notes.append(f"{len(lost)} body(ies) with zero mass but a rotational inertia, which a Drake body "
+                              f"cannot hold (inertia dropped): {', '.join(lost)}")
         for link, body in self.bodies.items():
             if body.index() != self.plant.world_body().index():
                 body.SetSpatialInertiaInBodyFrame(self.context, drake_inertia(*fused.get(link, zero)))

@@ -88,6 +88,7 @@ class IdyntreeEngine(Engine):
         self._wrenches.zero()
         self._M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         self._J = idt.MatrixDynSize(6, 6 + self.n)
+        self._gravity = idt.Vector3.FromPython(self.model.gravity)
         self._set(np.zeros(self.nq) if not floating_base else np.r_[np.zeros(6), 1.0, np.zeros(self.nq - 7)])
         self._welded = self._welded_to_world()
         if mode == "as_loaded":
@@ -150,8 +151,8 @@ class IdyntreeEngine(Engine):
 
     # -- conversions at the boundary
     def _state(self, q, v=None):
-        """``setRobotState``'s arguments: base pose, joint positions, body-fixed base twist, joint velocities,
-        gravity."""
+        """``setRobotState``'s arguments as iDynTree objects (from numpy arrays the bindings take ~20 µs
+        more a call): base pose, joint positions, body-fixed base twist, joint velocities, gravity."""
         q = np.asarray(q, float)
         v = np.zeros(self.nv) if v is None else np.asarray(v, float)
         s, ds = np.zeros(self.n), np.zeros(self.n)
@@ -162,7 +163,10 @@ class IdyntreeEngine(Engine):
             p, (x, y, z, w), v_base, omega = free_flyer_split(q[i:i + 7], v[c:c + 6])
             world_T_root[:3, :3], world_T_root[:3, 3] = quat_to_matrix(np.array([x, y, z, w])), p
             twist = self.Ad @ np.r_[v_base, omega]
-        return world_T_root @ self.root_T_base, s, twist, ds, self.model.gravity
+        world_T_base = idt.Transform()
+        world_T_base.fromHomogeneousTransform(idt.Matrix4x4(world_T_root @ self.root_T_base))
+        return (world_T_base, idt.VectorDynSize.FromPython(s), idt.Twist.FromPython(twist),
+                idt.VectorDynSize.FromPython(ds), self._gravity)
 
     def _set(self, q, v=None):
         self.kd.setRobotState(*self._state(q, v))
@@ -175,7 +179,7 @@ class IdyntreeEngine(Engine):
         if self.free is not None:
             c = self.free[1]
             base_acc = self.Ad @ a[c:c + 6]  # a constant transform: no velocity-product term
-        return base_acc, dds
+        return idt.Vector6.FromPython(base_acc), idt.VectorDynSize.FromPython(dds)
 
     def _generalized(self, base, joints):
         """The convention's generalized force from iDynTree's base wrench (base link) and joint torques."""
@@ -217,7 +221,10 @@ class IdyntreeEngine(Engine):
         return self._generalized(out.baseWrench().toNumPy(), out.jointTorques().toNumPy())
 
     def forward_dynamics(self, q, v, tau):
-        return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
+        try:
+            return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
+        except np.linalg.LinAlgError as exc:  # e.g. a joint that moves no mass
+            raise self.error(f"forward dynamics: iDynTree's mass matrix cannot be solved ({exc})") from exc
 
     def simulate(self, q0, v0, tau, dt, steps, integrator=None):
         """The project's integrators (:mod:`reference.integrators`) on :meth:`forward_dynamics`."""
@@ -259,8 +266,8 @@ class IdyntreeEngine(Engine):
 
     def native_calls(self, q, v, a, tau, link=None):
         """iDynTree's KinDynComputations on its own state (``setRobotState`` with the base pose, joint
-        positions, body-fixed base twist, joint velocities and gravity, converted once; each closure sets
-        it): ``getFreeFloatingMassMatrix``, ``generalizedBiasForces``, ``generalizedGravityForces``,
+        positions, body-fixed base twist, joint velocities and gravity, converted once into iDynTree's
+        types; each closure sets it): ``getFreeFloatingMassMatrix``, ``generalizedBiasForces``, ``generalizedGravityForces``,
         ``inverseDynamics``, every link's ``getWorldTransform``, ``getFrameFreeFloatingJacobian``
         (body-fixed); each returns the iDynTree object it filled. No forward dynamics: KinDynComputations
         has none."""
