@@ -219,19 +219,21 @@ class DrakeEngine(Engine):
                               f"include it): {', '.join(damped)}")
 
     def _imported(self, link, text):
-        """What Drake made of a link it warned about: its imported mass, com and rotational inertia."""
+        """What Drake made of a link it warned about (``text``, its words): its imported mass, com and
+        rotational inertia, and whether that is the solid sphere I = 2/5 m r², r = (3m / (4π ρ))^(1/3)."""
         body = self.plant.GetBodyByName(link)
         M = body.CalcSpatialInertiaInBodyFrame(self.context)
         m, c = M.get_mass(), M.get_com()
         I = M.Shift(c).CalcRotationalInertia().CopyToFullMatrix3()
-        what = "an invalid rotational inertia" if "inertia matrix" in text else "a rotational inertia with zero mass"
-        values = f"mass {m:.6g} kg, com {np.array2string(c, precision=6)}"
-        if np.allclose(I, I[0, 0] * np.eye(3), rtol=1e-9, atol=0):
-            r = np.cbrt(3 * m / (4 * np.pi * DENSITY))
-            values += f", I = {I[0, 0]:.6g} · 1 about the com (a solid sphere of radius {r:.4g} m)"
+        what = "found its rotational inertia invalid" if "inertia matrix" in text else \
+            "could not use its rotational inertia without mass"
+        values = f"mass {m:.6g} kg, com {np.array2string(c, precision=6)}, I about the com "
+        r = np.cbrt(3 * m / (4 * np.pi * DENSITY))
+        if np.allclose(I, 0.4 * m * r * r * np.eye(3), rtol=1e-9, atol=0):
+            values += f"{I[0, 0]:.6g} · 1: a solid sphere of radius {r:.4g} m at {DENSITY:g} kg/m³"
         else:
-            values += f", I about the com {np.array2string(I, precision=6)}"
-        return f"Drake replaced {what} ({text}); imported: {values}"
+            values += np.array2string(I, precision=6)
+        return f"Drake {what} ({text}) and replaced it; imported: {values}"
 
     # -- conversions at the boundary
     def _set(self, q, v=None):
