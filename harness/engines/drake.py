@@ -35,6 +35,7 @@ import re
 import numpy as np
 from lxml import etree
 
+from reference.integrators import record
 from reference.spatial import inertia_parts, motion_transform, spatial_inertia
 
 from .base import Engine, cross3, free_flyer_split
@@ -44,8 +45,6 @@ from pydrake.multibody.parsing import Parser  # noqa: E402
 from pydrake.multibody.plant import MultibodyPlant  # noqa: E402
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces, SpatialInertia, UnitInertia  # noqa: E402
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator  # noqa: E402
-
-from reference.integrators import record  # noqa: E402
 
 # Drake's URDF diagnostics: "<file>:<line>: warning: <text>"
 DIAGNOSTIC = re.compile(r"^(?P<file>.*?):(?P<line>\d+): (?P<level>warning|error): (?P<text>.*)$", re.S)

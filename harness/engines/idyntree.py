@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reference.spatial import inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
-
+import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
+from reference.spatial import inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
 
 from .base import Engine, free_flyer_split
 
@@ -89,7 +89,7 @@ class IdyntreeEngine(Engine):
         self._M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         self._J = idt.MatrixDynSize(6, 6 + self.n)
         self._gravity = idt.Vector3.FromPython(self.model.gravity)
-        self._set(np.zeros(self.nq) if not floating_base else np.r_[np.zeros(6), 1.0, np.zeros(self.nq - 7)])
+        self._set(rd.neutral_configuration(self.model))
         self._welded = self._welded_to_world()
         if mode == "as_loaded":
             self._note_as_loaded()
