@@ -5,21 +5,25 @@ xarm7), so it is neither welded nor given a free joint; any other fixed-base roo
 the world before ``Finalize``, and a floating root becomes a quaternion free body whose coordinates
 are q = [qw, qx, qy, qz, x, y, z] (the base pose in world) and v = [ω, v of the base origin], both
 in *world* axes, so v_drake = T(q) v with T = diag(R, R) permuted (R the base orientation),
-τ = Tᵀ τ_drake, M = Tᵀ M_drake T and v̇_drake = T a + Ṫ v, Ṫ v = [0; R (ω × v)] in the base frame's
-terms; coordinates are mapped by joint name (``position_start``/``velocity_start``).
+τ = Tᵀ τ_drake, M = Tᵀ M_drake T and v̇_drake = T a + Ṫ v with Ṫ v = [0; R (ω × v)] (ω, v of the
+base in its own frame); coordinates are mapped by joint name (``position_start``/``velocity_start``).
 ``CalcGravityGeneralizedForces`` is the generalized force *of* gravity, the negative of the
 convention's gravity vector, and ``CalcBiasTerm`` is C(q, v) v alone; inverse dynamics takes gravity
 (and joint damping, when the plant has any) from ``CalcForceElementsContribution``; forward
 dynamics applies τ on the generalized-force input port and reads v̇ from ``EvalTimeDerivatives``.
 Fixed joints become weld joints and every URDF link stays a body of its own (fused back per
-reference body for ``body_parameters``). Jacobians and spatial velocities are angular-first.
+reference body for ``body_parameters``). ``CalcPotentialEnergy`` and the centre of mass count the
+bodies welded to the world (their constant share is taken out). Jacobians and spatial velocities
+are angular-first. Time stepping is Drake's ``Simulator`` with its fixed-step explicit or
+semi-explicit Euler integrator; on a free body these integrate the quaternion's four coordinates.
 
 Import behaviour (``as_loaded`` reports it per link in ``notes``): Drake's URDF parser replaces a
 rotational inertia it finds physically invalid (triangle inequality broken, rank-deficient tensors)
 by a solid sphere of the link's mass at 1000 kg/m³ about the URDF centre of mass, gives a link with
 zero mass but non-zero rotational inertia 1 kg (and that sphere), keeps ``<dynamics damping>``,
-ignores ``friction``, and refuses some ``<mimic>`` tags (a 0-DOF joint mimicking a 1-DOF one, a
-mimic of a missing joint), which becomes an :class:`EngineError` carrying Drake's message.
+ignores ``friction``, refuses some ``<mimic>`` tags (a 0-DOF joint mimicking a 1-DOF one, a mimic
+of a missing joint: an :class:`EngineError` carrying Drake's message) and turns the others into
+coupler constraints, which its continuous-time forward dynamics refuses (again Drake's message).
 ``aligned`` reads the URDF without damping or mimic, then writes the reference's body inertias
 (each reference body's fused inertia on its own link, zero on the links welded to it) into the
 plant's context with ``SetSpatialInertiaInBodyFrame`` and an unchecked ``SpatialInertia``: this also
