@@ -109,6 +109,12 @@ def test_link_named_world_is_the_world_body():
     np.testing.assert_array_equal(drake.jacobian(q, "world"), np.zeros((6, ref.nv)))
 
 
+def test_floating_world_link_is_refused():
+    """A root link named "world" is Drake's world body, which cannot be given a free joint."""
+    with pytest.raises(EngineError, match="named 'world'.*cannot float"):
+        engines.load("drake", get("ur5").path, floating_base=True)
+
+
 def sphere_inertia(mass):
     """A solid sphere of ``mass`` at 1000 kg/m³: I = 2/5 m r², r = (3 m / (4π · 1000))^(1/3)."""
     return 0.4 * mass * np.cbrt(3 * mass / (4 * np.pi * 1000.0)) ** 2

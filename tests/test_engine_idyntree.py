@@ -111,6 +111,34 @@ def test_link_named_world_is_a_frame_at_the_world():
     np.testing.assert_allclose(idyn.jacobian(q, "world"), np.zeros((6, ref.nv)), rtol=0, atol=1e-15)
 
 
+OFFSET_ROOT = """<robot name="offset_root">
+  <link name="root"/>
+  <link name="body"><inertial><origin xyz="0.05 -0.02 0.01" rpy="0.1 0 0.2"/><mass value="2.0"/>
+    <inertia ixx="0.02" ixy="0.001" ixz="0" iyy="0.03" iyz="0.002" izz="0.04"/></inertial></link>
+  <link name="arm"><inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.002"/></inertial></link>
+  <joint name="weld" type="fixed"><parent link="root"/><child link="body"/><origin xyz="0.1 0.2 0.3" rpy="0.3 0.2 0.1"/></joint>
+  <joint name="j1" type="revolute"><parent link="body"/><child link="arm"/><origin xyz="0 0.1 0" rpy="0 0.4 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="10" velocity="10"/></joint>
+</robot>"""
+
+
+def test_floating_root_that_is_a_frame(tmp_path):
+    """A massless root link welded to its child at an offset becomes a frame of that child: the child
+    is iDynTree's floating base, and the root's pose, twist, accelerations and forces are moved there
+    by the constant transform (adjoint) between them."""
+    path = tmp_path / "offset_root.urdf"
+    path.write_text(OFFSET_ROOT)
+    idyn = engines.load("idyntree", path, floating_base=True)
+    ref = engines.load("reference", path, floating_base=True)
+    assert idyn.base_link == "body" and np.abs(idyn.base_T_root[:3, 3]).max() > 0.1
+    for k, (q, v, a) in enumerate(states(ref.model)):
+        for quantity in ("mass_matrix", "bias", "gravity", "inverse_dynamics", "link_poses", "jacobian_world",
+                         "jacobian_local"):
+            f = QUANTITIES[quantity]
+            assert_close(f(idyn, q, v, a), f(ref, q, v, a), RTOL, f"offset_root {quantity} state {k}")
+
+
 def urdf_inertia(robot, link):
     el = next(el for el in etree.parse(str(get(robot).path)).getroot().iter("link") if el.get("name") == link)
     inertia = el.find("inertial/inertia")
