@@ -14,7 +14,7 @@ moved there by the constant transform between them (twists by the adjoint, force
 transpose). Jacobians come body-fixed and linear-first: rows swapped to [ω; v] and, for the world
 frame, rotated by the link's orientation. ``getCenterOfMassPosition`` counts the links welded to the
 world (taken out here). KinDynComputations has no forward dynamics (iDynTree's
-``ArticulatedBodyAlgorithm`` is free-floating only and takes gravity as a base acceleration), no
+lower-level ``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no
 kinetic or potential energy and no time stepping: forward dynamics solves iDynTree's
 M v̇ = τ − b, ``simulate`` runs the project's integrators on it, energies are unsupported. Joint damping, friction and ``<mimic>`` are not read at all.
 
