@@ -13,10 +13,11 @@ inertia; the floating base is the link that holds the URDF root frame, and its p
 moved there by the constant transform between them (twists by the adjoint, forces by its
 transpose). Jacobians come body-fixed and linear-first: rows swapped to [ω; v] and, for the world
 frame, rotated by the link's orientation. ``getCenterOfMassPosition`` counts the links welded to the
-world (taken out here). KinDynComputations has no forward dynamics (iDynTree's
-lower-level ``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no
-kinetic or potential energy and no time stepping: forward dynamics solves iDynTree's
-M v̇ = τ − b, ``simulate`` runs the project's integrators on it, energies are unsupported. Joint damping, friction and ``<mimic>`` are not read at all.
+world (taken out here). KinDynComputations has no forward dynamics (iDynTree's lower-level
+``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no kinetic or potential
+energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b, ``simulate`` runs the
+project's integrators on it, energies are unsupported. Its dynamics have no joint damping,
+friction or mimic coupling, whatever the URDF says.
 
 Import behaviour (``as_loaded`` reports it per body in ``notes``): a link with zero mass but
 non-zero rotational inertia (bolt's feet) becomes a frame, its inertia dropped. ``aligned`` writes
