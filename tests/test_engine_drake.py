@@ -165,7 +165,8 @@ def test_mimic_refusals_carry_drakes_message():
     joint that does not exist: Drake refuses both as loaded, with its own words; aligned (mimic
     removed) loads them."""
     for robot, words in [("talos_reduced", "which has 0 DOF cannot mimic"), ("alex_psyonic_hands", "does not exist")]:
-        with pytest.raises(EngineError, match=f"drake: {robot}: cannot load: {re.escape(str(get(robot).path))}:.*{words}"):
+        path = re.escape(str(get(robot).path))
+        with pytest.raises(EngineError, match=f"drake: {robot}: cannot load: {path}:.*{words}"):
             pair(robot, "as_loaded")
         drake, ref = pair(robot)
         assert drake.joint_names == ref.joint_names

@@ -117,7 +117,8 @@ OFFSET_ROOT = """<robot name="offset_root">
     <inertia ixx="0.02" ixy="0.001" ixz="0" iyy="0.03" iyz="0.002" izz="0.04"/></inertial></link>
   <link name="arm"><inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
     <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.002"/></inertial></link>
-  <joint name="weld" type="fixed"><parent link="root"/><child link="body"/><origin xyz="0.1 0.2 0.3" rpy="0.3 0.2 0.1"/></joint>
+  <joint name="weld" type="fixed"><parent link="root"/><child link="body"/>
+    <origin xyz="0.1 0.2 0.3" rpy="0.3 0.2 0.1"/></joint>
   <joint name="j1" type="revolute"><parent link="body"/><child link="arm"/><origin xyz="0 0.1 0" rpy="0 0.4 0"/>
     <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="10" velocity="10"/></joint>
 </robot>"""

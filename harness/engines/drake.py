@@ -314,7 +314,8 @@ class DrakeEngine(Engine):
         return T.T @ self.plant.CalcMassMatrix(self.context) @ T
 
     def bias(self, q, v):
-        """Tᵀ (C v − τ_gravity + M Ṫ v): Drake's C v and force of gravity; M Ṫ v where T moves with a free base."""
+        """Tᵀ (C v − τ_gravity + M Ṫ v): Drake's C v and force of gravity; M Ṫ v where T moves with a free
+        base."""
         T, dTv = self._set(q, v)
         b = self.plant.CalcBiasTerm(self.context) - self.plant.CalcGravityGeneralizedForces(self.context)
         if dTv is not None:
@@ -376,7 +377,8 @@ class DrakeEngine(Engine):
             if b >= 0 or body.index() == self.plant.world_body().index():
                 continue
             mass = body.CalcSpatialInertiaInBodyFrame(self.context).get_mass()
-            c = self.plant.EvalBodyPoseInWorld(self.context, body).multiply(body.CalcCenterOfMassInBodyFrame(self.context))
+            X = self.plant.EvalBodyPoseInWorld(self.context, body)
+            c = X.multiply(body.CalcCenterOfMassInBodyFrame(self.context))
             m, first, P = m + mass, first + mass * c, P - mass * self.model.gravity @ c
         return m, first, P
 

@@ -268,10 +268,10 @@ class IdyntreeEngine(Engine):
     def native_calls(self, q, v, a, tau, link=None):
         """iDynTree's KinDynComputations on its own state (``setRobotState`` with the base pose, joint
         positions, body-fixed base twist, joint velocities and gravity, converted once into iDynTree's
-        types; each closure sets it): ``getFreeFloatingMassMatrix``, ``generalizedBiasForces``, ``generalizedGravityForces``,
-        ``inverseDynamics``, every link's ``getWorldTransform``, ``getFrameFreeFloatingJacobian``
-        (body-fixed); each returns the iDynTree object it filled. No forward dynamics: KinDynComputations
-        has none."""
+        types; each closure sets it): ``getFreeFloatingMassMatrix``, ``generalizedBiasForces``,
+        ``generalizedGravityForces``, ``inverseDynamics``, every link's ``getWorldTransform``,
+        ``getFrameFreeFloatingJacobian`` (body-fixed); each returns the iDynTree object it filled. No
+        forward dynamics: KinDynComputations has none."""
         kd, M, J, bias, wrenches = self.kd, self._M, self._J, self._bias, self._wrenches
         state, (base_acc, dds) = self._state(q, v), self._accelerations(a)
         out = idt.FreeFloatingGeneralizedTorques(self.idm)
