@@ -161,10 +161,10 @@ def test_zero_mass_link_gets_one_kg_as_loaded():
 
 
 def test_mimic_refusals_carry_drakes_message():
-    """talos's gripper has a fixed joint mimicking a revolute one, alex_psyonic_hands a mimic of a
-    joint that does not exist: Drake refuses both as loaded, with its own words; aligned (mimic
-    removed) loads them."""
-    for robot, words in [("talos_reduced", "which has 0 DOF cannot mimic"), ("alex_psyonic_hands", "does not exist")]:
+    """talos's gripper has a fixed joint mimicking a revolute one: Drake refuses it as loaded, with
+    its own words; aligned (mimic removed) loads it. (alex_psyonic_hands, whose mimic names a joint
+    that does not exist, is refused by the project's reader before any engine sees it.)"""
+    for robot, words in [("talos_reduced", "which has 0 DOF cannot mimic")]:
         path = re.escape(str(get(robot).path))
         with pytest.raises(EngineError, match=f"drake: {robot}: cannot load: {path}:.*{words}"):
             pair(robot, "as_loaded")
