@@ -13,6 +13,9 @@ Every function works on a leading batch axis: ``r`` of shape ``(..., 3)`` gives 
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+
 import numpy as np
 
 
@@ -233,6 +236,35 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 # (measured: a fresh 2.4 MB product 0.4-0.5 ms, 0.06 ms into a reused buffer; matmul_bl on talos'
 # 33 bodies 0.32 ms by einsum, 0.44 ms by broadcasting). The functions below are the ones above in
 # that layout (suffix ``_bl``).
+#
+# Fresh memory is what costs, so the process keeps the memory it frees (:func:`keep_freed_memory`,
+# called once on import): glibc's malloc hands arrays above its mmap threshold (128 KB at first,
+# a (10, 3, 1024) temporary is 240 KB) to the kernel and back on every call, and every page of
+# them is faulted in and zeroed again on the next. With freed memory kept in the heap, the same
+# pages serve the next call's temporaries. Measured at B = 1024 (ms per call, the same process,
+# before / after): panda crba 1.89 / 1.16, rnea 2.21 / 1.43; talos_reduced crba 22.4 / 13.5, rnea
+# 25.0 / 8.8, forward dynamics 33.1 / 23.6. A workspace of named buffers would do the same for the
+# big arrays only, with an ``out=`` threaded through every pass.
+
+MMAP_THRESHOLD = 64 << 20  # bytes: arrays up to this size come from the heap, not from mmap
+TRIM_THRESHOLD = 256 << 20  # bytes of freed heap the process keeps before giving memory back
+
+
+def keep_freed_memory() -> bool:
+    """Raise glibc's ``M_MMAP_THRESHOLD`` and ``M_TRIM_THRESHOLD`` (``mallopt``) to
+    :data:`MMAP_THRESHOLD` / :data:`TRIM_THRESHOLD` for this process, so that freed arrays are reused
+    rather than returned to the kernel; False (nothing changed) where the C library is not glibc.
+    The same as starting Python with ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` set."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # <malloc.h>
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+
+
+keep_freed_memory()
 
 
 def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
