@@ -13,8 +13,10 @@ one thread) are shown as the fastest any engine offers from Python, as a ratio t
 one-call-per-state loop. BLAS is pinned to one thread (threadpoolctl) for the whole benchmark.
 Target (issue 11): ratio ≤ 1 at B = 1024 for every row (stretch: ≤ 0.67).
 
-States are converted to Pinocchio's coordinates here, by joint name (a continuous joint is
-(cos θ, sin θ) in Pinocchio; the free joint's layout is the project's).
+Times are the CPU time of this thread (``time.thread_time``), not wall time: on a loaded machine
+a wall clock also counts the time the process waits for a core, which hits one side of a round and
+not the other (everything timed is single-threaded, BLAS included). States are converted to
+Pinocchio's coordinates by the Pinocchio adapter's ``to_engine_state`` (its model and data too).
 """
 
 from __future__ import annotations
@@ -34,47 +36,29 @@ ROUNDS = 21
 B1_CALLS = 20  # calls of the reference on one state per round (it costs ~0.2-1 ms a call)
 
 
-def _pinocchio_model(robot):
-    import pinocchio as pin
-
-    if robot.floating_base:
-        return pin.buildModelFromUrdf(str(robot.path), pin.JointModelFreeFlyer())
-    return pin.buildModelFromUrdf(str(robot.path))
-
-
-def _to_pinocchio(pm, model: rd.Model, q: np.ndarray, v: np.ndarray):
-    """``(pq (B, pm.nq), pv (B, pm.nv))``: the project's states in Pinocchio's coordinates, joints by name."""
-    pq, pv = np.zeros((len(q), pm.nq)), np.zeros((len(q), pm.nv))
-    for j in model.joints:
-        pj = pm.joints[1 if j.type == "floating" else pm.getJointId(j.name)]
-        pv[:, pj.idx_v:pj.idx_v + pj.nv] = v[:, j.v_index:j.v_index + j.nv]
-        if pj.nq == 2 * pj.nv:  # a continuous joint: (cos θ, sin θ)
-            pq[:, pj.idx_q], pq[:, pj.idx_q + 1] = np.cos(q[:, j.q_index]), np.sin(q[:, j.q_index])
-        else:
-            pq[:, pj.idx_q:pj.idx_q + pj.nq] = q[:, j.q_index:j.q_index + j.nq]
-    return pq, pv
-
-
 def _seconds(fn) -> float:
-    start = time.perf_counter()
+    """CPU seconds of this thread that ``fn()`` takes."""
+    start = time.thread_time()
     fn()
-    return time.perf_counter() - start
+    return time.thread_time() - start
 
 
 def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
     import pinocchio as pin
 
+    from harness import engines
+
     robot = get(name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = rd.load_urdf(robot.path, robot.floating_base)
-        pm = _pinocchio_model(robot)
-    pd = pm.createData()
+        engine = engines.load("pinocchio", robot.path, robot.floating_base, robot=name)
+    pm, pd = engine.pm, engine.pd
     rng = np.random.default_rng(0)
     q = rd.random_configuration(model, rng, batch)
     v, a = rng.normal(size=(2, batch, model.nv))
-    pq, pv = _to_pinocchio(pm, model, q, v)
-    _, pa = _to_pinocchio(pm, model, q, a)
+    pq, pv = map(np.array, zip(*map(engine.to_engine_state, q, v)))
+    pa = np.array([engine.to_engine_state(qi, ai)[1] for qi, ai in zip(q, a)])
     pool = pin.ModelPool(pm, 1)
     cols = [np.asfortranarray(x.T) for x in (pq, pv, pa)]  # (nq or nv, B): the parallel calls' layout
     cases = {
