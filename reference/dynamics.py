@@ -224,8 +224,8 @@ def ltl_factorization(model: Model, M: np.ndarray, overwrite: bool = False) -> n
             ancestors = model.tree.dof_ancestors[k]
             if ancestors.size:
                 H[k, ancestors] = row = H[k, ancestors] / pivot
-                x, y = np.triu_indices(ancestors.size)  # H_ij for j on the path from i up: y ≥ x
-                H[ancestors[x], ancestors[y]] -= row[x] * row[y]
+                x, y, i, j = model.tree.ancestor_pairs[k]  # H_ij for j on the path from i up
+                H[i, j] -= row[x] * row[y]
     bad = np.flatnonzero(~np.all(np.diagonal(H) > 0, axis=0))  # the factorization's first failure: the last
     if bad.size:
         joint = model.joints[model.tree.dof_body[bad[-1]]].name

@@ -113,6 +113,18 @@ class Tree:
             out.append(np.concatenate([[p], out[p]]).astype(int) if p >= 0 else np.zeros(0, dtype=int))
         return out
 
+    @cached_property
+    def ancestor_pairs(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """``ancestor_pairs[k] = (x, y, i, j)``: every pair of positions ``y ≥ x`` in
+        ``dof_ancestors[k]`` and its coordinates ``i = dof_ancestors[k][x]``, ``j = dof_ancestors[k][y]``
+        (j on the path from i up): the entries ``H_ij`` that step k of the LTL factorization updates
+        (*RBDA* Table 6.3). Built on first use, O(Σ depth²)."""
+        out = []
+        for ancestors in self.dof_ancestors:
+            x, y = np.triu_indices(ancestors.size)
+            out.append((x, y, ancestors[x], ancestors[y]))
+        return out
+
     def supports(self) -> np.ndarray:
         """``supports[i, c]``: coordinate c is in κ(i), it moves body i. Dense (n × nv): for the
         explicit form ``M = Jᵀ D J`` only (:mod:`reference.explicit`); no recursion uses it."""
