@@ -99,8 +99,11 @@ def spatial_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarra
 def spatial_accelerations(model: Model, s: np.ndarray, xd: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                           gravity: np.ndarray) -> np.ndarray:
     """Forward pass (1b): ``ẍ_i = ẍ_λ(i) + ṡ_i q̇_i + s_i q̈_i`` (slide 11) with ``ṡ_i = ẋ_i × s_i``,
-    so ``ṡ_i q̇_i = ẋ_i × v_J,i``, and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``."""
-    xdd = cross_motion_bl(xd, joint_velocities(model, s, qd)) + _per_body(model, s * qdd[:, None, :])
+    so ``ṡ_i q̇_i = ẋ_i × v_J,i``, and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``;
+    ``qdd`` None: q̈ = 0 (the bias)."""
+    xdd = cross_motion_bl(xd, joint_velocities(model, s, qd))
+    if qdd is not None:
+        xdd += _per_body(model, s * qdd[:, None, :])
     if model.n_bodies:
         xdd[model.tree.levels[0].bodies, 3:] -= np.asarray(gravity, float)[:, None]
     return model.tree.sum_over_supports(xdd)
@@ -123,8 +126,9 @@ def joint_forces(model: Model, s: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 def rnea_passes(model: Model, s, D: WorldInertia, qd, qdd, gravity) -> np.ndarray:
     """The four passes of RNEA in a row on a tree state ``(s, D)`` (:func:`tree_state`), states
-    ``(B, nv)`` in and out."""
-    qd, qdd = np.ascontiguousarray(qd.T), np.ascontiguousarray(qdd.T)
+    ``(B, nv)`` in and out; ``qdd`` None: q̈ = 0."""
+    qd = np.ascontiguousarray(qd.T)
+    qdd = None if qdd is None else np.ascontiguousarray(qdd.T)
     xd = spatial_velocities(model, s, qd)
     xdd = spatial_accelerations(model, s, xd, qd, qdd, gravity)
     return joint_forces(model, s, newton_euler(D, xd, xdd)).T
@@ -145,22 +149,22 @@ def rnea(model: Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.nda
 @batched
 def bias(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``b(q, q̇) = c(q, q̇) + gravity(q)``: RNEA with q̈ = 0."""
-    return rnea(model, q, qd, np.zeros_like(qd))
+    s, D = tree_state(model, q)
+    return rnea_passes(model, s, D, qd, None, model.gravity)
 
 
 @batched
 def coriolis(model: Model, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``c(q, q̇)`` alone (Coriolis and centrifugal): RNEA with q̈ = 0 and no gravity."""
     s, D = tree_state(model, q)
-    return rnea_passes(model, s, D, qd, np.zeros_like(qd), np.zeros(3))
+    return rnea_passes(model, s, D, qd, None, np.zeros(3))
 
 
 @batched
 def gravity(model: Model, q: np.ndarray) -> np.ndarray:
     """``gravity(q) = ∂P/∂q``: RNEA with q̇ = q̈ = 0 (the negative of the seed's g(q))."""
     s, D = tree_state(model, q)
-    zero = np.zeros((q.shape[0], model.nv))
-    return rnea_passes(model, s, D, zero, zero, model.gravity)
+    return rnea_passes(model, s, D, np.zeros((q.shape[0], model.nv)), None, model.gravity)
 
 
 # ------------------------------------------------------------------ CRBA, pass by pass
@@ -173,27 +177,38 @@ def composite_inertias(model: Model, D: WorldInertia) -> WorldInertia:
                         tree.sum_over_subtrees(D.I_O.copy()))
 
 
-def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
-    """(2): ``M_cd = s_cᵀ D^comp_body(d) s_d`` for every coordinate c in κ(d), and ``M_dc = M_cd``
-    (slide 11; zero where neither supports the other), ``M (B, nv, nv)``.
+def mass_matrix_packed(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
+    """(2): ``M_cd = s_cᵀ D^comp_body(d) s_d`` for every coordinate c in κ(d) (slide 11), the entries
+    of M's sparsity pattern packed column by column (``tree.packed``), ``(entries, B)``.
 
     *RBDA* Table 6.2's inner loop: ``F_d = D^comp_body(d) s_d``, then walk from d towards the root
     along ``dof_parent`` — here every coordinate's walk at once, one step per loop iteration (world
-    coordinates: F needs no transform on the way)."""
+    coordinates: F needs no transform on the way); step t writes entry ``start[d] + t``."""
     tree = model.tree
+    start = tree.packed[0]
     F = np.empty_like(s)
     for bodies, coords in tree.columns:
         F[coords] = D_comp.take(bodies).times(s[coords])
-    M = np.zeros((model.nv, model.nv, s.shape[-1]))
+    P = np.empty((tree.packed[1].size, s.shape[-1]))
     d = np.arange(model.nv)
-    M[d, d] = np.einsum("dxb,dxb->db", s, F)
-    c = tree.dof_parent
+    P[start] = np.einsum("dxb,dxb->db", s, F)
+    c, t = tree.dof_parent, 1
     while True:
         d, c = d[c >= 0], c[c >= 0]
         if not d.size:
             break
-        M[c, d] = M[d, c] = np.einsum("dxb,dxb->db", s[c], F[d])
-        c = tree.dof_parent[c]
+        P[start[d] + t] = np.einsum("dxb,dxb->db", s[c], F[d])
+        c, t = tree.dof_parent[c], t + 1
+    return P
+
+
+def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
+    """M full and symmetric, ``(B, nv, nv)``: :func:`mass_matrix_packed` with ``M_dc = M_cd``, zero
+    where neither coordinate supports the other."""
+    _, row, col = model.tree.packed
+    P = mass_matrix_packed(model, s, D_comp)
+    M = np.zeros((model.nv, model.nv, s.shape[-1]))
+    M[row, col] = M[col, row] = P
     return np.moveaxis(M, -1, 0)
 
 
@@ -209,24 +224,24 @@ def crba(model: Model, q: np.ndarray) -> np.ndarray:
     return crba_passes(model, *tree_state(model, q))
 
 
-def ltl_factorization(model: Model, M: np.ndarray, overwrite: bool = False) -> np.ndarray:
+def ltl_factorization(model: Model, H: np.ndarray) -> np.ndarray:
     """``M = Lᵀ L`` with L lower triangular and as sparse as M (*RBDA* Table 6.3, the LTL
     factorization: a Cholesky factorization in reverse order, which creates no fill-in on a tree):
     for k from the last coordinate up, ``L_kk = √H_kk``, ``L_ki = H_ki / L_kk`` and
-    ``H_ij -= L_ki L_kj`` for i, j in ``dof_ancestors[k]``. ``M (B, nv, nv)``; returns L batch-last,
-    ``(nv, nv, B)``, read only on the pattern of M's lower triangle (``overwrite``: in M's memory).
+    ``H_ij -= L_ki L_kj`` for i, j in ``dof_ancestors[k]`` (``tree.ltl_updates``). ``H`` is M packed
+    (:func:`mass_matrix_packed`), ``(entries, B)``, and becomes L in place: column k of the packed
+    pattern holds ``L_kk`` then row k of L, ``L_k,λ(k)``, ``L_k,λ(λ(k))``, ….
     Raises LinAlgError, naming the joint, if M is not positive definite."""
-    H = np.moveaxis(M, 0, -1)
-    H = H if overwrite and H.flags.c_contiguous else np.array(H)
+    start = model.tree.packed[0]
     with np.errstate(invalid="ignore", divide="ignore"):  # a non-positive pivot: found below, named
         for k in reversed(range(model.nv)):
-            H[k, k] = pivot = np.sqrt(H[k, k])
-            ancestors = model.tree.dof_ancestors[k]
-            if ancestors.size:
-                H[k, ancestors] = row = H[k, ancestors] / pivot
-                x, y, i, j = model.tree.ancestor_pairs[k]  # H_ij for j on the path from i up
-                H[i, j] -= row[x] * row[y]
-    bad = np.flatnonzero(~np.all(np.diagonal(H) > 0, axis=0))  # the factorization's first failure: the last
+            H[start[k]] = pivot = np.sqrt(H[start[k]])
+            x, y, entry = model.tree.ltl_updates[k]
+            if entry.size:
+                row = H[start[k] + 1:start[k] + 1 + model.tree.dof_ancestors[k].size]
+                row /= pivot
+                H[entry] -= row[x] * row[y]
+    bad = np.flatnonzero(~np.all(H[start] > 0, axis=-1))  # the factorization's first failure: the last
     if bad.size:
         joint = model.joints[model.tree.dof_body[bad[-1]]].name
         raise np.linalg.LinAlgError(f"M(q) is not positive definite (joint {joint!r} moves no inertia)")
@@ -234,16 +249,17 @@ def ltl_factorization(model: Model, M: np.ndarray, overwrite: bool = False) -> n
 
 
 def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``M⁻¹ y`` from :func:`ltl_factorization`'s ``L (nv, nv, B)`` (*RBDA* Table 6.4):
+    """``M⁻¹ y`` from :func:`ltl_factorization`'s packed ``L (entries, B)`` (*RBDA* Table 6.4):
     ``x = L⁻ᵀ y`` from the last coordinate up, then ``x = L⁻¹ x`` from the root down. ``y (B, nv)``."""
     x = np.array(y, dtype=float).T
-    ancestors = model.tree.dof_ancestors
+    start, ancestors = model.tree.packed[0], model.tree.dof_ancestors
+    rows = [L[start[i] + 1:start[i] + 1 + ancestors[i].size] for i in range(model.nv)]  # row i of L, views
     for i in reversed(range(model.nv)):
-        x[i] /= L[i, i]
-        x[ancestors[i]] -= L[i, ancestors[i]] * x[i]
+        x[i] /= L[start[i]]
+        x[ancestors[i]] -= rows[i] * x[i]
     for i in range(model.nv):
-        x[i] -= np.einsum("jb,jb->b", L[i, ancestors[i]], x[ancestors[i]])
-        x[i] /= L[i, i]
+        x[i] -= np.einsum("jb,jb->b", rows[i], x[ancestors[i]])
+        x[i] /= L[start[i]]
     return x.T
 
 
@@ -255,18 +271,19 @@ def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
 SPARSE_CHOLESKY_MIN_BATCH = 64
 
 
-def spd_solve(model: Model, M: np.ndarray, y: np.ndarray, overwrite: bool = False) -> np.ndarray:
+def spd_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``M⁻¹ y`` for ``M (B, nv, nv)`` positive definite, ``y (B, nv)``, by a Cholesky factorization:
     the tree's sparse ``M = Lᵀ L`` for a batch (:func:`ltl_factorization`), LAPACK's dense ``L Lᵀ``
-    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`); ``overwrite``: M's memory may be used.
-    Raises LinAlgError naming the joint whose pivot is not positive."""
+    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`). Raises LinAlgError naming the joint whose
+    pivot is not positive."""
+    _, row, col = model.tree.packed
     if len(M) >= SPARSE_CHOLESKY_MIN_BATCH:
-        return ltl_solve(model, ltl_factorization(model, M, overwrite), y)
+        return ltl_solve(model, ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col]), y)
     try:
         return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
                                                 check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
     except np.linalg.LinAlgError:
-        ltl_factorization(model, M)  # names the joint
+        ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col])  # names the joint
         raise
 
 
@@ -274,14 +291,18 @@ def spd_solve(model: Model, M: np.ndarray, y: np.ndarray, overwrite: bool = Fals
 def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
     """``(M(q), b(q, q̇))`` from one set of body frames (what forward dynamics needs)."""
     s, D = tree_state(model, q)
-    return crba_passes(model, s, D), rnea_passes(model, s, D, qd, np.zeros_like(qd), model.gravity)
+    return crba_passes(model, s, D), rnea_passes(model, s, D, qd, None, model.gravity)
 
 
 @batched
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky (:func:`spd_solve`)."""
-    M, b = mass_and_bias(model, q, qd)
-    return spd_solve(model, M, tau - b, overwrite=True)
+    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky (:func:`spd_solve`;
+    for a batch the sparse factorization runs on M as CRBA packs it, never a dense M)."""
+    s, D = tree_state(model, q)
+    b = rnea_passes(model, s, D, qd, None, model.gravity)
+    if len(q) < SPARSE_CHOLESKY_MIN_BATCH:
+        return spd_solve(model, crba_passes(model, s, D), tau - b)
+    return ltl_solve(model, ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D))), tau - b)
 
 
 @batched

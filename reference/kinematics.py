@@ -44,7 +44,8 @@ def joint_placements(model: Model, q: np.ndarray):
         p[idx] += rotate_bl(R_pj[idx], model.axes[idx, :, None]) * qT[qi][:, None, :]
     for body, q0 in zip(*model.floating):
         quat = q[:, q0 + 3:q0 + 7]
-        R_joint = np.moveaxis(quat_to_matrix(quat / np.linalg.norm(quat, axis=-1, keepdims=True)), 0, -1)
+        R_joint = np.ascontiguousarray(np.moveaxis(quat_to_matrix(quat / np.linalg.norm(quat, axis=-1, keepdims=True)),
+                                                   0, -1))  # contiguous: einsum on the strided view takes 15×
         p[body] += rotate_bl(R_pj[body], qT[q0:q0 + 3])
         R[body] = matmul_bl(R_pj[body], R_joint)
     return R, p

@@ -114,15 +114,28 @@ class Tree:
         return out
 
     @cached_property
-    def ancestor_pairs(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-        """``ancestor_pairs[k] = (x, y, i, j)``: every pair of positions ``y ≥ x`` in
-        ``dof_ancestors[k]`` and its coordinates ``i = dof_ancestors[k][x]``, ``j = dof_ancestors[k][y]``
-        (j on the path from i up): the entries ``H_ij`` that step k of the LTL factorization updates
-        (*RBDA* Table 6.3). Built on first use, O(Σ depth²)."""
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """M's sparsity pattern as a packed list, column by column: ``(start, row, col)`` with
+        ``start[d]`` the first entry of column d, whose entries are ``M[c, d]`` for c = d,
+        λ(d), λ(λ(d)), … (``dof_ancestors``), so entry ``start[d] + t`` is the t-th coordinate up
+        from d; ``row``, ``col`` the (c, d) of every entry. O(Σ depth): what M has that is not zero
+        (below the diagonal it is the transpose)."""
+        sizes = np.array([a.size + 1 for a in self.dof_ancestors], dtype=int)
+        start = np.cumsum(sizes) - sizes
+        row = np.concatenate([[d, *a] for d, a in enumerate(self.dof_ancestors)] or [[]]).astype(int)
+        return start, row, np.repeat(np.arange(sizes.size), sizes)
+
+    @cached_property
+    def ltl_updates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """``ltl_updates[k] = (x, y, entry)``: every pair of positions ``y ≥ x`` in ``dof_ancestors[k]``
+        and the packed entry (:attr:`packed`) of ``H_ij``, ``i = dof_ancestors[k][y]``,
+        ``j = dof_ancestors[k][x]`` (i on the path from j up: the entry y - x up in column j), which
+        step k of the LTL factorization updates (*RBDA* Table 6.3). Built on first use, O(Σ depth²)."""
+        start = self.packed[0]
         out = []
         for ancestors in self.dof_ancestors:
             x, y = np.triu_indices(ancestors.size)
-            out.append((x, y, ancestors[x], ancestors[y]))
+            out.append((x, y, start[ancestors[x]] + y - x))
         return out
 
     def supports(self) -> np.ndarray:
