@@ -17,10 +17,16 @@ inside a loop, so each loop step is one numpy addition over all the bodies of on
 the whole batch (:mod:`reference.tree`), and everything else (motion subspaces, inertias,
 Newton–Euler) runs over every body at once. Arrays are batch-last (``(n, 6, B)``, see
 :mod:`reference.spatial`), so each of those operations runs over B contiguous numbers; products are
-einsums and matmuls (no broadcast temporaries). numba (the issue's prototype of RNEA as plain loops:
-0.37× Pinocchio on panda) was not taken: it would be a second implementation of every pass, and
-``import numba`` alone costs what numpy and scipy together cost (0.16 s of CPU, measured here) in
-every worker process of the CLI. Timings against Pinocchio, measured in rounds: ``harness bench``.
+einsums and matmuls (no broadcast temporaries), and freed memory is reused rather than faulted in
+afresh (:func:`reference.spatial.keep_freed_memory`). numba (the issue's prototype of RNEA as plain
+loops: 0.37× Pinocchio on panda) was not taken: it would be a second implementation of every pass,
+and ``import numba`` alone costs what numpy and scipy together cost (0.16 s of CPU, measured here)
+in every worker process of the CLI. Timings against Pinocchio, measured in rounds: ``harness bench``.
+At B = 1024 the passes are bound by memory traffic, not by Python: every array of a batch is larger
+than a core's L2 cache (talos_reduced: a rotation per body 2.4 MB, M 11.8 MB), so forward dynamics
+never builds the dense M: CRBA's entries, packed column by column along the tree
+(:attr:`reference.tree.Tree.packed`, 369 numbers a state on talos_reduced instead of 1444), are
+factorized and solved in place.
 
 ``D_i`` is kept as its parameters (:class:`WorldInertia`: mass m, first moment h = m c, rotational
 inertia I_O about the world origin), which is what the 6×6 product needs. Gravity enters as the

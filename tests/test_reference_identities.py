@@ -251,3 +251,24 @@ def test_sparse_and_dense_cholesky_agree(rng):
     for i in (0, B - 1):
         single = rd.forward_dynamics(model, q[i], v[i], tau[i])
         assert np.abs(batch[i] - single).max() <= ROUNDING * max(1.0, np.abs(single).max())
+
+
+def test_packed_mass_matrix_is_the_pattern_of_m_and_its_factor_gives_m_back(model, rng):
+    """``tree.packed`` lists M's entries on or above the diagonal that a tree lets be nonzero, once
+    each (M is zero elsewhere, for any q), and the packed LTL factorization forward dynamics runs on gives
+    ``Lᵀ L = M``, L lower triangular on that pattern (*RBDA* Table 6.3: no fill-in)."""
+    B = 8
+    q = rd.random_configuration(model, rng, B)
+    M = rd.crba(model, q)
+    start, row, col = model.tree.packed
+    assert np.all(row <= col) and len(set(zip(row.tolist(), col.tolist()))) == row.size
+    pattern = np.zeros((model.nv, model.nv), bool)
+    pattern[row, col] = pattern[col, row] = True
+    assert np.all(M[:, ~pattern] == 0)
+    s, D = dynamics.tree_state(model, q)
+    P = dynamics.mass_matrix_packed(model, s, dynamics.composite_inertias(model, D))
+    np.testing.assert_array_equal(P, np.moveaxis(M, 0, -1)[row, col])
+    L = np.zeros((model.nv, model.nv, B))
+    L[col, row] = dynamics.ltl_factorization(model, P)  # column k's entries are row k of L
+    LtL = np.einsum("kib,kjb->bij", L, L)
+    assert np.abs(LtL - M).max() <= ROUNDING * max(1.0, np.abs(M).max())
