@@ -270,21 +270,20 @@ def keep_freed_memory() -> bool:
 keep_freed_memory()
 
 
-def cross_bl(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """``a × b`` over axis -2 (components), batch last; into ``out`` if given."""
+def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over axis -2 (components), batch last."""
     a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
     b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
-    if out is None:
-        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    for k, (x, y, u, v) in enumerate(((a1, b2, a2, b1), (a2, b0, a0, b2), (a0, b1, a1, b0))):
-        np.multiply(x, y, out=out[..., k, :])
-        out[..., k, :] -= u * v
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0, :])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1, :])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2, :])
     return out
 
 
-def rotate_bl(R: np.ndarray, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def rotate_bl(R: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``R x`` for rotations ``(..., 3, 3, B)`` (or constant ``(..., 3, 3, 1)``) and vectors ``(..., 3, B)``."""
-    return np.einsum("...ijb,...jb->...ib", R, x, out=out)
+    return np.einsum("...ijb,...jb->...ib", R, x)
 
 
 def matmul_bl(A: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -295,30 +294,17 @@ def matmul_bl(A: np.ndarray, C: np.ndarray) -> np.ndarray:
 def cross_motion_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a × b = crm(a) b`` for motion vectors ``(..., 6, B)``: ``[ω_a × ω_b; v_a × ω_b + ω_a × v_b]``."""
     wa, va, wb, vb = a[..., :3, :], a[..., 3:, :], b[..., :3, :], b[..., 3:, :]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    cross_bl(wa, wb, out=out[..., :3, :])
-    cross_bl(va, wb, out=out[..., 3:, :])
-    out[..., 3:, :] += cross_bl(wa, vb)
-    return out
+    return np.concatenate([cross_bl(wa, wb), cross_bl(va, wb) + cross_bl(wa, vb)], axis=-2)
 
 
 def cross_force_bl(a: np.ndarray, f: np.ndarray) -> np.ndarray:
     """``a ×* f = crf(a) f`` for a motion a and a force f ``(..., 6, B)``: ``[ω × n + v × f; ω × f]``."""
     wa, va, n, fl = a[..., :3, :], a[..., 3:, :], f[..., :3, :], f[..., 3:, :]
-    out = np.empty(np.broadcast_shapes(a.shape, f.shape))
-    cross_bl(wa, n, out=out[..., :3, :])
-    out[..., :3, :] += cross_bl(va, fl)
-    cross_bl(wa, fl, out=out[..., 3:, :])
-    return out
+    return np.concatenate([cross_bl(wa, n) + cross_bl(va, fl), cross_bl(wa, fl)], axis=-2)
 
 
 def inertia_times_bl(mass, h: np.ndarray, I_O: np.ndarray, m_vec: np.ndarray) -> np.ndarray:
     """:func:`inertia_times` batch last: ``[I_O ω + h × v; m v - h × ω]``, ``mass (..., 1, 1)``
     (or per state), ``h (..., 3, B)``, ``I_O (..., 3, 3, B)``, ``m_vec (..., 6, B)``."""
     w, v = m_vec[..., :3, :], m_vec[..., 3:, :]
-    out = np.empty(m_vec.shape)
-    rotate_bl(I_O, w, out=out[..., :3, :])
-    out[..., :3, :] += cross_bl(h, v)
-    np.multiply(mass, v, out=out[..., 3:, :])
-    out[..., 3:, :] -= cross_bl(h, w)
-    return out
+    return np.concatenate([rotate_bl(I_O, w) + cross_bl(h, v), mass * v - cross_bl(h, w)], axis=-2)
