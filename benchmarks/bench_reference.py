@@ -43,6 +43,13 @@ def _seconds(fn) -> float:
     return time.thread_time() - start
 
 
+def _each(call, n: int) -> None:
+    """``call(i)`` for i < n, each result dropped at once (as a loop over states would: a list of all
+    of them grows the heap by a batch of fresh matrices, which Pinocchio's time would then include)."""
+    for i in range(n):
+        call(i)
+
+
 def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
     import pinocchio as pin
 
@@ -74,8 +81,8 @@ def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
         ref(1), ref(batch), pin_call(0), parallel and parallel()  # warm-up
         per_round = []
         for _ in range(rounds):
-            t_pin = _seconds(lambda: [pin_call(i) for i in range(batch)]) / batch
-            t_1 = _seconds(lambda: [ref(1) for _ in range(B1_CALLS)]) / B1_CALLS
+            t_pin = _seconds(lambda: _each(pin_call, batch)) / batch
+            t_1 = _seconds(lambda: _each(lambda _: ref(1), B1_CALLS)) / B1_CALLS
             t_B = _seconds(lambda: ref(batch)) / batch
             t_par = _seconds(parallel) / batch if parallel else np.nan
             per_round.append((t_pin, t_1, t_B, t_par, t_1 / t_pin, t_B / t_pin, t_par / t_pin))
