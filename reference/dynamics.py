@@ -308,7 +308,8 @@ def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarra
     b = rnea_passes(model, s, D, qd, None, model.gravity)
     if len(q) < SPARSE_CHOLESKY_MIN_BATCH:
         return spd_solve(model, crba_passes(model, s, D), tau - b)
-    return ltl_solve(model, ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D))), tau - b)
+    L = ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D)))
+    return ltl_solve(model, L, tau - b)
 
 
 @batched

@@ -244,12 +244,13 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 # called once on import): glibc's malloc hands arrays above its mmap threshold (128 KB at first,
 # a (10, 3, 1024) temporary is 240 KB) to the kernel and back on every call, and every page of
 # them is faulted in and zeroed again on the next. With freed memory kept in the heap, the same
-# pages serve the next call's temporaries. Measured at B = 1024 (ms per call, the same process,
-# before / after): panda crba 1.89 / 1.16, rnea 2.21 / 1.43; talos_reduced crba 22.4 / 13.5, rnea
-# 25.0 / 8.8, forward dynamics 33.1 / 23.6. A workspace of named buffers would do the same for the
-# big arrays only, with an ``out=`` threaded through every pass.
+# pages serve the next call's temporaries. Measured at B = 1024 on the passes as they were before
+# (ms of CPU per call, the least of 15, without / with): panda crba 1.91 / 1.11, rnea 2.25 / 1.45,
+# forward dynamics 3.14 / 2.45; talos_reduced crba 10.7 / 6.0, rnea 10.0 / 5.9, forward dynamics
+# 19.1 / 14.6. A workspace of named buffers would do the same for the big arrays only, with an
+# ``out=`` threaded through every pass (the results must be fresh arrays anyway).
 
-MMAP_THRESHOLD = 64 << 20  # bytes: arrays up to this size come from the heap, not from mmap
+MMAP_THRESHOLD = 32 << 20  # bytes: arrays up to this size come from the heap (glibc's largest on 64 bit)
 TRIM_THRESHOLD = 256 << 20  # bytes of freed heap the process keeps before giving memory back
 
 

@@ -3,7 +3,10 @@ transforms against the velocity-shift rule, quaternions against rotation matrice
 
 from __future__ import annotations
 
+import resource
+
 import numpy as np
+import pytest
 
 from reference import spatial as sp
 
@@ -59,3 +62,16 @@ def test_quaternions(rng):
     np.testing.assert_allclose(sp.quat_to_matrix(sp.quat_multiply(q, q2)), R @ sp.quat_to_matrix(q2), atol=TOL)
     w = rng.normal(size=(20, 3))
     np.testing.assert_allclose(sp.quat_log(sp.quat_exp(w * 0.5)), w * 0.5, atol=1e-10)
+
+
+def test_freed_arrays_are_reused_without_page_faults():
+    """After :func:`reference.spatial.keep_freed_memory` (called when the reference is imported) an
+    array of a batch's size, freed, is allocated again from the same pages: no page is faulted in
+    (glibc's default would mmap it afresh each time: about 600 faults for 2.4 MB)."""
+    if not sp.keep_freed_memory():
+        pytest.skip("not glibc: mallopt is not available")
+    np.ones(300_000)  # 2.4 MB, a talos_reduced rotation per body at B = 1024
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(5):
+        np.ones(300_000)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before < 100
