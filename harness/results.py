@@ -2,16 +2,37 @@
 
 A :class:`TaskResult` writes and reads itself: ``<stem>.npz`` (the sampled values of every quantity)
 and ``<stem>.json`` (everything else), the JSON last, so that its presence means the task completed.
+Each file is written aside and renamed into place; the JSON carries the SHA-256 of both, and
+:meth:`TaskResult.read` refuses (:class:`CorruptResult`, naming the file) an entry that does not match.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import json
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+
+class CorruptResult(ValueError):
+    """A stored result that is truncated, garbled or altered: its files do not match their checksum."""
+
+
+def _atomic_write(path: str, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=".tmp-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def _checksum(body: dict, npz: bytes) -> str:
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode() + npz).hexdigest()
 
 
 @dataclass
@@ -47,17 +68,30 @@ class TaskResult:
         return [q for q, s in self.quantities.items() if s["status"] == "error"]
 
     def write(self, stem) -> None:
-        """``<stem>.npz`` then ``<stem>.json`` (atomically: written aside, then renamed)."""
-        np.savez_compressed(f"{stem}.npz", **self.arrays)
-        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
-        tmp = Path(f"{stem}.json.tmp")
-        tmp.write_text(json.dumps(data))
-        tmp.replace(f"{stem}.json")
+        """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed)."""
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **self.arrays)
+        npz = buf.getvalue()
+        body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
+        body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
+        _atomic_write(f"{stem}.npz", npz)
+        _atomic_write(f"{stem}.json", json.dumps({**body, "sha256": _checksum(body, npz)}).encode())
 
     @classmethod
     def read(cls, stem) -> TaskResult:
-        """The result :meth:`write` left at ``stem``."""
-        data = json.loads(Path(f"{stem}.json").read_text())
-        npz = Path(f"{stem}.npz")
-        arrays = dict(np.load(npz)) if npz.is_file() else {}
-        return cls(**data, arrays=arrays)
+        """The result :meth:`write` left at ``stem``; :class:`CorruptResult` if it is not intact."""
+        path = Path(f"{stem}.json")
+        try:
+            body = json.loads(path.read_text())
+            checksum = body.pop("sha256")
+            npz = Path(f"{stem}.npz").read_bytes()
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
+        if _checksum(body, npz) != checksum:
+            raise CorruptResult(f"{path}: its content does not match its checksum (truncated or altered)")
+        try:
+            with np.load(io.BytesIO(npz)) as z:
+                arrays = dict(z)
+            return cls(**body, arrays=arrays)
+        except (OSError, ValueError, TypeError) as exc:
+            raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc

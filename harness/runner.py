@@ -1,7 +1,9 @@
-"""Run robots × engines × modes, each in its own worker process, and compare the results.
+"""Run robots × engines × modes in worker processes (:mod:`harness.executor`), time the engines, and
+compare the results.
 
-Results are cached per task under ``cache_dir`` (keyed by everything that changes them), so an
-interrupted run resumes where it stopped and a crashed or hung engine costs only its own row.
+Results are cached per task under ``cache_dir`` (keyed by everything that changes them, checked by
+their checksum when read back), so an interrupted run resumes where it stopped and a crashed or hung
+engine costs only its own row.
 """
 
 from __future__ import annotations
@@ -10,19 +12,18 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import os
-import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from harness import urdf_prep
 from harness.diagnose import diagnose
 from harness.engines import ENGINES
+from harness.executor import Job, LocalExecutor, Outcome
 from harness.quantities import QUANTITIES
-from harness.results import TaskResult
+from harness.results import CorruptResult, TaskResult
 
 
 @dataclass
@@ -38,6 +39,8 @@ class RunConfig:
     jobs: int = 1
     cache_dir: Path = Path("reports/runs")
     resume: bool = True
+    executor: str = "local"  # or "dask": the accuracy tasks on the Dask cluster at ``scheduler``
+    scheduler: str | None = None
 
 
 def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
@@ -46,13 +49,13 @@ def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
         quantities += [n for q in cfg.quantities for n in QUANTITIES[q].needs_from_reference if n not in quantities]
     return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
             "engine": engine, "mode": mode, "samples": cfg.samples, "seed": cfg.seed,
-            "quantities": quantities, "timing": cfg.timing and mode == "aligned"}
+            "quantities": quantities}
 
 
 def _code_hash() -> bytes:
     """The code that computes results (not the report's): a change to it invalidates the cache."""
     here = Path(__file__).parent
-    src = [here / "worker.py", here / "quantities.py", here / "sampling.py", here / "results.py", here / "errors.py",
+    src = [here / "worker.py", here / "executor.py", here / "quantities.py", here / "sampling.py", here / "results.py", here / "errors.py",
            here / "timing.py", here / "urdf_prep.py",
            *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
     return hashlib.sha1("".join(sorted(p.read_text() for p in src)).encode()).digest()
@@ -67,64 +70,105 @@ def _stem(cfg: RunConfig, task: dict, code: bytes) -> Path:
     return Path(cfg.cache_dir) / f"{task['robot']}__{task['engine']}__{task['mode']}__{key}"
 
 
-def _finish(stem: Path, task: dict, reason: str | None) -> TaskResult:
-    """The task's result as its worker wrote it, or one carrying why there is none."""
-    return TaskResult(task, failure=reason) if reason is not None else TaskResult.read(stem)
+def _cached(cfg: RunConfig, stem: Path) -> TaskResult | None:
+    """The stored result at ``stem`` if resuming and it is intact; a corrupt one is named in a warning,
+    removed, and ``None`` returned (the task runs again)."""
+    if not (cfg.resume and Path(f"{stem}.json").is_file()):
+        return None
+    try:
+        return TaskResult.read(stem)
+    except CorruptResult as exc:
+        print(f"warning: {exc}; discarded, computing it again", file=sys.stderr)
+        for suffix in (".json", ".npz"):
+            Path(f"{stem}{suffix}").unlink(missing_ok=True)
+        return None
 
 
-def _crash_reason(stem: Path, code: int) -> str:
-    log = Path(f"{stem}.stderr.log")
-    err = log.read_text(errors="replace").strip().splitlines() if log.is_file() else []
-    signal = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
-    return f"the worker process crashed ({signal})" + (f": {err[-1]}" if err else "")
+def _execute(cfg: RunConfig, executor, tasks: list[dict], stems: list[Path], key, on_result) -> None:
+    """Each task's result from the cache or ``executor`` (as one :class:`~harness.executor.Job` per
+    task whose worker is ``key(task)``); ``on_result(index, result, seconds)`` as each is known."""
+    jobs = {}
+    for i, (task, stem) in enumerate(zip(tasks, stems)):
+        result = _cached(cfg, stem)
+        if result is not None:
+            on_result(i, dataclasses.replace(result, task=task, cached=True), 0.0)
+        else:
+            Path(f"{stem}.task.json").write_text(json.dumps(task))
+            jobs[len(jobs)] = (i, Job(task, stem, key(task)))
+
+    def done(j: int, outcome: Outcome):
+        i, job = jobs[j]
+        result = TaskResult(job.task, failure=outcome.failure) if outcome.failure else _read_fresh(job)
+        if outcome.note:
+            result.notes.append(outcome.note)
+        on_result(i, result, outcome.seconds)
+
+    executor.run([job for _, job in jobs.values()], done)
+
+
+def _read_fresh(job: Job) -> TaskResult:
+    try:
+        return TaskResult.read(job.stem)
+    except CorruptResult as exc:  # written by this run's worker: a disk or concurrency fault
+        return TaskResult(job.task, failure=f"its result could not be read back: {exc}")
+
+
+def accuracy_executor(cfg: RunConfig):
+    """Where the accuracy tasks run: worker processes here, or the Dask cluster at ``cfg.scheduler``."""
+    if cfg.executor == "dask":
+        from harness.executor import DaskExecutor
+
+        return DaskExecutor(cfg.scheduler, jobs=cfg.jobs, timeout=cfg.timeout)
+    return LocalExecutor(jobs=cfg.jobs, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))
 
 
 def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
-    """Run every task (``jobs`` at a time), in the order robots × engines × modes."""
+    """Every task (robots × engines × modes, ``jobs`` at a time on ``cfg.executor``), then, with
+    ``cfg.timing``, every robot's timings (one robot at a time, alone, on this machine)."""
     Path(cfg.cache_dir).mkdir(parents=True, exist_ok=True)
+    if not cfg.resume:
+        urdf_prep.clear()
     code = _code_hash()
     todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
     results: dict[int, TaskResult] = {}
-    pending = list(enumerate(todo))
-    running: dict[int, tuple] = {}
-    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    done = 0
-    while pending or running:
-        while pending and len(running) < max(1, cfg.jobs):
-            i, task = pending.pop(0)
-            stem = _stem(cfg, task, code)
-            if cfg.resume and Path(f"{stem}.json").is_file():
-                results[i] = dataclasses.replace(TaskResult.read(stem), task=task, cached=True)
-                done += 1
-                _report(progress, done, len(todo), task, results[i], 0.0)
+    timed = [r for r in cfg.robots if cfg.timing and "aligned" in cfg.modes]
+    total = len(todo) + len(timed)
+
+    def accuracy_done(i, result, seconds):
+        results[i] = result
+        _report(progress, len(results), total, todo[i], result, seconds)
+
+    _execute(cfg, accuracy_executor(cfg), todo, [_stem(cfg, t, code) for t in todo], lambda t: t["engine"], accuracy_done)
+    out = [results[i] for i in range(len(todo))]
+    if timed:
+        timing = LocalExecutor(jobs=1, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))  # alone: honest timings
+        _run_timings(cfg, timing, timed, out, code, progress, total)
+    return out
+
+
+def _run_timings(cfg: RunConfig, executor, robots: list, out: list[TaskResult], code: bytes, progress, total) -> None:
+    """One timing task per robot over the engines whose aligned task produced results; each engine's
+    timings go onto its aligned :class:`TaskResult`."""
+    aligned = {(r.task["robot"], r.engine): r for r in out if r.task["mode"] == "aligned" and not r.failure}
+    tasks = [{"kind": "timing", "robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
+              "engine": "timing", "mode": "aligned", "seed": cfg.seed,
+              "engines": [e for e in cfg.engines if (robot.name, e) in aligned]} for robot in robots]
+
+    def timing_done(i, result, seconds):
+        _report(progress, total - len(robots) + i + 1, total, tasks[i], result, seconds)
+        for engine in tasks[i]["engines"]:
+            target = aligned[tasks[i]["robot"], engine]
+            if result.failure:
+                target.notes.append(f"not timed: the timing process failed ({result.failure})")
                 continue
-            Path(f"{stem}.task.json").write_text(json.dumps(task))
-            # stderr to a file, not a pipe: an engine that writes a lot (DART warns per link) would
-            # fill a pipe nobody reads before the end, and block
-            with open(f"{stem}.stderr.log", "wb") as log:
-                proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
-                                        stdout=subprocess.DEVNULL, stderr=log, env=env)
-            running[i] = (proc, stem, task, time.monotonic())
-        time.sleep(0.02)
-        for i, (proc, stem, task, t0) in list(running.items()):
-            elapsed = time.monotonic() - t0
-            if proc.poll() is None and elapsed < cfg.timeout:
-                continue
-            reason = None
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-                reason = f"timed out after {cfg.timeout:.0f} s (the engine hung or is too slow)"
-            elif not Path(f"{stem}.json").is_file():
-                reason = _crash_reason(stem, proc.returncode)
-            results[i] = _finish(stem, task, reason)
-            if reason is None and proc.returncode != 0:  # results written, then a crash at exit
-                results[i].notes.append(
-                    f"the worker exited abnormally after writing its results ({_crash_reason(stem, proc.returncode)})")
-            del running[i]
-            done += 1
-            _report(progress, done, len(todo), task, results[i], elapsed)
-    return [results[i] for i in range(len(todo))]
+            for name, value in result.timings.get(engine, {}).items():
+                setattr(target, name, value)
+            target.notes += [n for n in result.notes if n.startswith(f"{engine}: ")]
+        if result.timings and not all(s.get("converged", True) for e in result.timings.values()
+                                      for path in e.values() for s in path.values()):
+            result.notes.append("some ratios stopped at the round cap or time budget before ±3 %")
+
+    _execute(cfg, executor, tasks, [_stem(cfg, t, code) for t in tasks], lambda t: "timing", timing_done)
 
 
 def _report(progress, done, total, task, result, seconds):

@@ -23,11 +23,14 @@ class State:
 def sample_states(model, n: int, seed: int) -> list[State]:
     """``n`` states, identical for every engine: q valid on the manifold
     (:func:`reference.random_configuration`), v and q̈ standard normal, and τ = ID(q, v, q̈) of the
-    reference (RNEA), so forward dynamics should give q̈ back."""
+    reference (RNEA), so forward dynamics should give q̈ back. Drawn and evaluated as one batch."""
     rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        q = rd.random_configuration(model, rng)
-        v, a = rng.normal(size=(2, model.nv))
-        out.append(State(q, v, a, rd.rnea(model, q, v, a)))
-    return out
+    q = rd.random_configuration(model, rng, n)
+    v, a = rng.normal(size=(2, n, model.nv))
+    tau = rd.rnea(model, q, v, a).reshape(n, model.nv)
+    return [State(*x) for x in zip(q, v, a, tau)]
+
+
+def stacked(states: list[State]) -> State:
+    """The states as one batch: each field stacked, ``(B, n)``."""
+    return State(*(np.array([getattr(s, f) for s in states]) for f in ("q", "v", "a", "tau")))

@@ -5,11 +5,19 @@ answers from a cache), with ``n`` chosen so that a block lasts about ``block_sec
 statistics are over blocks: median and interquartile range of the time per call. The same loop
 around a function that does nothing gives the loop's own overhead, reported next to the times
 (not subtracted: it is what any caller pays too, and it is small next to them).
+
+:func:`time_rounds` times several calls **interleaved**: each round runs one block of every call, the
+calls of one quantity next to each other, so that a ratio of two calls (an engine to the baseline)
+comes from the same moments of the machine's load, round after round. A round's time of a call is the
+fastest of ``sub_blocks`` short blocks: on a shared machine a block the scheduler interrupted only gets
+slower, so the fastest is the call's own cost. It stops when the 95 % confidence interval of every
+median ratio is within ±``target`` (or at a round cap or a time budget).
 """
 
 from __future__ import annotations
 
 import gc
+import random
 import time
 
 import numpy as np
@@ -23,12 +31,8 @@ def _block(fn, args, n: int) -> float:
     return time.perf_counter() - start
 
 
-def _noop(*_):
-    return None
-
-
-def time_per_call(fn, args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
-    """``{"median", "q1", "q3", "min", "calls_per_block", "blocks"}`` in seconds per call."""
+def _calibrate(fn, args, block_seconds: float) -> int:
+    """Calls per block so that a block lasts about ``block_seconds`` (after a warm-up of a few calls)."""
     for a in args[:3]:  # warm-up: first-call allocations, lazy initialization
         fn(*a)
     n = 1
@@ -37,7 +41,16 @@ def time_per_call(fn, args: list[tuple], block_seconds: float = 0.02, blocks: in
         if t >= block_seconds / 4 or n >= 1 << 20:
             break
         n *= 2
-    n = max(1, int(n * block_seconds / max(t, 1e-9)))
+    return max(1, int(n * block_seconds / max(t, 1e-9)))
+
+
+def _noop(*_):
+    return None
+
+
+def time_per_call(fn, args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
+    """``{"median", "q1", "q3", "min", "calls_per_block", "blocks"}`` in seconds per call."""
+    n = _calibrate(fn, args, block_seconds)
     enabled = gc.isenabled()
     gc.disable()
     try:
@@ -53,3 +66,67 @@ def time_per_call(fn, args: list[tuple], block_seconds: float = 0.02, blocks: in
 def loop_overhead(args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
     """The same measurement around a function that does nothing."""
     return time_per_call(_noop, args, block_seconds, blocks)
+
+
+def median_ci(x, z: float = 1.96) -> tuple[float, float, float]:
+    """Median of ``x`` and its distribution-free confidence interval (order statistics of the binomial
+    B(n, 1/2), normal approximation; ``z = 1.96``: 95 %)."""
+    x = np.sort(np.asarray(x, dtype=float))
+    n = len(x)
+    h = z * np.sqrt(n) / 2
+    lo, hi = max(0, int(np.floor(n / 2 - h))), min(n - 1, int(np.ceil(n / 2 + h)) - 1)
+    return float(np.median(x)), float(x[lo]), float(x[hi])
+
+
+def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: float = 0.0005, sub_blocks: int = 3,
+                target: float = 0.03, min_rounds: int = 9, max_rounds: int = 41, budget_seconds: float = 20.0,
+                seed: int = 0) -> dict:
+    """Interleaved timing of ``calls`` (``{key: (fn, args)}``).
+
+    ``baseline[key]``: the key each call's ratio is taken to (``None``: no ratio); ``groups[key]``:
+    the calls timed next to each other in a round (one quantity), in a fresh random order each round.
+    Returns per key the statistics of :func:`time_per_call` over rounds, plus ``ratio``, ``ratio_lo``,
+    ``ratio_hi`` (median of the per-round ratios and its 95 % interval) where there is a baseline,
+    and ``converged`` (every interval within ±``target``, else the cap or the budget stopped it).
+    """
+    rng = random.Random(seed)
+    n = {k: _calibrate(fn, args, block_seconds) for k, (fn, args) in calls.items()}
+    order: dict = {}
+    for k in calls:
+        order.setdefault(groups[k], []).append(k)
+    times = {k: [] for k in calls}
+    start, converged = time.perf_counter(), False
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for r in range(max_rounds):
+            for keys in order.values():
+                for k in rng.sample(keys, len(keys)):
+                    fn, args = calls[k]
+                    times[k].append(min(_block(fn, args, n[k]) for _ in range(sub_blocks)) / n[k])
+            if r + 1 >= min_rounds:
+                gc.collect()  # between rounds, not inside a block
+                converged = all(_within(_ratio(times, k, baseline[k]), target) for k in calls if baseline.get(k))
+                if converged or time.perf_counter() - start > budget_seconds:
+                    break
+    finally:
+        if enabled:
+            gc.enable()
+    out = {}
+    for k, t in times.items():
+        t = np.array(t)
+        q1, median, q3 = np.percentile(t, [25, 50, 75])
+        out[k] = {"median": float(median), "q1": float(q1), "q3": float(q3), "min": float(t.min()),
+                  "calls_per_block": n[k], "blocks": len(t), "converged": converged}
+        if baseline.get(k):
+            out[k]["ratio"], out[k]["ratio_lo"], out[k]["ratio_hi"] = median_ci(_ratio(times, k, baseline[k]))
+    return out
+
+
+def _ratio(times: dict, key, base) -> np.ndarray:
+    return np.array(times[key]) / np.array(times[base])
+
+
+def _within(ratios: np.ndarray, target: float) -> bool:
+    median, lo, hi = median_ci(ratios)
+    return max(median - lo, hi - median) <= target * median

@@ -4,19 +4,77 @@ Engines import more than rigid-body parameters (damping, friction, mimic couplin
 they cannot find (``package://`` URIs), or choke on meshes that dynamics never uses. Every adapter
 passes its URDF through :func:`prepare_urdf` with the options its importer needs; what each option
 changes is listed in the report as part of the comparison mode.
+
+The copies live in a private folder of this user (:data:`CACHE`, mode 0700; ``RBD_HARNESS_URDF_CACHE``
+moves it), named by the hash of their content and checked against it before each use: a copy that was
+edited, or a file, link or folder planted in its place, is named in a warning, removed and written
+again, never used.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
+import stat
 import tempfile
+import warnings
 from pathlib import Path
 
 from lxml import etree
 
 from reference.model import URDFError
 
-CACHE = Path(tempfile.gettempdir()) / "rbd-harness-urdf"
+CACHE = Path(os.environ.get("RBD_HARNESS_URDF_CACHE")
+             or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rbd-harness" / "urdf")
+
+
+def private_dir() -> Path:
+    """:data:`CACHE`, created with mode 0700; refused (``PermissionError`` saying what to do) if it is a
+    link, not a folder, not this user's, or open to others."""
+    CACHE.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = os.lstat(CACHE)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise PermissionError(f"{CACHE}: the folder of prepared URDF copies is not a private folder of this user "
+                              f"(mode {stat.filemode(st.st_mode)}, owner uid {st.st_uid}); remove it, or set "
+                              "RBD_HARNESS_URDF_CACHE to another path")
+    return CACHE
+
+
+def clear() -> None:
+    """Remove every prepared copy (``--fresh``): the next use writes them again."""
+    if CACHE.is_dir() and not CACHE.is_symlink():
+        shutil.rmtree(CACHE)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def store(data: bytes, name: str) -> Path:
+    """``data`` as ``CACHE/<hash of data>/name``: the existing file if it is a regular file with exactly
+    this content, else written afresh (temp file + rename) after a warning naming what was there."""
+    folder = private_dir() / hashlib.sha256(data).hexdigest()[:24]
+    dst = folder / name
+    try:
+        if stat.S_ISDIR(os.lstat(folder).st_mode) and stat.S_ISREG(os.lstat(dst).st_mode) and dst.read_bytes() == data:
+            return dst
+    except OSError:
+        pass
+    for path, what in ((folder, "folder"), (dst, "copy")):
+        if os.path.lexists(path) and (path is dst or not stat.S_ISDIR(os.lstat(path).st_mode)):
+            warnings.warn(f"{path}: a prepared URDF {what} that does not match its content hash (edited or "
+                          "planted); removed and written again", stacklevel=2)
+            _remove(path)
+    folder.mkdir(mode=0o700, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, dst)
+    return dst
 
 
 def package_roots(extra=()) -> list[Path]:
@@ -46,10 +104,11 @@ def resolve_uri(uri: str, roots) -> str:
 def prepare_urdf(src, *, strip_geometry: bool = True, strip_joint_dynamics: bool = True,
                  strip_mimic: bool = True, explicit_massless: bool = False,
                  package_dirs=()) -> Path:
-    """Write a cleaned copy of ``src`` (cached by content and options) and return its path.
+    """Write a cleaned copy of ``src`` (:func:`store`: named by its content) and return its path.
 
     - ``strip_geometry``: drop ``<visual>`` and ``<collision>`` (meshes are irrelevant to dynamics);
-      otherwise ``package://`` URIs are made absolute;
+      otherwise mesh paths are made absolute (``package://`` URIs, and relative paths against the
+      folder of ``src``, so that they still resolve from the copy);
     - ``strip_joint_dynamics``: drop ``<dynamics>`` (damping, friction) and ``<safety_controller>``;
     - ``strip_mimic``: drop ``<mimic>`` (the convention treats mimic joints as independent);
     - ``explicit_massless``: give links without ``<inertial>`` an explicit zero mass and inertia
@@ -60,11 +119,6 @@ def prepare_urdf(src, *, strip_geometry: bool = True, strip_joint_dynamics: bool
         data = src.read_bytes()
     except OSError as exc:
         raise URDFError(src, "<robot>", f"cannot read: {exc.strerror or exc}") from exc
-    options = (strip_geometry, strip_joint_dynamics, strip_mimic, explicit_massless, tuple(map(str, package_dirs)))
-    key = hashlib.sha1(data + repr(options).encode() + str(src.resolve()).encode()).hexdigest()[:16]
-    dst = CACHE / key / src.name
-    if dst.is_file():
-        return dst
     try:
         root = etree.fromstring(data, parser=etree.XMLParser(remove_comments=True, huge_tree=True))
     except etree.XMLSyntaxError as exc:
@@ -81,7 +135,7 @@ def prepare_urdf(src, *, strip_geometry: bool = True, strip_joint_dynamics: bool
             etree.SubElement(inertial, "inertia", ixx="0", ixy="0", ixz="0", iyy="0", iyz="0", izz="0")
     for mesh in root.iter("mesh"):
         if mesh.get("filename"):
-            mesh.set("filename", resolve_uri(mesh.get("filename"), roots))
+            mesh.set("filename", _absolute(resolve_uri(mesh.get("filename"), roots), src.parent))
     for joint in root.iter("joint"):
         for tag, on in (("dynamics", strip_joint_dynamics), ("safety_controller", strip_joint_dynamics),
                         ("mimic", strip_mimic)):
@@ -91,8 +145,12 @@ def prepare_urdf(src, *, strip_geometry: bool = True, strip_joint_dynamics: bool
     for tag in ("gazebo", "transmission"):
         for el in root.findall(tag):
             root.remove(el)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_suffix(".tmp")
-    tmp.write_bytes(etree.tostring(root, xml_declaration=True, encoding="utf-8", pretty_print=True))
-    tmp.replace(dst)
-    return dst
+    return store(etree.tostring(root, xml_declaration=True, encoding="utf-8", pretty_print=True), src.name)
+
+
+def _absolute(filename: str, folder: Path) -> str:
+    """A relative mesh path resolved against the URDF's folder; a URI (``file://``, an unresolved
+    ``package://``) or an absolute path as it is."""
+    if "://" in filename or Path(filename).is_absolute():
+        return filename
+    return str((folder / filename).resolve())

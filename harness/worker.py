@@ -1,16 +1,22 @@
-"""One robot × engine × mode, evaluated in its own process (``python -m harness.worker TASK.json``).
+"""Tasks evaluated in worker processes: a long-lived ``python -m harness.worker --serve`` (one per
+engine, fed task after task by :mod:`harness.executor`) or one task per process
+(``python -m harness.worker TASK.json``, what a Dask worker runs).
 
-An engine that crashes (a segfault in C++) or hangs takes only this process down: the runner
-records the reason and keeps every other result. Given ``<stem>.task.json``, the worker writes its
-:class:`~harness.results.TaskResult` to ``<stem>.npz`` (the sampled values of every quantity) and
-``<stem>.json`` (status per quantity, timings through the adapter and of the engine's native calls,
-versions, notes, imported body parameters); the JSON is written last, so its presence means the task
-completed.
+An engine that crashes (a segfault in C++) or hangs takes only its process down: the runner records
+the reason, starts a new worker for the next task and keeps every other result. Given
+``<stem>.task.json``, the worker writes its :class:`~harness.results.TaskResult` to ``<stem>.npz``
+(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, versions, notes,
+imported body parameters); the JSON is written last, so its presence means the task completed.
+
+Two kinds of task: one robot × engine × mode (:func:`run_task`, accuracy), and one robot × every engine
+(:func:`run_timing`): the engines timed interleaved in rounds (:func:`harness.timing.time_rounds`),
+each quantity through the engine's native call and, where it converts anything, through the adapter.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 import traceback
@@ -24,12 +30,16 @@ from harness import engines
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
 from harness.results import TaskResult
-from harness.sampling import sample_states
-from harness.timing import loop_overhead, time_per_call
+from harness.sampling import sample_states, stacked
+from harness.timing import loop_overhead, time_rounds
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
 TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
+BASELINE = "pinocchio"  # the engine every timing ratio is taken to
+# the quantities whose computation is one call of the engine at a state: the reference takes them as a batch
+BATCHED = ("mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "kinetic_energy",
+           "potential_energy", "center_of_mass")
 
 
 def _timed_call(engine, name: str, link: str):
@@ -40,51 +50,122 @@ def _timed_call(engine, name: str, link: str):
     return lambda s: QUANTITIES[name].compute(engine, s, [link])
 
 
-def _timed(fn, args: list[tuple]) -> dict:
-    """:func:`time_per_call` of ``fn`` over ``args``, or ``{"error": reason}`` if its first call fails."""
-    try:
-        fn(*args[0])
-    except Exception as exc:  # noqa: BLE001 - unsupported or failing: no timing, with the reason
-        return {"error": one_line(exc)}
-    return time_per_call(fn, args)
-
-
-def _time_engine(engine, states: list[dict], links: list[str]) -> dict:
-    """Each quantity through the adapter (project convention in and out), cycling through the states."""
-    args = [(s,) for s in states[:TIMING_STATES]]
-    out = {"_loop_overhead": loop_overhead(args)}
-    for name in TIMED:
-        out[name] = _timed(_timed_call(engine, name, links[0]), args)
-    return out
-
-
 def _call(fn):
     return fn()
 
 
-def _time_native(engine, states: list[dict], links: list[str]) -> dict:
-    """Each quantity by the engine's own API (:meth:`~harness.engines.base.Engine.native_calls`): one
-    closure per state of :func:`_time_engine`, called in turn."""
+def _first_call_error(fn, args) -> str | None:
     try:
-        calls = [engine.native_calls(s.q, s.v, s.a, s.tau, links[0]) for s in states[:TIMING_STATES]]
+        fn(*args[0])
+    except Exception as exc:  # noqa: BLE001 - unsupported or failing: no timing, with the reason
+        return one_line(exc)
+    return None
+
+
+def _timing_calls(engine, states: list, link: str) -> tuple[dict, dict]:
+    """``{(path, quantity): (fn, args)}`` of one engine (native, and adapter where it converts
+    anything: not the reference's), and ``{(path, quantity): reason}`` of those that fail."""
+    args = [(s,) for s in states]
+    calls, errors = {}, {}
+    if engine.name != "reference":
+        for name in TIMED:
+            calls["adapter", name] = (_timed_call(engine, name, link), args)
+    try:
+        native = [engine.native_calls(s.q, s.v, s.a, s.tau, link) for s in states]
     except Exception as exc:  # noqa: BLE001 - no native timing, with the reason
-        return {name: {"error": one_line(exc)} for name in TIMED}
-    return {name: _timed(_call, [(c[name],) for c in calls]) if name in calls[0]
-            else {"error": "no native equivalent"} for name in TIMED}
+        native, errors = [], {("native", name): one_line(exc) for name in TIMED}
+    for name in TIMED if native else ():
+        if name in native[0]:
+            calls["native", name] = (_call, [(c[name],) for c in native])
+        else:
+            errors["native", name] = "no native equivalent"
+    if engine.name == "reference":
+        calls.update(_reference_batch(engine.model, states))
+    for key, (fn, a) in list(calls.items()):
+        reason = _first_call_error(fn, a)
+        if reason:
+            errors[key] = reason
+            del calls[key]
+    return calls, errors
 
 
-def _time_reference_batch(model, states: list[dict]) -> dict:
-    """The reference's time per state when a batch of 1024 states is passed at once."""
+def _reference_batch(model, states: list) -> dict:
+    """The reference given a batch of 1024 states at once (its time per state: the time / 1024)."""
     reps = -(-BATCH // len(states))
     q = np.array([s.q for s in states] * reps)[:BATCH]
     v = np.array([s.v for s in states] * reps)[:BATCH]
-    calls = {"mass_matrix": lambda: rd.crba(model, q), "inverse_dynamics": lambda: rd.rnea(model, q, v, v),
-             "forward_dynamics": lambda: rd.forward_dynamics(model, q, v, v)}
-    out = {}
-    for name, fn in calls.items():
-        t = time_per_call(lambda _: fn(), [(None,)], block_seconds=0.05, blocks=5)
-        out[name] = {k: (val / BATCH if k in ("median", "q1", "q3", "min") else val) for k, val in t.items()}
-    return out
+    return {("batch", "mass_matrix"): (lambda: rd.crba(model, q), [()]),
+            ("batch", "inverse_dynamics"): (lambda: rd.rnea(model, q, v, v), [()]),
+            ("batch", "forward_dynamics"): (lambda: rd.forward_dynamics(model, q, v, v), [()])}
+
+
+PATH_FIELD = {"adapter": "timings", "native": "timings_native", "batch": "timings_batch"}
+
+
+def run_timing(task: dict) -> TaskResult:
+    """One robot's timings of every engine in ``task["engines"]`` (aligned mode), interleaved in
+    rounds: ``result.timings[engine]`` holds that engine's ``timings`` (through the adapter),
+    ``timings_native`` and ``timings_batch`` as a :class:`TaskResult` of the engine would."""
+    result = TaskResult(task)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(task["urdf"], task["floating_base"])
+    states = sample_states(model, TIMING_STATES, task["seed"])
+    link = model.leaf_links[0]
+    loaded, calls, out = {}, {}, {}
+    try:
+        for name in task["engines"]:
+            out[name] = {field: {} for field in PATH_FIELD.values()}
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    loaded[name] = engines.load(name, task["urdf"], task["floating_base"], "aligned", task["robot"])
+            except Exception as exc:  # noqa: BLE001 - the accuracy task has the reason; here: no timings
+                result.notes.append(f"{name}: not timed: {one_line(exc)}")
+                continue
+            mine, errors = _timing_calls(loaded[name], states, link)
+            calls.update({(name, *k): c for k, c in mine.items()})
+            for (path, q), reason in errors.items():
+                out[name][PATH_FIELD[path]][q] = {"error": reason}
+        base = {k: _baseline(k, calls) for k in calls}
+        stats = time_rounds(calls, base, {k: k[2] for k in calls}, seed=task["seed"],
+                            budget_seconds=task.get("budget_seconds", 20.0))
+    finally:
+        for engine in loaded.values():
+            engine.close()
+    for (name, path, q), s in stats.items():
+        if path == "batch":  # per state of the batch
+            s = {k: (v / BATCH if k in ("median", "q1", "q3", "min", "ratio", "ratio_lo", "ratio_hi") else v)
+                 for k, v in s.items()}
+        out[name][PATH_FIELD[path]][q] = s
+    overhead = loop_overhead([(s,) for s in states])
+    for name in loaded:
+        out[name]["timings"]["_loop_overhead"] = overhead
+    result.timings = out
+    return result
+
+
+def _baseline(key: tuple, calls: dict) -> tuple | None:
+    """The baseline's call a timing's ratio is taken to: the same path (a batch: the native call), or
+    none for the baseline itself or when it has no such call."""
+    name, path, q = key
+    base = (BASELINE, "native" if path == "batch" else path, q)
+    return base if name != BASELINE and base in calls else None
+
+
+def _evaluate(engine, name: str, states: list, links: list[str]) -> np.ndarray:
+    """A quantity at every state: the reference at once for :data:`BATCHED` (checked against its
+    single-state value at the first state; else, and for every other engine, state by state)."""
+    quantity = QUANTITIES[name]
+    first = quantity.of(engine, states[0], links)
+    if engine.name == "reference" and name in BATCHED and len(states) > 1:
+        try:
+            values = np.asarray(quantity.compute(engine, stacked(states), links))
+        except (TypeError, ValueError):  # this quantity's adapter method takes one state only
+            values = np.empty(0)
+        if values.shape == (len(states), *first.shape) and np.allclose(values[0], first, rtol=1e-12, atol=1e-12):
+            return values
+    return np.array([first] + [quantity.of(engine, s, links) for s in states[1:]])
 
 
 def run_task(task: dict) -> TaskResult:
@@ -108,7 +189,7 @@ def run_task(task: dict) -> TaskResult:
     result.leaf_links = links
     for name in task["quantities"]:
         try:
-            values = np.array([QUANTITIES[name].of(engine, s, links) for s in states])
+            values = _evaluate(engine, name, states, links)
             if not np.all(np.isfinite(values)):
                 raise FloatingPointError("the engine returned NaN or infinite values")
             result.arrays[name] = values
@@ -123,22 +204,37 @@ def run_task(task: dict) -> TaskResult:
     except Exception as exc:  # noqa: BLE001
         result.body_parameters_error = one_line(exc)
     result.notes = list(engine.notes)
-    if task.get("timing"):
-        result.timings = _time_engine(engine, states, links)
-        result.timings_native = _time_native(engine, states, links)
-        if task["engine"] == "reference":
-            result.timings_batch = _time_reference_batch(model, states)
+    engine.close()
     return result
 
 
-def main(argv=None) -> int:
-    task_path = Path((argv or sys.argv[1:])[0])
-    task = json.loads(task_path.read_text())
+def run(task: dict) -> TaskResult:
+    """The task's result; an exception becomes its failure, with the traceback kept."""
     try:
-        result = run_task(task)
+        return run_timing(task) if task.get("kind") == "timing" else run_task(task)
     except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
-        result = TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
-    result.write(str(task_path).removesuffix(".task.json"))
+        return TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
+
+
+def serve() -> int:
+    """Run the tasks whose stems arrive one per line on stdin; answer each on the original stdout
+    once its result is written. The engines' own output (C++ banners, warnings) goes to stderr."""
+    reply = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    for line in sys.stdin:
+        stem = line.strip()
+        run(json.loads(Path(f"{stem}.task.json").read_text())).write(stem)
+        reply.write(f"done {stem}\n")
+    return 0
+
+
+def main(argv=None) -> int:
+    argv = argv or sys.argv[1:]
+    if argv[0] == "--serve":
+        return serve()
+    task_path = Path(argv[0])
+    run(json.loads(task_path.read_text())).write(str(task_path).removesuffix(".task.json"))
     return 0
 
 

@@ -10,7 +10,8 @@ from harness import engines
 from harness.report import BASELINE, timing_rows
 from harness.results import TaskResult
 from harness.sampling import sample_states
-from harness.worker import TIMED, run_task
+from harness.timing import median_ci, time_rounds
+from harness.worker import TIMED, run_timing
 from models.catalog import get
 
 ENGINES = ["pinocchio", "mujoco"]
@@ -44,12 +45,14 @@ def panda(request):
 
 
 @pytest.fixture(scope="module")
-def timed_panda() -> list[dict]:
-    """The worker's results (timings on) for panda, one per engine of :data:`ENGINES`."""
+def timed_panda() -> list[TaskResult]:
+    """The worker's timings for panda, the engines of :data:`ENGINES` interleaved in rounds, as one
+    result per engine (what the runner puts on each engine's aligned result)."""
     robot = get("panda")
-    task = {"robot": "panda", "urdf": str(robot.path), "floating_base": robot.floating_base, "mode": "aligned",
-            "samples": 8, "seed": 0, "quantities": ["mass_matrix"], "timing": True}
-    return [run_task(task | {"engine": name}) for name in ENGINES]
+    task = {"kind": "timing", "robot": "panda", "urdf": str(robot.path), "floating_base": robot.floating_base,
+            "engine": "timing", "mode": "aligned", "seed": 0, "engines": ENGINES, "budget_seconds": 5}
+    timed = run_timing(task)
+    return [TaskResult(task | {"engine": name}, **timed.timings[name]) for name in ENGINES]
 
 
 def test_native_calls_compute_each_quantity_at_their_own_state(panda):
@@ -93,6 +96,33 @@ def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
         for name in TIMED:
             base, other = key[BASELINE, path, name], key["mujoco", path, name]
             assert base[ratio] == 1.0
-            assert other[ratio] == pytest.approx(other["median_us"] / base["median_us"])
+            # the median of the per-round ratios, inside its interval, near the ratio of the medians
+            assert other["ratio_lo"] <= other[ratio] <= other["ratio_hi"]
+            assert other[ratio] == pytest.approx(other["median_us"] / base["median_us"], rel=0.5)
     batch_row = key["reference (batch 1024)", "batch1024", "mass_matrix"]
     assert batch_row[ratio] == pytest.approx(2.0 / key[BASELINE, "native", "mass_matrix"]["median_us"])
+
+
+def test_median_interval_is_the_order_statistics_of_the_binomial():
+    """n = 30: the 95 % interval of the median runs from the 10th to the 21st smallest value (the
+    binomial table's ranks), whatever the values' order."""
+    x = np.random.default_rng(1).permutation(np.arange(1.0, 31.0))
+    assert median_ci(x) == (15.5, 10.0, 21.0)
+
+
+def test_rounds_interleave_and_stop_once_every_interval_is_within_target():
+    """Two calls doing the same work, the second twice over: each round times both, their ratio comes
+    out near 2 with an interval within ±3 %, and the rounds stop before the cap."""
+    work = np.random.default_rng(0).normal(size=(40, 40))
+
+    def call(k):
+        for _ in range(k):
+            work @ work
+
+    calls = {"one": (lambda: call(1), [()]), "two": (lambda: call(2), [()])}
+    out = time_rounds(calls, {"one": None, "two": "one"}, {"one": "q", "two": "q"}, max_rounds=41, budget_seconds=30)
+    two = out["two"]
+    assert two["converged"] and two["blocks"] < 41
+    assert two["ratio_lo"] <= two["ratio"] <= two["ratio_hi"] and two["ratio"] == pytest.approx(2, rel=0.25)
+    assert max(two["ratio"] - two["ratio_lo"], two["ratio_hi"] - two["ratio"]) <= 0.03 * two["ratio"]
+    assert out["one"]["blocks"] == two["blocks"]  # the same rounds

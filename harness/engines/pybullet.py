@@ -51,7 +51,7 @@ from lxml import etree
 from reference.integrators import record
 from reference.spatial import fused_inertia, quat_multiply, quat_rotate, quat_to_matrix, skew
 
-from ..urdf_prep import prepare_urdf
+from ..urdf_prep import prepare_urdf, store
 from .base import GRAVITY, Engine, cross3, free_flyer_split, native_output, urdf_rigid_bodies
 
 
@@ -129,11 +129,8 @@ class PybulletEngine(Engine):
             link = links[name]
             link.remove(link.find("inertial"))
             link.append(_inertial_element(*(total if name == self.model.root_link else none)))
-        welded = path.with_name(f"{path.stem}.pybullet-base{path.suffix}")  # beside the cached copy
-        if not welded.is_file():
-            tmp = welded.with_suffix(".tmp")
-            tree.write(str(tmp), xml_declaration=True, encoding="utf-8")
-            tmp.replace(welded)
+        welded = store(etree.tostring(tree, xml_declaration=True, encoding="utf-8"),
+                       f"{path.stem}.pybullet-base{path.suffix}")  # verified like every prepared copy
         self.notes.append(f"root link {self.model.root_link!r} is massless (PyBullet would fix the base to "
                           "the world): it is given the inertia of the base body, its welded links none")
         return welded

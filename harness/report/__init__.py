@@ -38,7 +38,7 @@ FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
 RESULT_COLUMNS = ["robot", "mode", "quantity", "engine_a", "engine_b", "max_abs", "max_rel", "median_rel", "tolerance",
                   "passed", "samples", "worst_sample"]
 TIMING_COLUMNS = ["robot", "engine", "path", "mode", "quantity", "median_us", "q1_us", "q3_us", "min_us",
-                  "ratio_to_" + BASELINE]
+                  "ratio_to_" + BASELINE, "ratio_lo", "ratio_hi", "rounds"]
 
 
 def machine() -> dict:
@@ -87,11 +87,15 @@ def timing_rows(results: list[TaskResult]) -> list[dict]:
                 if "median" in s:
                     rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
                                  "median_us": s["median"] * 1e6, "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6,
-                                 "min_us": s["min"] * 1e6})
+                                 "min_us": s["min"] * 1e6, "ratio_lo": s.get("ratio_lo"), "ratio_hi": s.get("ratio_hi"),
+                                 "rounds": s.get("blocks"), "ratio": s.get("ratio")})
     base = {(r["robot"], r["mode"], r["quantity"], r["path"]): r["median_us"] for r in rows if r["engine"] == BASELINE}
-    for r in rows:
+    for r in rows:  # the median of the per-round ratios where timed in rounds, else the ratio of the medians
         b = base.get((r["robot"], r["mode"], r["quantity"], RATIO_PATH[r["path"]]))
-        r["ratio_to_" + BASELINE] = r["median_us"] / b if b else None
+        paired = r.pop("ratio")
+        r["ratio_to_" + BASELINE] = paired if paired is not None else (r["median_us"] / b if b else None)
+        if r["engine"] == BASELINE:
+            r["ratio_lo"] = r["ratio_hi"] = r["ratio_to_" + BASELINE]
     return rows
 
 
@@ -292,13 +296,20 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     if over:
         parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
                      "included in the times above. Spread (interquartile range) per cell: timings.csv.")
+    rounds = [t["rounds"] for t in timings if t.get("rounds") == t.get("rounds") and t.get("rounds")]
+    if rounds:
+        parts.append(f"Engines timed interleaved in rounds on this machine (each ratio: the median of per-round ratios, "
+                     f"[its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds, stopped when every interval "
+                     "was within ±3 % or at the cap of 41 rounds or a time budget per robot.")
     return parts
 
 
 def _timing_cell(native: dict | None, adapter: dict | None) -> str:
-    """``native µs (×ratio; adapter µs)``; "–" for a missing time."""
+    """``native µs (×ratio [95 % interval]; adapter µs)``; "–" for a missing time."""
     ratio = native and native.get("ratio_to_" + BASELINE)
-    notes = ([f"×{ratio:.2g}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
+    lo, hi = (native.get("ratio_lo"), native.get("ratio_hi")) if native else (None, None)
+    interval = f" [{lo:.2g}–{hi:.2g}]" if ratio and lo is not None and hi is not None and lo == lo and lo != hi else ""
+    notes = ([f"×{ratio:.2g}{interval}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
     head = "–" if native is None else f"{native['median_us']:.3g}"
     return head + (f" ({'; '.join(notes)})" if notes else "")
 

@@ -1,0 +1,187 @@
+"""Where tasks run: long-lived local worker processes (:class:`LocalExecutor`), or a Dask cluster
+(:class:`DaskExecutor`, accuracy tasks only).
+
+Locally, one worker process per engine (``python -m harness.worker --serve``, started by the
+interpreter ``interpreter(task)`` gives: the hook for engine versions in environments of their own)
+is fed task after task, so its imports and start are paid once. A worker that crashes or outlives
+the timeout is killed with its process group and costs only the task it was running; the next task
+of its engine gets a new worker. Every worker runs in a process group of its own; SIGTERM or Ctrl-C
+during a run ends all of them, prints one line and exits 143 or 130 (:class:`Interrupted`).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+WORKER_ENV = {"PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@dataclass
+class Job:
+    """One task to run: its description and the stem its worker writes the result under."""
+
+    task: dict
+    stem: Path
+    key: str = ""  # the worker that may run it: tasks of one key share a worker process
+
+
+@dataclass
+class Outcome:
+    """How a job ended: ``failure`` (no result: crashed, hung), ``note`` (a result, then a crash)."""
+
+    failure: str | None = None
+    note: str | None = None
+    seconds: float = 0.0
+
+
+class Interrupted(SystemExit):
+    """SIGTERM or SIGINT during a run: the workers are ended; exits 128 + the signal's number."""
+
+    def __init__(self, signum: int):
+        super().__init__(128 + signum)
+        self.signum = signum
+
+
+@dataclass
+class _Worker:
+    key: str
+    proc: subprocess.Popen
+    log: Path
+    job: int | None = None
+    started: float = 0.0
+    log_offset: int = 0
+
+    def submit(self, i: int, job: Job) -> None:
+        self.job, self.started = i, time.monotonic()
+        self.log_offset = self.log.stat().st_size if self.log.is_file() else 0
+        self.proc.stdin.write(f"{job.stem}\n")
+        self.proc.stdin.flush()
+
+    def last_error_line(self) -> str:
+        try:
+            with open(self.log, "rb") as f:
+                f.seek(self.log_offset)
+                lines = f.read().decode(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1] if lines else ""
+
+    def kill(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait()
+
+
+def _crash_reason(worker: _Worker) -> str:
+    code = worker.proc.wait()
+    err = worker.last_error_line()
+    how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+    return f"the worker process crashed ({how})" + (f": {err}" if err else "")
+
+
+@dataclass
+class LocalExecutor:
+    """Up to ``jobs`` tasks at once in long-lived worker processes (one per key and busy slot)."""
+
+    jobs: int = 1
+    timeout: float = 300.0
+    log_dir: Path = Path("reports/runs")
+    interpreter: Callable[[dict], str] = field(default=lambda task: sys.executable)
+    where: str = "this machine"
+
+    def run(self, jobs: list[Job], done: Callable[[int, Outcome], None]) -> None:
+        """Run every job; ``done(index, outcome)`` as each ends (in the order they end)."""
+        workers: list[_Worker] = []
+        previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            self._loop(jobs, done, workers)
+        except Interrupted as exc:
+            for w in workers:
+                w.kill()
+            print(f"harness: stopped by {signal.Signals(exc.signum).name}: every worker process ended; finished "
+                  f"tasks are kept under {self.log_dir}, run the same command again to resume", file=sys.stderr)
+            raise
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            _close(workers)
+
+    def _spawn(self, job: Job) -> _Worker:
+        log = Path(self.log_dir) / f"worker-{job.key}-{os.getpid()}-{time.monotonic_ns()}.stderr.log"
+        # stderr to a file, not a pipe: an engine that writes a lot (DART warns per link) would fill a
+        # pipe nobody reads, and block
+        with open(log, "wb") as err:
+            proc = subprocess.Popen([self.interpreter(job.task), "-m", "harness.worker", "--serve"],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, text=True,
+                                    env=dict(os.environ, **WORKER_ENV), start_new_session=True)
+        return _Worker(job.key, proc, log)
+
+    def _loop(self, jobs: list[Job], done, workers: list[_Worker]) -> None:
+        pending = list(range(len(jobs)))
+        while pending or any(w.job is not None for w in workers):
+            busy = [w for w in workers if w.job is not None]
+            while pending and len(busy) < max(1, self.jobs):
+                idle = {w.key: w for w in workers if w.job is None}
+                i = next((i for i in pending if jobs[i].key in idle), pending[0])
+                pending.remove(i)
+                worker = idle.get(jobs[i].key)
+                if worker is None:
+                    worker = self._spawn(jobs[i])
+                    workers.append(worker)
+                worker.submit(i, jobs[i])
+                busy.append(worker)
+            ready, _, _ = select.select([w.proc.stdout for w in busy], [], [], 0.05)
+            for w in busy:
+                i, elapsed = w.job, time.monotonic() - w.started
+                if w.proc.stdout in ready:
+                    line = w.proc.stdout.readline()
+                    if line.startswith("done "):
+                        w.job = None
+                        done(i, Outcome(seconds=elapsed))
+                        continue
+                    outcome = Outcome(seconds=elapsed)
+                    reason = _crash_reason(w)
+                    if Path(f"{jobs[i].stem}.json").is_file():  # results written, then a crash
+                        outcome.note = f"the worker exited abnormally after writing its results ({reason})"
+                    else:
+                        outcome.failure = reason
+                elif elapsed > self.timeout:
+                    w.kill()
+                    outcome = Outcome(f"timed out after {self.timeout:g} s (the engine hung or is too slow)",
+                                      seconds=elapsed)
+                else:
+                    continue
+                workers.remove(w)
+                done(i, outcome)
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
+def _close(workers: list[_Worker]) -> None:
+    """Idle workers end when their input closes; any still alive after a moment is killed."""
+    for w in workers:
+        try:
+            w.proc.stdin.close()
+        except OSError:
+            pass
+    deadline = time.monotonic() + 5
+    for w in workers:
+        try:
+            w.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            w.kill()
+        w.proc.stdout.close()
+        if w.log.is_file() and w.proc.returncode == 0:
+            w.log.unlink()
