@@ -1,0 +1,209 @@
+"""The runner's process management, cache and prepared URDFs: long-lived workers that a crash or a
+hang costs only one task, cache entries that are checked before use, signals that end every worker,
+and prepared URDF copies that are verified, not trusted."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from harness import engines, urdf_prep
+from harness.runner import RunConfig, run_tasks
+from models import synthetic
+
+from .fault_engines import PLUGINS
+
+
+@pytest.fixture
+def tree_urdf(tmp_path):
+    return synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(11), 5, p_massless=0.0), tmp_path / "tree.urdf")
+
+
+def robot(path, name="tree"):
+    return SimpleNamespace(name=name, path=Path(path), floating_base=False, source="test")
+
+
+def config(tmp_path, robots, engine_names, **kw):
+    return RunConfig(robots=robots, engines=engine_names, modes=kw.pop("modes", ["aligned", "as_loaded"]),
+                     samples=3, timing=False, timeout=kw.pop("timeout", 60), cache_dir=tmp_path / "cache", **kw)
+
+
+def children(pid: int) -> set[int]:
+    """The live processes whose parent is ``pid`` (from /proc)."""
+    out = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out.add(int(entry.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
+    except OSError:
+        return False
+
+
+def test_one_worker_per_engine_serves_task_after_task(tmp_path, tree_urdf, monkeypatch):
+    """Three robots × two modes of one engine run in one worker process: the worker's stderr log
+    (one per process started) exists once, and every result is there."""
+    spawned = []
+    from harness import executor
+
+    real = executor.LocalExecutor._spawn
+
+    def spy(self, job):
+        worker = real(self, job)
+        spawned.append((job.key, worker.proc.pid))
+        return worker
+
+    monkeypatch.setattr(executor.LocalExecutor, "_spawn", spy)
+    robots = [robot(tree_urdf, f"tree{i}") for i in range(3)]
+    results = run_tasks(config(tmp_path, robots, ["reference", "pinocchio"]))
+    assert len(results) == 12 and not any(r.failure for r in results)
+    assert sorted(k for k, _ in spawned) == ["pinocchio", "reference"]
+
+
+def test_a_crash_costs_one_task_and_the_next_gets_a_new_worker(tmp_path, tree_urdf, monkeypatch):
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
+    robots = [robot(tree_urdf, "a"), robot(tree_urdf, "b")]
+    results = run_tasks(config(tmp_path, robots, ["crashing", "reference"], modes=["aligned"]))
+    by = {(r.task["robot"], r.engine): r for r in results}
+    for name in ("a", "b"):  # each crash is its own task's, not the next one's
+        assert by[name, "crashing"].failure.startswith("the worker process crashed (killed by signal 6)")
+        assert by[name, "reference"].failure is None
+
+
+def test_corrupt_cache_entries_are_named_discarded_and_recomputed(tmp_path, tree_urdf, capfd):
+    cfg = config(tmp_path, [robot(tree_urdf)], ["reference", "pinocchio"])
+    first = run_tasks(cfg)
+    stems = sorted(str(p)[:-5] for p in cfg.cache_dir.glob("*.json") if not p.name.endswith(".task.json"))
+    assert len(stems) == 4
+    truncated, garbled, altered, intact = stems
+    data = Path(f"{truncated}.json").read_bytes()
+    Path(f"{truncated}.json").write_bytes(data[: len(data) // 2])
+    Path(f"{garbled}.npz").write_bytes(os.urandom(200))
+    body = json.loads(Path(f"{altered}.json").read_text())
+    body["load_seconds"] = (body["load_seconds"] or 0) + 1.0  # a valid-looking number, the checksum not updated
+    Path(f"{altered}.json").write_text(json.dumps(body))
+    capfd.readouterr()
+    again = run_tasks(cfg)
+    err = capfd.readouterr().err
+    for stem in (truncated, garbled, altered):
+        assert f"warning: {stem}.json:" in err and "discarded, computing it again" in err
+    assert f"{intact}.json" not in err
+    cached = {r.task["engine"] + r.task["mode"]: r.cached for r in again}
+    assert sum(cached.values()) == 1  # only the intact entry was used
+    for a, b in zip(first, again):
+        assert a.arrays.keys() == b.arrays.keys()
+        assert all(np.array_equal(a.arrays[k], b.arrays[k]) for k in a.arrays)
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sigterm_or_ctrl_c_ends_every_worker_one_line_exit_143_or_130(tmp_path, tree_urdf, signum, code):
+    env = dict(os.environ, RBD_HARNESS_ENGINES=PLUGINS)
+    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "check", str(tree_urdf), "--engines",
+                             "hanging,reference", "--cache", str(tmp_path / "c"), "--quiet", "--samples", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    deadline, workers = time.monotonic() + 60, set()
+    while time.monotonic() < deadline and not workers:  # the hanging engine's worker has started
+        time.sleep(0.2)
+        workers = children(proc.pid)
+    assert workers, "no worker started"
+    time.sleep(1.0)
+    workers |= children(proc.pid)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == code
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"harness: stopped by {signum.name}") and "Traceback" not in err
+    time.sleep(0.2)
+    assert not [pid for pid in workers if alive(pid)], "a worker outlived the runner"
+
+
+def test_as_loaded_keeps_relative_mesh_paths(tmp_path):
+    """A URDF whose collision mesh is a path relative to its own folder: PyBullet's as_loaded mode
+    (geometry kept, the URDF copied elsewhere) still finds the mesh, and the copy names it absolutely."""
+    pytest.importorskip("pybullet")
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "box.obj").write_text(
+        "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0 0 0.1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    urdf = tmp_path / "arm.urdf"
+    inertial = ('<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>'
+                '</inertial>')
+    urdf.write_text(f'''<robot name="arm">
+  <link name="base">{inertial}</link>
+  <link name="tip">{inertial}<collision><geometry><mesh filename="meshes/box.obj"/></geometry></collision></link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="tip"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>''')
+    prepared = urdf_prep.prepare_urdf(urdf, strip_geometry=False)
+    assert f'filename="{tmp_path / "meshes" / "box.obj"}"' in prepared.read_text()
+    engine = engines.load("pybullet", urdf, False, "as_loaded")
+    try:
+        assert np.all(np.isfinite(engine.mass_matrix(np.zeros(1))))
+    finally:
+        engine.close()
+
+
+@pytest.fixture
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setattr(urdf_prep, "CACHE", tmp_path / "urdf-cache")
+    monkeypatch.setenv("RBD_HARNESS_URDF_CACHE", str(tmp_path / "urdf-cache"))  # the workers' too
+    return tmp_path / "urdf-cache"
+
+
+def test_prepared_copies_live_in_a_private_folder_named_by_content(private_cache, tree_urdf):
+    a = urdf_prep.prepare_urdf(tree_urdf)
+    assert a.is_relative_to(private_cache) and (private_cache.stat().st_mode & 0o777) == 0o700
+    assert urdf_prep.prepare_urdf(tree_urdf) == a  # the same content, the same copy
+    tree_urdf.write_text(tree_urdf.read_text().replace('value="', 'value="1', 1))  # another source
+    assert urdf_prep.prepare_urdf(tree_urdf) != a
+
+
+def test_an_edited_or_planted_prepared_copy_is_detected_and_not_used(private_cache, tree_urdf):
+    good = urdf_prep.prepare_urdf(tree_urdf)
+    expected = good.read_bytes()
+    good.write_bytes(expected.replace(b"<robot", b"<robot edited='1'", 1))  # an edited copy
+    with pytest.warns(UserWarning, match="does not match its content hash"):
+        assert urdf_prep.prepare_urdf(tree_urdf).read_bytes() == expected
+    good.unlink()
+    good.mkdir()  # a planted directory where the copy goes
+    with pytest.warns(UserWarning, match=str(good)):
+        assert urdf_prep.prepare_urdf(tree_urdf).read_bytes() == expected
+    good.unlink()
+    good.symlink_to(tree_urdf)  # a link to another file
+    with pytest.warns(UserWarning):
+        path = urdf_prep.prepare_urdf(tree_urdf)
+    assert not path.is_symlink() and path.read_bytes() == expected
+
+
+def test_a_shared_or_foreign_cache_folder_is_refused(private_cache, tree_urdf):
+    private_cache.mkdir(mode=0o777)
+    private_cache.chmod(0o777)
+    with pytest.raises(PermissionError, match="not a private folder"):
+        urdf_prep.prepare_urdf(tree_urdf)
+
+
+def test_fresh_rebuilds_the_prepared_copies(private_cache, tree_urdf, tmp_path):
+    urdf_prep.prepare_urdf(tree_urdf)
+    stale = private_cache / ("0" * 24)
+    stale.mkdir()
+    run_tasks(config(tmp_path, [robot(tree_urdf)], ["pinocchio"], modes=["aligned"], resume=False))
+    assert not stale.exists()  # removed by --fresh
+    assert list(private_cache.glob("*/tree.urdf"))  # and the engine's copy written again
