@@ -71,6 +71,28 @@ def _dts_ms(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"time steps are numbers in ms: {exc}") from None
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of 1 or more")
+    return int(text)
+
+
+def _cache_dir(text: str) -> str:
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a folder: give a folder for the cached results")
+    return text
+
+
 ENGINE_LIST = _choice_list("engine", engines.registry)
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
@@ -110,13 +132,32 @@ class Progress:
 # ------------------------------------------------------------------ the comparison commands
 
 
+def _cluster_ready(args) -> None:
+    """``--executor dask`` needs a scheduler and dask.distributed: else one line and exit 2, before any work."""
+    if args.executor != "dask":
+        return
+    import importlib.util
+
+    if not args.scheduler:
+        reason = "--executor dask needs --scheduler ADDRESS (the Dask scheduler, e.g. tcp://host:8786)"
+    elif importlib.util.find_spec("distributed") is None:
+        reason = "--executor dask needs dask.distributed: pip install 'rbd-harness[cluster]'"
+    else:
+        return
+    print(f"harness {args.command}: {reason}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _run(args, robots, quantities=None, timing=True):
     from harness.runner import RunConfig, compare, run_tasks
 
+    _cluster_ready(args)
+
     cfg = RunConfig(robots=robots, engines=_compared(args.engines), modes=args.modes,
                     quantities=quantities or list(QUANTITIES), samples=args.samples, seed=args.seed,
-                    timing=timing, timeout=args.timeout, jobs=args.jobs, cache_dir=Path(args.cache),
-                    resume=not args.fresh)
+                    timing=timing, timeout=args.timeout, cache_dir=Path(args.cache), resume=not args.fresh,
+                    jobs=args.jobs or (0 if args.executor == "dask" else 1), executor=args.executor,
+                    scheduler=args.scheduler)
     t0 = time.perf_counter()
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
     results = run_tasks(cfg, progress=progress)
@@ -319,10 +360,18 @@ def _run_options(p, samples=100, modes="aligned,as_loaded"):
     p.add_argument("--modes", type=MODE_LIST, default=modes, metavar="LIST",
                    help=f"comma-separated, from: {', '.join(MODES)} (default {modes})")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
-    p.add_argument("--timeout", type=float, default=300, help="seconds before an engine is declared hung (default 300)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes at once (default 1: honest timings)")
-    p.add_argument("--cache", default="reports/runs", help="per-task results, for resuming (default reports/runs)")
-    p.add_argument("--fresh", action="store_true", help="ignore cached task results")
+    p.add_argument("--timeout", type=_positive_seconds, default=300,
+                   help="seconds before an engine's task is declared hung and its worker killed (default 300)")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="accuracy tasks at once: worker processes here (default 1), or tasks in flight on the Dask "
+                        "cluster (default: as many as it takes); timings always run one process at a time")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where the accuracy tasks run: worker processes on this machine (default), or an existing "
+                        "Dask cluster (--scheduler; needs pip install 'rbd-harness[cluster]'); timings stay here")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="the Dask scheduler, e.g. tcp://10.0.0.5:8786 (--executor dask)")
+    p.add_argument("--cache", type=_cache_dir, default="reports/runs",
+                   help="per-task results, checksummed, for resuming (default reports/runs)")
+    p.add_argument("--fresh", action="store_true", help="ignore cached task results and rebuild the prepared URDF copies")
     _quiet_option(p)
 
 

@@ -11,6 +11,7 @@ during a run ends all of them, prints one line and exits 143 or 130 (:class:`Int
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import signal
@@ -18,8 +19,11 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from harness.results import write_atomic
 
 WORKER_ENV = {"PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
@@ -82,11 +86,10 @@ class _Worker:
         self.proc.wait()
 
 
-def _crash_reason(worker: _Worker) -> str:
-    code = worker.proc.wait()
-    err = worker.last_error_line()
+def crash_reason(code: int, last_line: str) -> str:
+    """Why a worker process ended without a result: its exit status and its last line on stderr."""
     how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
-    return f"the worker process crashed ({how})" + (f": {err}" if err else "")
+    return f"the worker process crashed ({how})" + (f": {last_line}" if last_line else "")
 
 
 @dataclass
@@ -102,18 +105,10 @@ class LocalExecutor:
     def run(self, jobs: list[Job], done: Callable[[int, Outcome], None]) -> None:
         """Run every job; ``done(index, outcome)`` as each ends (in the order they end)."""
         workers: list[_Worker] = []
-        previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGTERM, signal.SIGINT)}
         try:
-            self._loop(jobs, done, workers)
-        except Interrupted as exc:
-            for w in workers:
-                w.kill()
-            print(f"harness: stopped by {signal.Signals(exc.signum).name}: every worker process ended; finished "
-                  f"tasks are kept under {self.log_dir}, run the same command again to resume", file=sys.stderr)
-            raise
+            with _ending_on_signals(lambda: [w.kill() for w in workers], self.log_dir):
+                self._loop(jobs, done, workers)
         finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
             _close(workers)
 
     def _spawn(self, job: Job) -> _Worker:
@@ -150,7 +145,7 @@ class LocalExecutor:
                         done(i, Outcome(seconds=elapsed))
                         continue
                     outcome = Outcome(seconds=elapsed)
-                    reason = _crash_reason(w)
+                    reason = crash_reason(w.proc.wait(), w.last_error_line())
                     if Path(f"{jobs[i].stem}.json").is_file():  # results written, then a crash
                         outcome.note = f"the worker exited abnormally after writing its results ({reason})"
                     else:
@@ -169,6 +164,23 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
+@contextmanager
+def _ending_on_signals(end: Callable[[], object], kept):
+    """SIGTERM and SIGINT raise :class:`Interrupted` inside the block: ``end()`` stops the work, one
+    line says so, and the exit code is 128 + the signal's number."""
+    previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    except Interrupted as exc:
+        end()
+        print(f"harness: stopped by {signal.Signals(exc.signum).name}: every worker process ended; finished "
+              f"tasks are kept under {kept}, run the same command again to resume", file=sys.stderr)
+        raise
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def _close(workers: list[_Worker]) -> None:
     """Idle workers end when their input closes; any still alive after a moment is killed."""
     for w in workers:
@@ -185,3 +197,88 @@ def _close(workers: list[_Worker]) -> None:
         w.proc.stdout.close()
         if w.log.is_file() and w.proc.returncode == 0:
             w.log.unlink()
+
+
+def run_isolated(task_json: str, timeout: float) -> tuple[str | None, bytes | None, str | None]:
+    """One task in a subprocess of its own process group (``python -m harness.worker TASK.json``), on
+    whatever machine calls this (a Dask worker): ``(result JSON, result NPZ, None)`` or
+    ``(None, None, why there is none)``."""
+    import socket
+    import tempfile
+
+    task = json.loads(task_json)
+    if not Path(task["urdf"]).is_file():
+        return None, None, (f"{task['urdf']} is not on the Dask worker {socket.gethostname()}: the workers need "
+                            "the robots at the same paths as the runner (a shared filesystem or the same install)")
+    with tempfile.TemporaryDirectory(prefix="rbd-harness-") as tmp:
+        stem = Path(tmp) / "task"
+        Path(f"{stem}.task.json").write_text(task_json)
+        with open(f"{stem}.stderr.log", "wb") as err:
+            proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
+                                    stdout=subprocess.DEVNULL, stderr=err, env=dict(os.environ, **WORKER_ENV),
+                                    start_new_session=True)
+        try:
+            code = proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            return None, None, f"timed out after {timeout:g} s (the engine hung or is too slow)"
+        if Path(f"{stem}.json").is_file():
+            return Path(f"{stem}.json").read_text(), Path(f"{stem}.npz").read_bytes(), None
+        lines = Path(f"{stem}.stderr.log").read_text(errors="replace").strip().splitlines()
+        return None, None, crash_reason(code, lines[-1] if lines else "")
+
+
+@dataclass
+class DaskExecutor:
+    """The jobs on an existing Dask cluster (``dask.distributed``, scheduler at ``scheduler``): each
+    in a subprocess on a Dask worker (:func:`run_isolated`), its result written here under the job's
+    stem, so the cache and resume work as with local workers. ``jobs`` tasks in flight at once at
+    most (0: as many as the cluster takes)."""
+
+    scheduler: object  # an address "tcp://host:8786", or a distributed.LocalCluster / Client
+    jobs: int = 0
+    timeout: float = 300.0
+
+    @property
+    def where(self) -> str:
+        return f"the Dask cluster at {getattr(self.scheduler, 'scheduler_address', self.scheduler)}"
+
+    def run(self, jobs: list[Job], done: Callable[[int, Outcome], None]) -> None:
+        from distributed import Client, as_completed
+
+        if not jobs:
+            return
+        client = Client(self.scheduler, set_as_default=False)
+        futures: dict = {}
+        try:
+            with _ending_on_signals(lambda: client.cancel(list(futures)), "the cache"):
+                pending = list(enumerate(jobs))
+                window = self.jobs if self.jobs > 0 else len(jobs)
+
+                def submit():
+                    i, job = pending.pop(0)
+                    f = client.submit(run_isolated, json.dumps(job.task), self.timeout, pure=False)
+                    futures[f] = (i, job, time.monotonic())
+                    return f
+
+                running = as_completed([submit() for _ in range(min(window, len(pending)))], loop=client.loop)
+                for f in running:
+                    i, job, t0 = futures.pop(f)
+                    done(i, self._outcome(f, job, time.monotonic() - t0))
+                    if pending:
+                        running.add(submit())
+        finally:
+            client.close()
+
+    @staticmethod
+    def _outcome(future, job: Job, seconds: float) -> Outcome:
+        try:
+            text, npz, failure = future.result()
+        except Exception as exc:  # noqa: BLE001 - the cluster lost the task (a worker died): its row only
+            return Outcome(f"the Dask cluster lost the task ({type(exc).__name__}: {exc})", seconds=seconds)
+        if failure:
+            return Outcome(failure, seconds=seconds)
+        write_atomic(f"{job.stem}.npz", npz)
+        write_atomic(f"{job.stem}.json", text.encode())
+        return Outcome(seconds=seconds)

@@ -24,7 +24,8 @@ class CorruptResult(ValueError):
     """A stored result that is truncated, garbled or altered: its files do not match their checksum."""
 
 
-def _atomic_write(path: str, data: bytes) -> None:
+def write_atomic(path: str, data: bytes) -> None:
+    """``data`` at ``path``: written to a temporary file beside it, then renamed over it."""
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=".tmp-")
     with os.fdopen(fd, "wb") as f:
         f.write(data)
@@ -74,8 +75,8 @@ class TaskResult:
         npz = buf.getvalue()
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
         body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
-        _atomic_write(f"{stem}.npz", npz)
-        _atomic_write(f"{stem}.json", json.dumps({**body, "sha256": _checksum(body, npz)}).encode())
+        write_atomic(f"{stem}.npz", npz)
+        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": _checksum(body, npz)}).encode())
 
     @classmethod
     def read(cls, stem) -> TaskResult:

@@ -118,7 +118,7 @@ def accuracy_executor(cfg: RunConfig):
     if cfg.executor == "dask":
         from harness.executor import DaskExecutor
 
-        return DaskExecutor(cfg.scheduler, jobs=cfg.jobs, timeout=cfg.timeout)
+        return DaskExecutor(cfg.scheduler, jobs=cfg.jobs, timeout=cfg.timeout)  # jobs 0: as the cluster takes
     return LocalExecutor(jobs=cfg.jobs, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))
 
 

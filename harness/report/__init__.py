@@ -179,7 +179,8 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
             "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
-            "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
+            "accuracy_on": f"the Dask cluster at {cfg.scheduler}" if cfg.executor == "dask" else "this machine",
+            "timings_on": "this machine", "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
@@ -208,6 +209,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         f"{cfg.samples} sampled states per robot (seed {cfg.seed}); modes: {', '.join(cfg.modes)}. "
         "q, v, τ in the project's convention (CONVENTIONS.md); errors are relative to the larger of the "
         "two results (poses: metres and radians). ✓ within the quantity's tolerance, ✗ not.",
+        f"Accuracy tasks ran on {meta['accuracy_on']}; timings on {meta['timings_on']}, one process at a time.",
     ]
     for mode in cfg.modes:
         parts.append(f"## Agreement ({mode}): worst pair per robot and quantity")
