@@ -16,6 +16,7 @@ quantity by quantity, on seeded random states with the project's reference imple
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
@@ -71,6 +72,9 @@ def _dts_ms(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"time steps are numbers in ms: {exc}") from None
 
 
+LOCAL_JOBS = min(2, os.cpu_count() or 1)  # accuracy work two at a time; the timings run alone anyway
+
+
 def _positive_seconds(text: str) -> float:
     try:
         value = float(text)
@@ -124,6 +128,7 @@ class Progress:
     def __call__(self, message: str):
         self.bar.set_postfix_str(message[:100], refresh=False)
         self.bar.update()
+        self.bar.refresh()  # tasks that end together (--jobs 2) still show each count
 
     def close(self):
         self.bar.close()
@@ -156,7 +161,7 @@ def _run(args, robots, quantities=None, timing=True):
     cfg = RunConfig(robots=robots, engines=_compared(args.engines), modes=args.modes,
                     quantities=quantities or list(QUANTITIES), samples=args.samples, seed=args.seed,
                     timing=timing, timeout=args.timeout, cache_dir=Path(args.cache), resume=not args.fresh,
-                    jobs=args.jobs or (0 if args.executor == "dask" else 1), executor=args.executor,
+                    jobs=args.jobs or (0 if args.executor == "dask" else LOCAL_JOBS), executor=args.executor,
                     scheduler=args.scheduler)
     t0 = time.perf_counter()
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
@@ -363,8 +368,9 @@ def _run_options(p, samples=100, modes="aligned,as_loaded"):
     p.add_argument("--timeout", type=_positive_seconds, default=300,
                    help="seconds before an engine's task is declared hung and its worker killed (default 300)")
     p.add_argument("--jobs", type=_positive_int, default=None,
-                   help="accuracy tasks at once: worker processes here (default 1), or tasks in flight on the Dask "
-                        "cluster (default: as many as it takes); timings always run one process at a time")
+                   help=f"accuracy tasks at once: worker processes here (default {LOCAL_JOBS}), or tasks in flight on "
+                        "the Dask cluster (default: as many as it takes); timings always run one process at a time, "
+                        "after them")
     p.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="where the accuracy tasks run: worker processes on this machine (default), or an existing "
                         "Dask cluster (--scheduler; needs pip install 'rbd-harness[cluster]'); timings stay here")

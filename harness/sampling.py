@@ -23,10 +23,13 @@ class State:
 def sample_states(model, n: int, seed: int) -> list[State]:
     """``n`` states, identical for every engine: q valid on the manifold
     (:func:`reference.random_configuration`), v and q̈ standard normal, and τ = ID(q, v, q̈) of the
-    reference (RNEA), so forward dynamics should give q̈ back. Drawn and evaluated as one batch."""
+    reference (RNEA), so forward dynamics should give q̈ back. Drawn state after state (the same
+    states for a seed whatever ``n``), τ evaluated as one batch."""
     rng = np.random.default_rng(seed)
-    q = rd.random_configuration(model, rng, n)
-    v, a = rng.normal(size=(2, n, model.nv))
+    q, v, a = np.zeros((n, model.nq)), np.zeros((n, model.nv)), np.zeros((n, model.nv))
+    for i in range(n):
+        q[i] = rd.random_configuration(model, rng)
+        v[i], a[i] = rng.normal(size=(2, model.nv))
     tau = rd.rnea(model, q, v, a).reshape(n, model.nv)
     return [State(*x) for x in zip(q, v, a, tau)]
 

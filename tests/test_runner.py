@@ -207,3 +207,31 @@ def test_fresh_rebuilds_the_prepared_copies(private_cache, tree_urdf, tmp_path):
     run_tasks(config(tmp_path, [robot(tree_urdf)], ["pinocchio"], modes=["aligned"], resume=False))
     assert not stale.exists()  # removed by --fresh
     assert list(private_cache.glob("*/tree.urdf"))  # and the engine's copy written again
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--timeout", "0", "not a positive number of seconds"), ("--timeout", "-1", "not a positive number of seconds"),
+    ("--timeout", "nan", "not a positive number of seconds"), ("--jobs", "0", "not a whole number of 1 or more"),
+    ("--cache", "FILE", "exists and is not a folder")])
+def test_run_options_are_checked_before_any_work(capsys, tmp_path, tree_urdf, option, value, message):
+    from harness.cli import main
+
+    if value == "FILE":
+        value = str(tree_urdf)
+    with pytest.raises(SystemExit) as exc:
+        main(["check", str(tree_urdf), option, value, "--cache" if option != "--cache" else "--quiet",
+              *([str(tmp_path / "c")] if option != "--cache" else [])])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_dask_without_a_scheduler_is_refused_with_one_line(capsys, tmp_path, tree_urdf):
+    from harness.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["check", str(tree_urdf), "--executor", "dask", "--cache", str(tmp_path / "c")])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip() == \
+        "harness check: --executor dask needs --scheduler ADDRESS (the Dask scheduler, e.g. tcp://host:8786)"
+    assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())  # no work started
