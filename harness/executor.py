@@ -127,7 +127,11 @@ class LocalExecutor:
             busy = [w for w in workers if w.job is not None]
             while pending and len(busy) < max(1, self.jobs):
                 idle = {w.key: w for w in workers if w.job is None}
-                i = next((i for i in pending if jobs[i].key in idle), pending[0])
+                live = {w.key for w in workers}
+                # a job whose engine's worker is free; else one of an engine without a worker yet; else any
+                i = next((i for i in pending if jobs[i].key in idle), None)
+                if i is None:
+                    i = next((i for i in pending if jobs[i].key not in live), pending[0])
                 pending.remove(i)
                 worker = idle.get(jobs[i].key)
                 if worker is None:

@@ -36,6 +36,7 @@ from harness.timing import loop_overhead, time_rounds
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
 TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
+TIMING_BUDGET = 4.0  # seconds of rounds per robot at most (the report states where it stopped short of ±3 %)
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
 # the quantities whose computation is one call of the engine at a state: the reference takes them as a batch
 BATCHED = ("mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "kinetic_energy",
@@ -129,7 +130,7 @@ def run_timing(task: dict) -> TaskResult:
                 out[name][PATH_FIELD[path]][q] = {"error": reason}
         base = {k: _baseline(k, calls) for k in calls}
         stats = time_rounds(calls, base, {k: k[2] for k in calls}, seed=task["seed"],
-                            budget_seconds=task.get("budget_seconds", 20.0))
+                            budget_seconds=task.get("budget_seconds", TIMING_BUDGET))
     finally:
         for engine in loaded.values():
             engine.close()
