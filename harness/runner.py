@@ -55,7 +55,8 @@ def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
 def _code_hash() -> bytes:
     """The code that computes results (not the report's): a change to it invalidates the cache."""
     here = Path(__file__).parent
-    src = [here / "worker.py", here / "executor.py", here / "quantities.py", here / "sampling.py", here / "results.py", here / "errors.py",
+    src = [here / "worker.py", here / "executor.py", here / "quantities.py", here / "sampling.py", here / "results.py",
+           here / "errors.py",
            here / "timing.py", here / "urdf_prep.py",
            *(here / "engines").glob("*.py"), *(here.parent / "reference").glob("*.py")]
     return hashlib.sha1("".join(sorted(p.read_text() for p in src)).encode()).digest()
@@ -138,7 +139,8 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
         results[i] = result
         _report(progress, len(results), total, todo[i], result, seconds)
 
-    _execute(cfg, accuracy_executor(cfg), todo, [_stem(cfg, t, code) for t in todo], lambda t: t["engine"], accuracy_done)
+    stems = [_stem(cfg, t, code) for t in todo]
+    _execute(cfg, accuracy_executor(cfg), todo, stems, lambda t: t["engine"], accuracy_done)
     out = [results[i] for i in range(len(todo))]
     if timed:
         timing = LocalExecutor(jobs=1, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))  # alone: honest timings
@@ -164,9 +166,6 @@ def _run_timings(cfg: RunConfig, executor, robots: list, out: list[TaskResult], 
             for name, value in result.timings.get(engine, {}).items():
                 setattr(target, name, value)
             target.notes += [n for n in result.notes if n.startswith(f"{engine}: ")]
-        if result.timings and not all(s.get("converged", True) for e in result.timings.values()
-                                      for path in e.values() for s in path.values()):
-            result.notes.append("some ratios stopped at the round cap or time budget before ±3 %")
 
     _execute(cfg, executor, tasks, [_stem(cfg, t, code) for t in tasks], lambda t: "timing", timing_done)
 

@@ -8,9 +8,10 @@ around a function that does nothing gives the loop's own overhead, reported next
 
 :func:`time_rounds` times several calls **interleaved**: each round runs one block of every call, the
 calls of one quantity next to each other, so that a ratio of two calls (an engine to the baseline)
-comes from the same moments of the machine's load, round after round. A round's time of a call is the
-fastest of ``sub_blocks`` short blocks: on a shared machine a block the scheduler interrupted only gets
-slower, so the fastest is the call's own cost. It stops when the 95 % confidence interval of every
+comes from the same moments of the machine's load, round after round. A round's time of a call is
+the fastest of ``sub_blocks`` short blocks (one block for a call ten blocks long or more): on a
+shared machine a block the scheduler interrupted only gets slower, so the fastest is the call's own
+cost. It stops when the 95 % confidence interval of every
 median ratio is within ±``target`` (or at a round cap or a time budget).
 """
 
@@ -91,6 +92,9 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
     """
     rng = random.Random(seed)
     n = {k: _calibrate(fn, args, block_seconds) for k, (fn, args) in calls.items()}
+    # a call far longer than a block (the reference, a batch) is timed once a round: its fastest of
+    # several would cost most of the round, and an interruption is a small part of it
+    subs = {k: 1 if n[k] == 1 and _block(*calls[k], 1) > 10 * block_seconds else sub_blocks for k in calls}
     order: dict = {}
     for k in calls:
         order.setdefault(groups[k], []).append(k)
@@ -103,7 +107,7 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
             for keys in order.values():
                 for k in rng.sample(keys, len(keys)):
                     fn, args = calls[k]
-                    times[k].append(min(_block(fn, args, n[k]) for _ in range(sub_blocks)) / n[k])
+                    times[k].append(min(_block(fn, args, n[k]) for _ in range(subs[k])) / n[k])
             if r + 1 >= min_rounds:
                 gc.collect()  # between rounds, not inside a block
                 converged = all(_within(_ratio(times, k, baseline[k]), target) for k in calls if baseline.get(k))

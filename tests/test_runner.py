@@ -25,7 +25,8 @@ from .fault_engines import PLUGINS
 
 @pytest.fixture
 def tree_urdf(tmp_path):
-    return synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(11), 5, p_massless=0.0), tmp_path / "tree.urdf")
+    tree = synthetic.random_tree_urdf(np.random.default_rng(11), 5, p_massless=0.0)
+    return synthetic.write(tree, tmp_path / "tree.urdf")
 
 
 def robot(path, name="tree"):

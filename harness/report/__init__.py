@@ -26,6 +26,7 @@ from harness import identities, loops, simulate
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
+from harness.worker import TIMING_BUDGET
 from harness.results import TaskResult
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
@@ -298,11 +299,15 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     if over:
         parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
                      "included in the times above. Spread (interquartile range) per cell: timings.csv.")
-    rounds = [t["rounds"] for t in timings if t.get("rounds") == t.get("rounds") and t.get("rounds")]
-    if rounds:
-        parts.append(f"Engines timed interleaved in rounds on this machine (each ratio: the median of per-round ratios, "
-                     f"[its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds, stopped when every interval "
-                     "was within ±3 % or at the cap of 41 rounds or a time budget per robot.")
+    paired = [t for t in timings if t.get("rounds") and t.get("ratio_lo") is not None and t["engine"] != BASELINE]
+    if paired:
+        rounds = [t["rounds"] for t in paired]
+        wide = sum(max(t["ratio_hi"] - t["ratio_to_" + BASELINE], t["ratio_to_" + BASELINE] - t["ratio_lo"])
+                   > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
+        parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
+                     f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
+                     f"they stop when every interval is within ±3 %, else at 41 rounds or {TIMING_BUDGET:g} s of "
+                     f"rounds per robot: {wide} of {len(paired)} intervals are wider than ±3 %.")
     return parts
 
 
@@ -310,8 +315,10 @@ def _timing_cell(native: dict | None, adapter: dict | None) -> str:
     """``native µs (×ratio [95 % interval]; adapter µs)``; "–" for a missing time."""
     ratio = native and native.get("ratio_to_" + BASELINE)
     lo, hi = (native.get("ratio_lo"), native.get("ratio_hi")) if native else (None, None)
-    interval = f" [{lo:.2g}–{hi:.2g}]" if ratio and lo is not None and hi is not None and lo == lo and lo != hi else ""
-    notes = ([f"×{ratio:.2g}{interval}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
+    known = ratio and lo is not None and hi is not None and lo == lo and lo != hi
+    interval = f" [{lo:.2g}–{hi:.2g}]" if known else ""
+    notes = ([f"×{ratio:.2g}{interval}"] if ratio else []) + \
+        ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
     head = "–" if native is None else f"{native['median_us']:.3g}"
     return head + (f" ({'; '.join(notes)})" if notes else "")
 
