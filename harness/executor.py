@@ -100,7 +100,6 @@ class LocalExecutor:
     timeout: float = 300.0
     log_dir: Path = Path("reports/runs")
     interpreter: Callable[[dict], str] = field(default=lambda task: sys.executable)
-    where: str = "this machine"
 
     def run(self, jobs: list[Job], done: Callable[[int, Outcome], None]) -> None:
         """Run every job; ``done(index, outcome)`` as each ends (in the order they end)."""
@@ -243,10 +242,6 @@ class DaskExecutor:
     scheduler: object  # an address "tcp://host:8786", or a distributed.LocalCluster / Client
     jobs: int = 0
     timeout: float = 300.0
-
-    @property
-    def where(self) -> str:
-        return f"the Dask cluster at {getattr(self.scheduler, 'scheduler_address', self.scheduler)}"
 
     def run(self, jobs: list[Job], done: Callable[[int, Outcome], None]) -> None:
         from distributed import Client, as_completed
