@@ -26,6 +26,7 @@ from harness import identities, loops, simulate
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
+from harness.worker import TIMING_BUDGET
 from harness.results import TaskResult
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
@@ -38,7 +39,7 @@ FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
 RESULT_COLUMNS = ["robot", "mode", "quantity", "engine_a", "engine_b", "max_abs", "max_rel", "median_rel", "tolerance",
                   "passed", "samples", "worst_sample"]
 TIMING_COLUMNS = ["robot", "engine", "path", "mode", "quantity", "median_us", "q1_us", "q3_us", "min_us",
-                  "ratio_to_" + BASELINE]
+                  "ratio_to_" + BASELINE, "ratio_lo", "ratio_hi", "rounds"]
 
 
 def machine() -> dict:
@@ -87,11 +88,15 @@ def timing_rows(results: list[TaskResult]) -> list[dict]:
                 if "median" in s:
                     rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
                                  "median_us": s["median"] * 1e6, "q1_us": s["q1"] * 1e6, "q3_us": s["q3"] * 1e6,
-                                 "min_us": s["min"] * 1e6})
+                                 "min_us": s["min"] * 1e6, "ratio_lo": s.get("ratio_lo"), "ratio_hi": s.get("ratio_hi"),
+                                 "rounds": s.get("blocks"), "ratio": s.get("ratio")})
     base = {(r["robot"], r["mode"], r["quantity"], r["path"]): r["median_us"] for r in rows if r["engine"] == BASELINE}
-    for r in rows:
+    for r in rows:  # the median of the per-round ratios where timed in rounds, else the ratio of the medians
         b = base.get((r["robot"], r["mode"], r["quantity"], RATIO_PATH[r["path"]]))
-        r["ratio_to_" + BASELINE] = r["median_us"] / b if b else None
+        paired = r.pop("ratio")
+        r["ratio_to_" + BASELINE] = paired if paired is not None else (r["median_us"] / b if b else None)
+        if r["engine"] == BASELINE:
+            r["ratio_lo"] = r["ratio_hi"] = r["ratio_to_" + BASELINE]
     return rows
 
 
@@ -175,7 +180,8 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
             "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
-            "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
+            "accuracy_on": f"the Dask cluster at {cfg.scheduler}" if cfg.executor == "dask" else "this machine",
+            "timings_on": "this machine", "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
@@ -204,6 +210,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         f"{cfg.samples} sampled states per robot (seed {cfg.seed}); modes: {', '.join(cfg.modes)}. "
         "q, v, τ in the project's convention (CONVENTIONS.md); errors are relative to the larger of the "
         "two results (poses: metres and radians). ✓ within the quantity's tolerance, ✗ not.",
+        f"Accuracy tasks ran on {meta['accuracy_on']}; timings on {meta['timings_on']}, one process at a time.",
     ]
     for mode in cfg.modes:
         parts.append(f"## Agreement ({mode}): worst pair per robot and quantity")
@@ -292,13 +299,26 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     if over:
         parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
                      "included in the times above. Spread (interquartile range) per cell: timings.csv.")
+    paired = [t for t in timings if t.get("rounds") and t.get("ratio_lo") is not None and t["engine"] != BASELINE]
+    if paired:
+        rounds = [t["rounds"] for t in paired]
+        wide = sum(max(t["ratio_hi"] - t["ratio_to_" + BASELINE], t["ratio_to_" + BASELINE] - t["ratio_lo"])
+                   > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
+        parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
+                     f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
+                     f"they stop when every interval is within ±3 %, else at 41 rounds or {TIMING_BUDGET:g} s of "
+                     f"rounds per robot: {wide} of {len(paired)} intervals are wider than ±3 %.")
     return parts
 
 
 def _timing_cell(native: dict | None, adapter: dict | None) -> str:
-    """``native µs (×ratio; adapter µs)``; "–" for a missing time."""
+    """``native µs (×ratio [95 % interval]; adapter µs)``; "–" for a missing time."""
     ratio = native and native.get("ratio_to_" + BASELINE)
-    notes = ([f"×{ratio:.2g}"] if ratio else []) + ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
+    lo, hi = (native.get("ratio_lo"), native.get("ratio_hi")) if native else (None, None)
+    known = ratio and lo is not None and hi is not None and lo == lo and lo != hi
+    interval = f" [{lo:.2g}–{hi:.2g}]" if known else ""
+    notes = ([f"×{ratio:.2g}{interval}"] if ratio else []) + \
+        ([f"adapter {adapter['median_us']:.3g}"] if adapter else [])
     head = "–" if native is None else f"{native['median_us']:.3g}"
     return head + (f" ({'; '.join(notes)})" if notes else "")
 
