@@ -17,8 +17,10 @@ pytest.importorskip("pydrake")
 import reference as rd  # noqa: E402
 from harness import engines, simulate  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
-from harness.worker import TIMED, sample_states  # noqa: E402
+from harness.sampling import sample_states  # noqa: E402
+from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
+from tests.helpers import assert_close  # noqa: E402
 
 # fixed-base arms (ur5's root link is named "world"), floating-base legged robots (bolt's feet: zero
 # mass, non-zero inertia; anymal_c: a massless root link and inertias Drake's parser replaces)
@@ -60,15 +62,6 @@ QUANTITIES = {
 }
 
 
-def assert_close(actual, expected, rtol, what):
-    """Agreement to ``rtol`` of the largest entry of ``expected`` (at least 1: zero rows of a link
-    welded to the world are compared absolutely)."""
-    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
-    assert actual.shape == expected.shape, f"mismatch: {what}: shape {actual.shape} != {expected.shape}"
-    scale = max(np.abs(expected).max(initial=0.0), 1.0)
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=rtol * scale, err_msg=f"mismatch: {what}")
-
-
 @pytest.mark.parametrize("quantity", QUANTITIES)
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_matches_reference(robot, quantity):
@@ -94,7 +87,7 @@ def test_aligned_body_parameters_are_the_urdfs(robot):
     assert list(got) == list(want)
     for body in want:
         for key in ("mass", "com", "inertia"):
-            assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}")
+            assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}", scale=1.0)
 
 
 def test_link_named_world_is_the_world_body():
@@ -191,7 +184,7 @@ def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure makes Drake's calls at its own state: the same result again after another
     state's closures ran, a different one from the other state's."""
     drake, ref = pair("solo12")
-    first, second = (drake.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(ref.model, 2, 3))
+    first, second = (drake.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
     assert set(first) == set(TIMED)
 
     def arrays(out):

@@ -15,8 +15,10 @@ pytest.importorskip("idyntree")
 
 import reference as rd  # noqa: E402
 from harness import engines  # noqa: E402
-from harness.worker import TIMED, sample_states  # noqa: E402
+from harness.sampling import sample_states  # noqa: E402
+from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
+from tests.helpers import assert_close  # noqa: E402
 
 # fixed-base arms (ur5's root link "world" is a frame of base_link in iDynTree), floating-base legged
 # robots (bolt's feet; anymal_c's massless root link "base", a frame of its inertia link)
@@ -54,15 +56,6 @@ QUANTITIES = {
 }
 
 
-def assert_close(actual, expected, rtol, what):
-    """Agreement to ``rtol`` of the largest entry of ``expected`` (at least 1: zero rows of a link
-    welded to the world are compared absolutely)."""
-    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
-    assert actual.shape == expected.shape, f"mismatch: {what}: shape {actual.shape} != {expected.shape}"
-    scale = max(np.abs(expected).max(initial=0.0), 1.0)
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=rtol * scale, err_msg=f"mismatch: {what}")
-
-
 @pytest.mark.parametrize("quantity", QUANTITIES)
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_matches_reference(robot, quantity):
@@ -88,7 +81,7 @@ def test_aligned_body_parameters_are_the_urdfs(robot):
     assert list(got) == list(want)
     for body in want:
         for key in ("mass", "com", "inertia"):
-            assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}")
+            assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}", scale=1.0)
 
 
 def test_velocity_representation_is_body_fixed():
@@ -171,7 +164,7 @@ def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure sets iDynTree's state: the same result again after another state's closures
     ran, a different one from the other state's. KinDynComputations has no forward dynamics."""
     idyn, ref = pair("solo12")
-    first, second = (idyn.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(ref.model, 2, 3))
+    first, second = (idyn.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
     assert set(first) == set(TIMED) - {"forward_dynamics"}
 
     def arrays(out):

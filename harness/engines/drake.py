@@ -24,8 +24,8 @@ zero mass but non-zero rotational inertia 1 kg (and that sphere), keeps ``<dynam
 ignores ``friction``, refuses some ``<mimic>`` tags (a 0-DOF joint mimicking a 1-DOF one, a mimic
 of a missing joint: an :class:`EngineError` carrying Drake's message) and turns the others into
 coupler constraints, which its continuous-time forward dynamics refuses (again Drake's message).
-``aligned`` reads the URDF without damping or mimic, then writes the reference's body inertias
-(each reference body's fused inertia on its own link, zero on the links welded to it) into the
+``aligned`` reads the URDF without damping or mimic, then writes the URDF's inertias, fused per body
+(on each body's first link, zero on the links welded to it; read with yourdfpy) into the
 plant's context with ``SetSpatialInertiaInBodyFrame`` and an unchecked ``SpatialInertia``: this also
 carries a zero-mass link's rotational inertia, which a Drake body cannot hold (its inertia is
 mass × unit inertia), over to the body it is welded to.
@@ -40,9 +40,9 @@ import numpy as np
 from lxml import etree
 
 from reference.integrators import record
-from reference.spatial import inertia_parts, motion_transform, spatial_inertia
+from reference.spatial import fused_inertia, inertia_parts, motion_transform, spatial_inertia
 
-from .base import Engine, cross3, free_flyer_split
+from .base import GRAVITY, Engine, cross3, free_flyer_split, one_line, urdf_rigid_bodies
 
 from pydrake.common.eigen_geometry import Quaternion  # noqa: E402  (the adapter imports only its own engine)
 from pydrake.multibody.parsing import Parser  # noqa: E402
@@ -117,6 +117,7 @@ class DrakeEngine(Engine):
                                  "it cannot float")
         elif not floating_base:
             plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root))
+        plant.mutable_gravity_field().set_gravity_vector(GRAVITY)
         plant.Finalize()
         self.context = plant.CreateDefaultContext()
         self._map_joints()
@@ -138,7 +139,7 @@ class DrakeEngine(Engine):
         try:
             Parser(self.plant).AddModels(str(path))
         except Exception as exc:  # Drake raises RuntimeError with "<file>:<line>: error: <why>"
-            reason = " ".join(str(exc).replace(str(path), self.urdf_path).split())  # the user's file, not our copy
+            reason = one_line(str(exc).replace(str(path), self.urdf_path))  # the user's file, not our copy
             raise self.error(f"cannot load: {reason}") from exc
         finally:
             logger.removeHandler(handler)
@@ -178,10 +179,14 @@ class DrakeEngine(Engine):
                              f"the URDF {self.nq}, {self.nv}")
 
     def _put_back_inertias(self):
-        """The reference's body inertias, about each body's origin, into the context; zero on the links
-        fused into a body (their share is in the body's inertia) and on links welded to the world."""
-        mass, com, inertia = inertia_parts(self.model.body_inertia)
-        fused = dict(zip(self.model.body_names, zip(mass, com, inertia)))
+        """The URDF's inertias (:func:`~harness.engines.base.urdf_rigid_bodies`), fused per body with
+        :func:`~reference.spatial.fused_inertia` about each body's first link, into the context; zero on
+        the other links of a body (their share is in the first's) and on links welded to the world."""
+        groups: dict[str, list] = {}
+        for link, (head, T_head_link, inertial) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
+            if head != self.model.root_link or self.floating_base:  # else welded to the world
+                groups.setdefault(head, []).append((T_head_link, *inertial))
+        fused = {head: fused_inertia(parts) for head, parts in groups.items()}
         zero = (0.0, np.zeros(3), np.zeros((3, 3)))
         lost = [name for name, (m, _, I) in fused.items() if m <= 0 and np.any(I)]
         if lost:  # a Drake body's rotational inertia is m G: none without mass
@@ -337,7 +342,7 @@ class DrakeEngine(Engine):
         try:
             vdot = self.plant.EvalTimeDerivatives(self.context).get_generalized_velocity().CopyToVector()
         except RuntimeError as exc:  # e.g. a <mimic> coupler constraint, which continuous time refuses
-            raise self.error(f"forward dynamics: {' '.join(str(exc).split())}") from exc
+            raise self.error(f"forward dynamics: {one_line(exc)}") from exc
         return T.T @ (vdot if dTv is None else vdot - dTv)  # T orthogonal: T⁻¹ = Tᵀ
 
     def link_poses(self, q):
@@ -379,7 +384,7 @@ class DrakeEngine(Engine):
             mass = body.CalcSpatialInertiaInBodyFrame(self.context).get_mass()
             X = self.plant.EvalBodyPoseInWorld(self.context, body)
             c = X.multiply(body.CalcCenterOfMassInBodyFrame(self.context))
-            m, first, P = m + mass, first + mass * c, P - mass * self.model.gravity @ c
+            m, first, P = m + mass, first + mass * c, P - mass * GRAVITY @ c
         return m, first, P
 
     def native_calls(self, q, v, a, tau, link=None):

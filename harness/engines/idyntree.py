@@ -21,8 +21,8 @@ friction or mimic coupling, whatever the URDF says.
 
 Import behaviour (``as_loaded`` reports it per body in ``notes``): a link with zero mass but
 non-zero rotational inertia (bolt's feet) becomes a frame, its inertia dropped. ``aligned`` writes
-the reference's body inertias (each reference body's fused inertia on the iDynTree link that holds
-its link frame, zero on the links welded to it) into the model before ``KinDynComputations`` loads
+the URDF's inertias, fused per body (read with yourdfpy; on the iDynTree link that holds the body's
+first link frame, zero on the links welded to it) into the model before ``KinDynComputations`` loads
 it, which brings such an inertia back.
 """
 
@@ -32,9 +32,9 @@ import numpy as np
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
-from reference.spatial import inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
+from reference.spatial import fused_inertia, inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
 
-from .base import Engine, free_flyer_split
+from .base import GRAVITY, Engine, free_flyer_split, native_output, urdf_rigid_bodies
 
 import idyntree.bindings as idt  # noqa: E402  (the adapter imports only its own engine)
 
@@ -70,10 +70,12 @@ class IdyntreeEngine(Engine):
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
         path = self.prepared_urdf()
-        loader = idt.ModelLoader()
-        if not loader.loadModelFromFile(str(path)) or not loader.isValid():
-            raise self.error(f"cannot load: iDynTree's ModelLoader refused {self.urdf_path} (its reasons "
-                             "are on stderr)")
+        loader, said = idt.ModelLoader(), []
+        with native_output(said):  # iDynTree prints its parser's refusals and warnings on stderr
+            loaded = loader.loadModelFromFile(str(path)) and loader.isValid()
+        if not loaded:
+            reason = "; ".join(line.replace(str(path), self.urdf_path) for line in said) or "no reason given"
+            raise self.error(f"cannot load: iDynTree's ModelLoader refused it: {reason}")
         self.idm = loader.model().copy()  # model() is a reference into the loader, which goes away
         self._map_frames()
         if mode == "aligned":
@@ -89,7 +91,7 @@ class IdyntreeEngine(Engine):
         self._wrenches.zero()
         self._M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         self._J = idt.MatrixDynSize(6, 6 + self.n)
-        self._gravity = idt.Vector3.FromPython(self.model.gravity)
+        self._gravity = idt.Vector3.FromPython(GRAVITY)
         self._set(rd.neutral_configuration(self.model))
         self._welded = self._welded_to_world()
         if mode == "as_loaded":
@@ -114,18 +116,28 @@ class IdyntreeEngine(Engine):
         # body twist [v; ω] of the base from the root's: v_b = R v_r + p × (R ω_r), ω_b = R ω_r
         self.Ad = np.block([[R, skew(p) @ R], [np.zeros((3, 3)), R]])
 
+    def _urdf_bodies(self) -> dict[str, tuple[list[str], tuple]]:
+        """Per body, from the URDF (:func:`~harness.engines.base.urdf_rigid_bodies`), not the reference:
+        ``{first link: (its links, (mass, com, inertia about the com) fused in its frame)}``; links welded
+        to the world (a fixed base's root group) left out."""
+        groups: dict[str, list] = {}
+        for link, (head, T_head_link, inertial) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
+            if head != self.model.root_link or self.floating_base:
+                groups.setdefault(head, []).append((link, (T_head_link, *inertial)))
+        return {head: ([link for link, _ in parts], fused_inertia([part for _, part in parts]))
+                for head, parts in groups.items()}
+
     def _put_back_inertias(self):
-        """Each reference body's inertia (about its link origin) onto the iDynTree link holding that link,
+        """Each body's URDF inertia (:meth:`_urdf_bodies`) onto the iDynTree link holding its first link,
         moved into that link's frame; zero on every other link (their share is in a body's inertia)."""
-        inertia = {k: np.zeros((6, 6)) for k in range(self.idm.getNrOfLinks())}
-        for i, name in enumerate(self.model.body_names):
-            k, link_T_frame = self.holder[name]
-            X = motion_transform(link_T_frame[:3, :3], link_T_frame[:3, 3])  # X_frame_link
-            inertia[k] = inertia[k] + X.T @ self.model.body_inertia[i] @ X
-        for k, I in inertia.items():
-            mass, com, I_c = inertia_parts(I)
+        parts: dict[int, list] = {k: [] for k in range(self.idm.getNrOfLinks())}
+        for head, (_, body) in self._urdf_bodies().items():
+            k, link_T_frame = self.holder[head]
+            parts[k].append((link_T_frame, *body))
+        for k, body in parts.items():
+            mass, com, I_c = fused_inertia(body)
             rotational = I_c + mass * (com @ com * np.eye(3) - np.outer(com, com))  # about the link origin
-            self.idm.getLink(k).setInertia(idt.SpatialInertia(float(mass), idt.Position(*com),
+            self.idm.getLink(k).setInertia(idt.SpatialInertia(mass, idt.Position(*com),
                                                               idt.RotationalInertia(rotational)))
 
     def _map_joints(self):
@@ -335,15 +347,13 @@ class IdyntreeEngine(Engine):
         return out
 
     def _note_as_loaded(self):
-        """Per reference body whose imported inertia is not the URDF's: the links iDynTree made frames."""
-        mass, com, inertia = inertia_parts(self.model.body_inertia)
+        """Per body whose imported inertia is not the URDF's: the links iDynTree made frames."""
         mine = self.body_parameters()
-        for i, name in enumerate(self.model.body_names):
+        for name, (links, (mass, _, inertia)) in self._urdf_bodies().items():
             got = mine[name]
-            if np.allclose(got["inertia"], inertia[i], rtol=1e-9, atol=1e-15) and abs(got["mass"] - mass[i]) <= 1e-12:
+            if np.allclose(got["inertia"], inertia, rtol=1e-9, atol=1e-15) and abs(got["mass"] - mass) <= 1e-12:
                 continue
-            frames = [link for link, (b, _) in self.model.links.items()
-                      if b == i and self.idm.getFrameIndex(link) >= self.idm.getNrOfLinks()]
+            frames = [link for link in links if self.idm.getFrameIndex(link) >= self.idm.getNrOfLinks()]
             self.notes.append(f"body {name!r}: iDynTree made link(s) {', '.join(map(repr, frames)) or 'none'} "
-                              f"frames and dropped their inertia: mass {got['mass']:.6g} kg (URDF {mass[i]:.6g}), "
-                              f"rotational inertia off by {np.abs(got['inertia'] - inertia[i]).max():.3g} kg m²")
+                              f"frames and dropped their inertia: mass {got['mass']:.6g} kg (URDF {mass:.6g}), "
+                              f"rotational inertia off by {np.abs(got['inertia'] - inertia).max():.3g} kg m²")
