@@ -133,6 +133,19 @@ def test_floating_root_that_is_a_frame(tmp_path):
             assert_close(f(idyn, q, v, a), f(ref, q, v, a), RTOL, f"offset_root {quantity} state {k}")
 
 
+def test_a_refusal_carries_idyntrees_own_words(tmp_path, monkeypatch):
+    """What iDynTree's ModelLoader prints on stderr when it refuses a file becomes the EngineError's
+    message, on one line, not a pointer to stderr."""
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(OFFSET_ROOT.replace("</robot>", ""))  # the reference reads the intact file; iDynTree this
+    path = tmp_path / "offset_root.urdf"
+    path.write_text(OFFSET_ROOT)
+    monkeypatch.setattr(engines.engine_class("idyntree"), "prepared_urdf", lambda self, **_: broken)
+    with pytest.raises(engines.EngineError, match=r"ModelLoader refused it: .*Premature end of data") as err:
+        engines.load("idyntree", path, floating_base=True)
+    assert "\n" not in str(err.value)
+
+
 def urdf_inertia(robot, link):
     el = next(el for el in etree.parse(str(get(robot).path)).getroot().iter("link") if el.get("name") == link)
     inertia = el.find("inertial/inertia")

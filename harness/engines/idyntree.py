@@ -76,6 +76,7 @@ class IdyntreeEngine(Engine):
         if not loaded:
             reason = "; ".join(line.replace(str(path), self.urdf_path) for line in said) or "no reason given"
             raise self.error(f"cannot load: iDynTree's ModelLoader refused it: {reason}")
+        self.notes += [f"iDynTree's ModelLoader: {line}" for line in dict.fromkeys(said)]  # what it skipped, if any
         self.idm = loader.model().copy()  # model() is a reference into the loader, which goes away
         self._map_frames()
         if mode == "aligned":
