@@ -183,7 +183,7 @@ class DrakeEngine(Engine):
         :func:`~reference.spatial.fused_inertia` about each body's first link, into the context; zero on
         the other links of a body (their share is in the first's) and on links welded to the world."""
         groups: dict[str, list] = {}
-        for link, (head, T_head_link, inertial) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
+        for head, T_head_link, inertial in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).values():
             if head != self.model.root_link or self.floating_base:  # else welded to the world
                 groups.setdefault(head, []).append((T_head_link, *inertial))
         fused = {head: fused_inertia(parts) for head, parts in groups.items()}

@@ -122,7 +122,8 @@ class IdyntreeEngine(Engine):
         ``{first link: (its links, (mass, com, inertia about the com) fused in its frame)}``; links welded
         to the world (a fixed base's root group) left out."""
         groups: dict[str, list] = {}
-        for link, (head, T_head_link, inertial) in urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link).items():
+        bodies = urdf_rigid_bodies(self.prepared_urdf(), self.model.root_link)
+        for link, (head, T_head_link, inertial) in bodies.items():
             if head != self.model.root_link or self.floating_base:
                 groups.setdefault(head, []).append((link, (T_head_link, *inertial)))
         return {head: ([link for link, _ in parts], fused_inertia([part for _, part in parts]))
