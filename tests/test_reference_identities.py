@@ -4,9 +4,11 @@ trees; each formulation of the reference against the others (seed slides 7-16)."
 from __future__ import annotations
 
 from functools import partial
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import reference as rd
 from reference import explicit, integrators, lagrangian
@@ -39,27 +41,80 @@ def rel(a, b):
     return np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max())
 
 
+def _urdf_inertials(path):
+    """``(link, mass, com, inertia about the com)`` of every URDF link with an ``<inertial>``, in the
+    link's axes, read from the file with ElementTree: none of the reference's reader, fusion or
+    inertia algebra."""
+    def floats(element, attribute, default):
+        return np.array([float(x) for x in (element.get(attribute, default) if element is not None else default).split()])
+
+    out = []
+    for link in ElementTree.parse(path).getroot().findall("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        origin, i = inertial.find("origin"), inertial.find("inertia")
+        I = np.array([[float(i.get(a, 0)) for a in row] for row in
+                      (("ixx", "ixy", "ixz"), ("ixy", "iyy", "iyz"), ("ixz", "iyz", "izz"))])
+        R = Rotation.from_euler("xyz", floats(origin, "rpy", "0 0 0")).as_matrix()  # URDF: Rz(y) Ry(p) Rx(r)
+        out.append((link.get("name"), float(inertial.find("mass").get("value")), floats(origin, "xyz", "0 0 0"),
+                    R @ I @ R.T))
+    return out
+
+
+def _skew(r):
+    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+
+
+def _body_velocity_maps(model, q):
+    """Per URDF link with mass: ``(m, J_com, J_ω, I_world)``, ``J_com`` mapping q̇ to the velocity of
+    the link's centre of mass (``v_o + ω × r``), from the reference's link Jacobian and pose (both
+    checked elsewhere: finite differences of the poses, poses against Pinocchio)."""
+    poses = rd.link_poses(model, q)
+    for name, m, c, I in _urdf_inertials(model.path):
+        R, J = poses[name][:3, :3], rd.jacobian(model, q, name)
+        yield m, J[3:] - _skew(R @ c) @ J[:3], J[:3], R @ I @ R.T
+
+
+def mass_matrix_from_bodies(model, q):
+    """``Σ_links m J_comᵀ J_com + J_ωᵀ I J_ω``: M from the URDF's inertials, not built symmetric."""
+    return sum((m * Jc.T) @ Jc + (Jw.T @ I) @ Jw for m, Jc, Jw, I in _body_velocity_maps(model, q))
+
+
 def test_mass_matrix_symmetric_positive_definite(model, rng):
+    """The body sum is symmetric only if every inertia is (rounding), positive definite, and is CRBA's M."""
     for q, _, _ in states(model, rng):
-        M = rd.crba(model, q)
-        np.testing.assert_array_equal(M, M.T)
-        assert np.linalg.eigvalsh(M).min() > 0, "M(q) must be positive definite"
+        M = mass_matrix_from_bodies(model, q)
+        assert rel(M, M.T) < ROUNDING, "Σ JᵀDJ not symmetric"
+        assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > model.nv * 1e-15 * np.abs(M).max(), "M not positive definite"
+        assert rel(rd.crba(model, q), M) < ROUNDING, "CRBA differs from the URDF's body sum"
 
 
-def test_explicit_form_equals_crba_and_rnea(model, rng):
+def test_explicit_sum_over_bodies_equals_the_recursions(model, rng):
+    """``ΣJᵢᵀDᵢJᵢ`` and the Newton-Euler bias without recursion equal CRBA and RNEA. Both sides share the
+    reference's kinematics (body frames) and its body inertias, so this checks the recursions only;
+    the inertias and frames are checked by the URDF body sums above and against Pinocchio."""
     for q, v, _ in states(model, rng):
         assert rel(explicit.mass_matrix_explicit(model, q), rd.crba(model, q)) < ROUNDING
         assert rel(explicit.bias_explicit(model, q, v), rd.bias(model, q, v)) < ROUNDING
 
 
-def test_kinetic_energy_is_half_vMv(model, rng):
+def test_kinetic_energy_is_the_sum_over_bodies(model, rng):
+    """``KE = Σ ½ m |v_com|² + ½ ωᵀ I ω`` over the URDF's links, from their Jacobians."""
     for q, v, _ in states(model, rng):
-        assert rd.kinetic_energy(model, q, v) == pytest.approx(0.5 * v @ rd.crba(model, q) @ v, rel=ROUNDING, abs=ROUNDING)
+        expected = sum(0.5 * m * (Jc @ v) @ (Jc @ v) + 0.5 * (Jw @ v) @ I @ (Jw @ v)
+                       for m, Jc, Jw, I in _body_velocity_maps(model, q))
+        assert rd.kinetic_energy(model, q, v) == pytest.approx(expected, rel=ROUNDING, abs=ROUNDING)
 
 
-def test_inverse_of_forward_dynamics(model, rng):
-    for q, v, tau in states(model, rng):
+def test_forward_dynamics_against_an_independent_bias(model, rng):
+    """``M FD(τ) + b = τ`` with b from Christoffel symbols of M and ∂P/∂q (no RNEA), so an error in the
+    bias cannot cancel between FD and ID; then ID(FD(τ)) = τ."""
+    for q, v, tau in states(model, rng, 2):
         a = rd.forward_dynamics(model, q, v, tau)
+        b = lagrangian.coriolis_from_christoffel(model, q, v) + lagrangian.gravity_from_potential(model, q)
+        M = rd.crba(model, q)
+        assert np.abs(M @ a + b - tau).max() < FD * max(1.0, np.abs(b).max(), np.abs(tau).max())
         assert rel(rd.rnea(model, q, v, a), tau) < ROUNDING
 
 
@@ -67,15 +122,25 @@ def test_christoffel_bias_and_potential_gradient(model, rng):
     for q, v, _ in states(model, rng, 2):
         c = rd.coriolis(model, q, v)
         assert rel(lagrangian.coriolis_from_christoffel(model, q, v), c) < FD
+        # central differences of P: rounding ~ε|P|/h, truncation ~h²|∂³P|
         P_scale = max(1.0, abs(rd.potential_energy(model, q)))
         err = np.abs(lagrangian.gravity_from_potential(model, q) - rd.gravity(model, q)).max()
         assert err < FD * P_scale
 
 
 def test_mdot_minus_2c_is_skew(model, rng):
+    """``Ṁ = C + Cᵀ`` with Ṁ by finite differences of CRBA's M and C from RNEA's Coriolis vector alone:
+    c is quadratic in q̇, so ``C[:, j] = (c(q̇ + e_j) - c(q̇ - e_j)) / 4`` exactly (on a floating base
+    in the chart ``q ⊕ ξ`` at ξ = 0, as :func:`reference.lagrangian.coriolis_from_christoffel`)."""
     for q, v, _ in states(model, rng, 2):
-        N = lagrangian.mass_matrix_rate(model, q, v) - 2 * lagrangian.coriolis_matrix(model, q, v)
-        assert np.abs(N + N.T).max() < FD * max(1.0, np.abs(N).max())
+        M = rd.crba(model, q)
+
+        def c_chart(w):
+            return rd.coriolis(model, q, w) + M @ lagrangian._chart_drift(model, w)
+
+        C = np.array([c_chart(v + e) - c_chart(v - e) for e in np.eye(model.nv)]).T / 4
+        Mdot = lagrangian.mass_matrix_rate(model, q, v)
+        assert np.abs(Mdot - C - C.T).max() < FD * max(1.0, np.abs(Mdot).max())
 
 
 def test_hamilton_equations(model, rng):
@@ -92,19 +157,20 @@ def test_hamilton_equations(model, rng):
 
 
 def test_power_balance(model, rng):
-    """dH/dt = q̇ᵀτ (slide 13): energy change over 0.05 s equals the work of a constant τ."""
+    """dH/dt = q̇ᵀτ (slide 13): energy change over 0.05 s equals the work of a constant τ. The tolerance
+    scales with the kinetic energy and the work, never with P (which depends on where z = 0 is)."""
     q, v, tau = next(states(model, rng, 1))
     v *= 0.3
     dt, steps = 1e-3, 50
     system = integrators.System(model, partial(rd.forward_dynamics, model), tau)
-    H0 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
+    K0, P0 = rd.kinetic_energy(model, q, v), rd.potential_energy(model, q)
     work = 0.0
     for _ in range(steps):
         p0 = v @ tau
         q, v = integrators.rk4(system, q, v, dt)
         work += 0.5 * dt * (p0 + v @ tau)  # trapezoid: O(dt²) of the power's curvature
-    H1 = rd.kinetic_energy(model, q, v) + rd.potential_energy(model, q)
-    assert abs((H1 - H0) - work) < 1e-3 * max(1.0, abs(work), abs(H0))
+    K1, P1 = rd.kinetic_energy(model, q, v), rd.potential_energy(model, q)
+    assert abs((K1 - K0) + (P1 - P0) - work) < 1e-3 * max(1e-3, abs(work), K0, K1)
 
 
 def test_batch_equals_single(model, rng):
