@@ -43,6 +43,16 @@ Residuals are relative: the largest absolute difference over the larger magnitud
 
 A row's ``passed`` is None where nothing was measured: ``detail`` then starts with
 ``unsupported:`` (the engine lacks a quantity) or ``error:``.
+
+What they cannot see (:data:`BLIND_SPOTS`, also in the report): every identity compares an engine
+with itself, so a wrong model applied consistently passes them all: a wrong mass or inertia, gravity,
+frame or joint map describes another robot correctly. ``tests/test_identities.py`` pins it: a MuJoCo
+adapter with one link's inertia ×1.01, or with two joints swapped in its map, passes every identity
+and fails ``harness check`` (:mod:`benchmarks.mutations`). Forces that do no work are invisible to
+``power_balance`` (a gyroscopic term's error shows in ``christoffel_bias``, not there), and its
+sensitivity is that of the trapezoid work over 50 ms: on panda (5 states) it flags a joint damping of
+1e-4 N·m·s/rad but not 1e-5, and a Coriolis vector scaled by 1 - 1e-3 but not by 1 - 1e-4
+(``python -m benchmarks.mutations --sensitivity`` measures both).
 """
 
 from __future__ import annotations
@@ -231,6 +241,13 @@ def momentum(engine, s) -> Check:
     (r1, scale), (r2, _) = _trajectories(engine, s, accel, observe)
     return _step_doubled(r1, r2, 0.0, 4, EPS * STEPS * scale, scale,
                          f"world spatial momentum drift, gravity cancelled, RK4 {STEPS}×{DT * 1e3:g} ms")
+
+
+BLIND_SPOTS = ("These identities compare each engine with itself: a wrong mass, inertia, gravity vector, frame or "
+               "joint map applied consistently passes every one (a link's inertia ×1.01 and two swapped joints do); "
+               "only the cross-engine comparison (`harness check`, the agreement tables) sees those. "
+               "`power_balance` cannot see forces that do no work, and flags a damping of 1e-4 N·m·s/rad or a "
+               "Coriolis error of 1e-3 relative on panda, not less.")
 
 
 IDENTITIES = {f.__name__: f for f in [mass_matrix_spd, christoffel_bias, gravity_potential, mdot_2c_skew,

@@ -7,6 +7,7 @@ they agree on is the documented convention (a convention error shared by all wou
 from __future__ import annotations
 
 import warnings
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -60,10 +61,27 @@ def solo(request):
     return load(request.param, "solo12")
 
 
+def document_depth_first(path):
+    """The movable joints in the convention's order, from the URDF text alone (ElementTree, not the
+    reference's reader): depth first from the root link, children in document order."""
+    joints = ElementTree.parse(path).getroot().findall("joint")
+    children: dict[str, list] = {}
+    for j in joints:
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    root, = set(children) - {j.find("child").get("link") for j in joints}
+
+    def visit(link):
+        for j in children.get(link, []):
+            if j.get("type") != "fixed":
+                yield j.get("name")
+            yield from visit(j.find("child").get("link"))
+
+    return list(visit(root))
+
+
 def test_joint_order_and_dimensions(solo):
-    model = rd.load_urdf(get("solo12").path, floating_base=True)
-    assert solo.joint_names == model.joint_names  # depth first, document order, root_joint first
-    assert (solo.nq, solo.nv) == (model.nv + 1, model.nv) == (19, 18)
+    assert solo.joint_names == ["root_joint"] + document_depth_first(get("solo12").path)
+    assert (solo.nq, solo.nv) == (19, 18)
 
 
 def test_free_flyer_position_and_xyzw_quaternion(solo):

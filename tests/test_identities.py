@@ -3,7 +3,6 @@ engine, and the checker's own sensitivity: engines with an injected fault must b
 
 from __future__ import annotations
 
-import importlib
 import json
 
 import numpy as np
@@ -13,9 +12,10 @@ import pytest
 from harness import engines
 from harness.engines.reference import ReferenceEngine
 from harness.cli import main
-from harness.identities import identity_residuals, run_identities
+from harness.identities import BLIND_SPOTS, identity_residuals, run_identities
 from harness.report import identities_summary
 from harness.sampling import sample_states
+from benchmarks import mutations
 from models import catalog
 
 ROBOTS = ["double_pendulum", "solo12"]
@@ -34,14 +34,6 @@ def test_every_identity_holds(rows, engine):
     if not engines.available().get(engine):
         pytest.skip(f"{engine} is not installed")
     mine = [r for r in rows if r["engine"] == engine]
-    if engine == "pybullet":  # its adapter is being written: not importing or loading is a skip
-        try:
-            importlib.import_module("harness.engines.pybullet")
-        except Exception as exc:  # noqa: BLE001
-            pytest.skip(f"the pybullet adapter does not import: {exc}")
-        broken = [f"{r['robot']} {r['identity']}: {r['detail']}" for r in mine if r["detail"].startswith("error:")]
-        if broken:
-            pytest.skip(f"the pybullet adapter fails: {broken[0]}")
     assert {r["robot"] for r in mine} == set(ROBOTS)
     for r in mine:
         where = f"{r['robot']} {r['identity']}: {r['detail']}"
@@ -49,9 +41,10 @@ def test_every_identity_holds(rows, engine):
             assert (engine, r["identity"]) in UNSUPPORTED and r["detail"].startswith("unsupported:"), where
         else:
             assert r["passed"] is True, where
-    # and the checks are sharp on solo12 (double_pendulum's URDF limits are [0, 0], so every sampled
-    # q is 0, where Ṁ, c and g nearly vanish and relative residuals are rounding noise)
-    loose = [(r["identity"], r["bound"]) for r in mine if r["robot"] == "solo12" and r["passed"] and r["bound"] > 1e-4]
+    # and the checks are sharp on both robots: bounds below 1e-4 relative, but power_balance's, whose
+    # trapezoid work over 50 ms is good to ~2e-5 where gravity's power is integrated too (pybullet: no PE)
+    loose = [(r["robot"], r["identity"], r["bound"]) for r in mine
+             if r["passed"] and r["bound"] > (1e-3 if r["identity"] == "power_balance" else 1e-4)]
     assert not loose
     assert "momentum" in {r["identity"] for r in mine if r["robot"] == "solo12"}  # floating base only
     assert "momentum" not in {r["identity"] for r in mine if r["robot"] == "double_pendulum"}
@@ -83,6 +76,24 @@ def test_faults_are_flagged(cls, flagged):
     assert all(r["passed"] for r in rows if r["identity"] not in flagged)
 
 
+@pytest.mark.parametrize("cls", [mutations.HeavierLink, mutations.SwappedJoints], ids=lambda c: c.__name__)
+def test_what_the_identities_cannot_see(cls, tmp_path, capsys, monkeypatch):
+    """A MuJoCo adapter with one link's inertia ×1.01, or two joints swapped in its map, is a consistent
+    model of another robot: it passes every identity, and only ``harness check`` (against the
+    reference) catches it (harness.identities.BLIND_SPOTS)."""
+    assert mutations.identities_failed(cls) == set()
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", mutations.PLUGINS)
+    code = main(["check", str(mutations.check_urdf()), "--engines", mutations.engine_name(cls), "--samples", "2",
+                 "--modes", "aligned", "--cache", str(tmp_path), "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert any(line.startswith("mass_matrix") and "DISAGREE" in line for line in out.splitlines()), out
+
+
+def test_the_report_states_the_blind_spots(rows):
+    assert BLIND_SPOTS in identities_summary(pd.DataFrame(rows))
+
+
 def test_a_failing_engine_or_robot_is_a_row_and_the_others_remain():
     rows = run_identities(["double_pendulum", "no_such_robot"], ["reference", "no_such_engine"], samples=1).to_dict("records")
     errors = [(r["robot"], r["engine"]) for r in rows if r["identity"] == "load"]
@@ -100,3 +111,9 @@ def test_summary_and_command(rows, tmp_path, capsys):
     assert "christoffel_bias" in capsys.readouterr().out
     assert len(json.loads((tmp_path / "identities.json").read_text())) == 7
     assert (tmp_path / "identities.csv").read_text().startswith("robot,engine,identity,residual,bound,passed,detail")
+
+
+def test_power_balance_sensitivity_is_what_its_docs_state():
+    """harness.identities states it: on panda a damping of 1e-4 and a Coriolis error of 1e-3 are
+    flagged, 1e-5 and 1e-4 are not (a tighter bound must update the docs and BLIND_SPOTS)."""
+    assert mutations.power_balance_sensitivity() == {"damping": 1e-4, "dropped": 1e-3}

@@ -333,7 +333,8 @@ def identities_summary(rows: pd.DataFrame) -> str:
         table.append(cells)
     loads = rows[rows["identity"] == "load"]
     failed = [f"- {r.engine} on {r.robot}: {r.detail}" for r in loads.itertuples()]
-    return "\n".join([md_table(pd.DataFrame(table))] + ([""] + failed if failed else []))
+    return "\n".join([md_table(pd.DataFrame(table))] + ([""] + failed if failed else [])
+                     + ["", identities.BLIND_SPOTS])
 
 
 def identities_table(rows: pd.DataFrame) -> str:
