@@ -18,20 +18,37 @@ from models.catalog import catalog  # noqa: E402
 REL = 1e-11
 
 
-def _loadable():
-    out = []
-    for name, robot in catalog().items():
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                rd.load_urdf(robot.path, robot.floating_base)
-        except rd.URDFError:
-            continue
-        out.append(name)
-    return out
+# the catalog's URDFs the reader refuses, each for a defect of the file it names (one line, exit 2
+# from the CLI): a robot added to or dropped from this set is a change of the reader or the catalog
+REFUSED = {
+    "alex_psyonic_hands": "mimics joint 'index_q1', which is not defined",
+    "romeo_laas_small": "inertia is not positive semi-definite",
+    "tiago": "inertia is not positive semi-definite",
+    "tiago_dual": "inertia is not positive semi-definite",
+    "tiago_no_hand": "inertia is not positive semi-definite",
+    "ur3": "required attribute 'name' is missing",
+}
 
 
-@pytest.mark.parametrize("name", _loadable())
+def _refusal(robot) -> str | None:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rd.load_urdf(robot.path, robot.floating_base)
+    except rd.URDFError as exc:
+        return str(exc)
+    return None
+
+
+def test_the_reader_refuses_exactly_the_known_defective_urdfs():
+    refused = {name: _refusal(robot) for name, robot in catalog().items()}
+    refused = {name: reason for name, reason in refused.items() if reason is not None}
+    assert set(refused) == set(REFUSED)
+    for name, reason in refused.items():
+        assert REFUSED[name] in reason, f"{name}: {reason}"
+
+
+@pytest.mark.parametrize("name", [name for name in catalog() if name not in REFUSED])
 def test_catalog_robot_agrees_with_pinocchio(name):
     robot = catalog()[name]
     with warnings.catch_warnings():
