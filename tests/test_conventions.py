@@ -132,7 +132,7 @@ def test_every_link_has_a_pose_including_fused_ones(engine):
     pose composed with the URDF's fixed-joint origins (read from the URDF, not the reference)."""
     eng = load(engine, "panda")
     poses = eng.link_poses(rd.random_configuration(eng.model, np.random.default_rng(7)))
-    assert set(poses) == set(eng.model.link_names)
+    assert set(poses) == {link.get("name") for link in ElementTree.parse(get("panda").path).getroot().findall("link")}
     frames = urdf_rigid_bodies(get("panda").path, eng.model.root_link)
     fused = [link for link, (head, _, _) in frames.items() if head != link]
     assert len(fused) >= 3  # link8, hand, and the fingers' parent frames: the rule is exercised

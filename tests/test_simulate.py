@@ -250,7 +250,11 @@ def test_run_simulation_records_a_failing_engine_and_keeps_the_rest(monkeypatch,
     failed = [r for r in result.to_dict("records") if r["status"] == "failed"]
     assert {r["engine"] for r in ok} == {"reference"} and len(ok) == 2 * len(integrators.INTEGRATORS)
     assert failed and all(r["engine"] == "pinocchio" and "blew up" in r["reason"] for r in failed)
-    assert all(r["trajectory_error"] >= 0 and r["wall_us_per_sim_s"] > 0 for r in ok)
+    # the reference's rows are real measurements: halving dt divides each error by about 2^order
+    # (measured: 2.0, 2.0, 16.2, 4.0 for explicit Euler, semi-implicit Euler, RK4, Störmer-Verlet)
+    error = {(r["integrator"], r["dt_ms"]): r["trajectory_error"] for r in ok}
+    for integrator, order in integrators.ORDERS.items():
+        assert abs(np.log2(error[integrator, 8.0] / error[integrator, 4.0]) - order) <= 0.5, (integrator, error)
     section = report.write_simulation(result, tmp_path)
     assert len(section.figures) == 1 and "the engine blew up" in section.markdown
     written = {"simulation.csv", "simulation.json", "simulation.md", "simulation_double_pendulum.png"}

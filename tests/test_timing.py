@@ -52,13 +52,23 @@ def timed_panda() -> list[dict]:
     return [run_task(task | {"engine": name}) for name in ENGINES]
 
 
+# the adapter's value of each vector quantity: the native result, in the engine's dof order, before
+# conversion (panda: a fixed base, so the conversion is the permutation v_perm alone)
+ADAPTER_VECTORS = {"bias": lambda e, s: e.bias(s.q, s.v), "gravity": lambda e, s: e.gravity(s.q),
+                   "inverse_dynamics": lambda e, s: e.inverse_dynamics(s.q, s.v, s.a),
+                   "forward_dynamics": lambda e, s: e.forward_dynamics(s.q, s.v, s.tau)}
+
+
 def test_native_calls_compute_each_quantity_at_their_own_state(panda):
-    first, second = (panda.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(panda.model, 2, 3))
+    states = sample_states(panda.model, 2, 3)
+    first, second = (panda.native_calls(s.q, s.v, s.a, s.tau) for s in states)
     assert set(first) == set(TIMED)
     for name, shapes in engine_side_shapes(panda).items():
         out = as_arrays(panda, name, first[name]())
         assert [x.shape for x in out] == shapes, name
-        assert all(np.all(np.isfinite(x)) for x in out), name
+        if name in ADAPTER_VECTORS:
+            np.testing.assert_allclose(out[0][panda.v_perm], ADAPTER_VECTORS[name](panda, states[0]), rtol=1e-12,
+                                       atol=1e-12, err_msg=name)
         other = as_arrays(panda, name, second[name]())
         again = as_arrays(panda, name, first[name]())  # after the other state: set again, not cached
         assert all(np.array_equal(x, y) for x, y in zip(out, again)), name
@@ -77,8 +87,10 @@ def test_worker_times_native_calls_next_to_the_adapter(timed_panda):
     for result in timed_panda:
         native, adapter = result.timings_native, result.timings
         assert set(native) == set(TIMED) and set(adapter) >= set(TIMED)
-        assert all(native[name]["median"] > 0 and adapter[name]["median"] > 0 for name in TIMED)
         engine = result.engine
+        for name in TIMED:  # block statistics of real measurements: ordered quantiles
+            for t in (native[name], adapter[name]):
+                assert t["min"] <= t["q1"] <= t["median"] <= t["q3"], (engine, name, t)
         assert native["mass_matrix"]["min"] <= NOISE * adapter["mass_matrix"]["median"], engine
 
 
