@@ -14,6 +14,8 @@ from harness import engines  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
 from models.catalog import get  # noqa: E402
 
+from .helpers import assert_close  # noqa: E402
+
 ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
 N_STATES = 5
 # Both sides are exact recursions in double precision over at most ~60 links: the errors seen are
@@ -59,14 +61,6 @@ QUANTITIES = {
     "potential_energy": lambda e, q, v, a: e.potential_energy(q),
     "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
 }
-
-
-def assert_close(actual, expected, rtol, what):
-    """Agreement to ``rtol`` of the largest entry of ``expected``."""
-    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
-    assert actual.shape == expected.shape, f"mismatch: {what}: shape {actual.shape} != {expected.shape}"
-    scale = max(np.abs(expected).max(initial=0.0), 1e-300)
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=rtol * scale, err_msg=f"mismatch: {what}")
 
 
 @pytest.mark.parametrize("quantity", QUANTITIES)

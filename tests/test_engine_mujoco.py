@@ -15,6 +15,8 @@ from harness import engines  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
 from models.catalog import get  # noqa: E402
 
+from .helpers import assert_close  # noqa: E402
+
 # anymal_c: a massless root link welded to its inertia link, and inertias MuJoCo refuses as written
 ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced", "anymal_c"]
 N_STATES = 5
@@ -22,16 +24,6 @@ N_JACOBIAN_LINKS = 5
 # Both sides are O(n) recursions in double precision over the same parameters, so they differ by
 # rounding only: ≤ 1e-14 relative is what we see on these robots; 1e-12 leaves 100×.
 TOL = 1e-12
-
-
-def assert_close(actual, expected, what, tol=TOL, scale=None):
-    """|actual − expected| ≤ tol · scale, scale = the expected's largest entry (at least 1: zero
-    quantities, like the Jacobian of a link welded to the world, are compared absolutely)."""
-    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
-    assert actual.shape == expected.shape, f"mismatch: {what}: shape {actual.shape} != {expected.shape}"
-    scale = max(1.0, np.abs(expected).max(initial=0.0)) if scale is None else scale
-    err = np.abs(actual - expected).max(initial=0.0)
-    assert err <= tol * scale, f"mismatch: {what}: max error {err:.2e} > {tol:.0e} × {scale:.3g}"
 
 
 def _load(name, path, floating_base, **kwargs):
@@ -57,15 +49,15 @@ def test_dynamics(pair):
     for k, (q, v, a, tau) in enumerate(states):
         at = f"{ref.robot} state {k}"
         M, b = ref.mass_matrix(q), ref.bias(q, v)
-        assert_close(mj.mass_matrix(q), M, f"{at}: mass_matrix")
-        assert_close(mj.bias(q, v), b, f"{at}: bias")
-        assert_close(mj.gravity(q), ref.gravity(q), f"{at}: gravity")
-        assert_close(mj.inverse_dynamics(q, v, a), ref.inverse_dynamics(q, v, a), f"{at}: inverse_dynamics")
+        assert_close(mj.mass_matrix(q), M, TOL, f"{at}: mass_matrix")
+        assert_close(mj.bias(q, v), b, TOL, f"{at}: bias")
+        assert_close(mj.gravity(q), ref.gravity(q), TOL, f"{at}: gravity")
+        assert_close(mj.inverse_dynamics(q, v, a), ref.inverse_dynamics(q, v, a), TOL, f"{at}: inverse_dynamics")
         # q̈ = M⁻¹(τ − b) carries M's condition number (up to 3e-13 relative on Talos); the residual
         # M q̈ + b − τ does not, relative to the largest of its terms
         Ma = M @ mj.forward_dynamics(q, v, tau)
         scale = max(1.0, *(np.abs(x).max() for x in (Ma, b, tau)))
-        assert_close(Ma + b, tau, f"{at}: forward_dynamics residual", scale=scale)
+        assert_close(Ma + b, tau, TOL, f"{at}: forward_dynamics residual", scale=scale)
 
 
 def test_kinematics(pair):
@@ -77,20 +69,20 @@ def test_kinematics(pair):
         poses, expected = mj.link_poses(q), ref.link_poses(q)
         assert sorted(poses) == sorted(expected), f"mismatch: {at}: link names"
         for link in links:
-            assert_close(poses[link], expected[link], f"{at}: link_poses[{link}]")
+            assert_close(poses[link], expected[link], TOL, f"{at}: link_poses[{link}]")
         for link in jacobian_links:
             for frame in ("world", "local"):
                 assert_close(mj.jacobian(q, link, frame), ref.jacobian(q, link, frame),
-                             f"{at}: jacobian({link}, {frame})")
+                             TOL, f"{at}: jacobian({link}, {frame})")
 
 
 def test_energy_and_com(pair):
     mj, ref, states = pair
     for k, (q, v, *_) in enumerate(states):
         at = f"{ref.robot} state {k}"
-        assert_close(mj.kinetic_energy(q, v), ref.kinetic_energy(q, v), f"{at}: kinetic_energy")
-        assert_close(mj.potential_energy(q), ref.potential_energy(q), f"{at}: potential_energy")
-        assert_close(mj.center_of_mass(q), ref.center_of_mass(q), f"{at}: center_of_mass")
+        assert_close(mj.kinetic_energy(q, v), ref.kinetic_energy(q, v), TOL, f"{at}: kinetic_energy")
+        assert_close(mj.potential_energy(q), ref.potential_energy(q), TOL, f"{at}: potential_energy")
+        assert_close(mj.center_of_mass(q), ref.center_of_mass(q), TOL, f"{at}: center_of_mass")
 
 
 def test_body_parameters(pair):
@@ -99,7 +91,7 @@ def test_body_parameters(pair):
     assert sorted(params) == sorted(expected), f"mismatch: {ref.robot}: body names"
     for body, p in expected.items():
         for key in ("mass", "com", "inertia"):
-            assert_close(params[body][key], p[key], f"{ref.robot}: body_parameters[{body}][{key}]")
+            assert_close(params[body][key], p[key], TOL, f"{ref.robot}: body_parameters[{body}][{key}]")
 
 
 def test_as_loaded_panda_keeps_importer_defaults():
@@ -111,8 +103,8 @@ def test_as_loaded_panda_keeps_importer_defaults():
     q = rd.random_configuration(ref.model, np.random.default_rng(1))
     poses, expected = mj.link_poses(q), ref.link_poses(q)  # fused links too, by composition
     for link in ref.link_names:
-        assert_close(poses[link], expected[link], f"as_loaded panda: link_poses[{link}]")
-    assert_close(mj.mass_matrix(q), ref.mass_matrix(q), "as_loaded panda: mass_matrix")  # no armature
+        assert_close(poses[link], expected[link], TOL, f"as_loaded panda: link_poses[{link}]")
+    assert_close(mj.mass_matrix(q), ref.mass_matrix(q), TOL, "as_loaded panda: mass_matrix")  # no armature
 
 
 INERTIAL = '<inertial><mass value="{m}"/><inertia ixx="{i}" iyy="{i}" izz="{z}" ixy="0" ixz="0" iyz="0"/></inertial>'
@@ -150,7 +142,7 @@ def test_singular_link_inertia_welded_to_a_body_is_summed_with_a_note(tmp_path):
     mj, ref = _load("mujoco", path, False), _load("reference", path, False)
     assert any("positive eigenvalues" in note for note in mj.notes), mj.notes
     q = np.array([0.3])
-    assert_close(mj.mass_matrix(q), ref.mass_matrix(q), "fused two_link: mass_matrix")
+    assert_close(mj.mass_matrix(q), ref.mass_matrix(q), TOL, "fused two_link: mass_matrix")
 
 
 def test_broken_urdf_raises_naming_the_file(tmp_path):

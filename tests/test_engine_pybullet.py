@@ -21,6 +21,8 @@ from harness.engines import EngineError, Unsupported  # noqa: E402
 from models.catalog import get  # noqa: E402
 from reference.spatial import spatial_inertia  # noqa: E402
 
+from .helpers import assert_close  # noqa: E402
+
 ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
 N_STATES = 5
 
@@ -69,12 +71,6 @@ def states(model):
     for _ in range(N_STATES):
         yield (rd.random_configuration(model, rng), rd.random_velocity(model, rng),
                rd.random_velocity(model, rng), rd.random_velocity(model, rng))
-
-
-def assert_close(actual, expected, tol, what):
-    expected = np.asarray(expected)
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=tol * max(1.0, np.abs(expected).max()),
-                               err_msg=f"mismatch: {what}")
 
 
 DYNAMICS = {
