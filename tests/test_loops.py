@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import inspect
 import json
 import warnings
 from pathlib import Path
@@ -16,6 +17,7 @@ import pytest
 import reference as rd
 from harness import engines, loops
 from harness.cli import main
+from models import synthetic
 from reference.constraints import constrained_dynamics, project_configuration, project_velocity
 
 
@@ -56,6 +58,37 @@ def test_drift_term_is_the_time_derivative_of_the_jacobian(case, rng):
         q, v = rd.random_configuration(m, rng), rng.normal(size=m.nv)
         numeric = (c.jacobian(m, q + h * v) - c.jacobian(m, q - h * v)) @ v / (2 * h)
         assert np.abs(c.drift(m, q, v) - numeric).max() <= 1e-8 * max(1.0, np.abs(numeric).max())
+
+
+def test_four_bar_constraint_against_its_closed_form(rng, tmp_path):
+    """The four-bar in the x-z plane, joints about -y (a bar at angle θ points along (cos θ, sin θ)):
+    φ = crank·e(θ₁) + coupler·e(θ₁+θ₂) - (ground, 0) - rocker·e(θ₃), its Jacobian, and
+    J̇q̇ = -crank θ̇₁² e(θ₁) - coupler (θ̇₁+θ̇₂)² e(θ₁+θ₂) + rocker θ̇₃² e(θ₃), written out by hand,
+    against the reference's (link poses, Jacobians, bias accelerations)."""
+    bars = {k: p.default for k, p in inspect.signature(synthetic.four_bar_urdf).parameters.items() if k != "masses"}
+    loop = next(loop for loop in loops.LOOPS if loop.name == "four_bar")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rd.URDFWarning)
+        case = loops.prepare(loop, tmp_path)
+    m, c = case.model, case.constraint
+    assert m.joint_names == ["crank_joint", "coupler_joint", "rocker_joint"] and c.axes == (0, 2)
+    crank, coupler, rocker, ground = (bars[k] for k in ("crank", "coupler", "rocker", "ground"))
+
+    def e(t):
+        return np.array([np.cos(t), np.sin(t)])
+
+    def n(t):  # d e / dθ
+        return np.array([-np.sin(t), np.cos(t)])
+
+    for _ in range(5):
+        (t1, t2, t3), (w1, w2, w3) = rng.uniform(-np.pi, np.pi, 3), rng.normal(size=3)
+        phi = crank * e(t1) + coupler * e(t1 + t2) - np.array([ground, 0.0]) - rocker * e(t3)
+        J = np.column_stack([crank * n(t1) + coupler * n(t1 + t2), coupler * n(t1 + t2), -rocker * n(t3)])
+        drift = -crank * w1**2 * e(t1) - coupler * (w1 + w2) ** 2 * e(t1 + t2) + rocker * w3**2 * e(t3)
+        q, v = np.array([t1, t2, t3]), np.array([w1, w2, w3])
+        np.testing.assert_allclose(c.residual(m, q), phi, atol=1e-14)
+        np.testing.assert_allclose(c.jacobian(m, q), J, atol=1e-14)
+        np.testing.assert_allclose(c.drift(m, q, v), drift, atol=1e-13)
 
 
 def allowed_motion(case, q, rng, h=1e-6):
