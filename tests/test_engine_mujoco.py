@@ -44,6 +44,18 @@ def pair(request):
     return mj, ref, states
 
 
+# the robots whose inertias MuJoCo refuses as written, loaded through the inertia fusion
+FUSED = {"anymal_c", "hyq_no_sensors"}
+
+
+def test_the_inertia_fusion_is_what_loads_anymal_c_and_hyq(pair):
+    """The fusion path is exercised where it must be and nowhere else: without it these robots would
+    not load (the fixture fails then), and a robot that needs it newly is a change to look at."""
+    mj, ref, _ = pair
+    fused = any(note.startswith("MuJoCo refused the link inertias as written") for note in mj.notes)
+    assert fused == (ref.robot in FUSED), mj.notes
+
+
 def test_dynamics(pair):
     mj, ref, states = pair
     for k, (q, v, a, tau) in enumerate(states):
