@@ -53,17 +53,16 @@ class Edit(NamedTuple):
 
 # name -> one edit of the reference's source
 REFERENCE_MUTATIONS = {
-    "dropped Coriolis term": Edit("reference/dynamics.py", "f = D.times(a) + cross_force(v, D.times(v))",
-                                  "f = D.times(a)"),
+    "dropped Coriolis term": Edit("reference/dynamics.py",
+                                  "return D.times(xdd) + cross_force_bl(xd, D.times(xd))",
+                                  "return D.times(xdd)"),
     "flipped gravity": Edit("reference/model.py", "GRAVITY = np.array([0.0, 0.0, -9.81])",
                             "GRAVITY = np.array([0.0, 0.0, 9.81])"),
     "a body's inertia ×1.01": Edit("reference/model.py", "        self.nq = sum(j.nq for j in self.joints)\n",
                                    "        self.nq = sum(j.nq for j in self.joints)\n"
                                    "        self.body_inertia = self.body_inertia.copy()\n"
                                    "        self.body_inertia[-1:] *= 1.01\n"),
-    "transposed joint rotations": Edit("reference/kinematics.py",
-                                       "quat_from_axis_angle(model.axes[idx, None, :], qT[qi])",
-                                       "quat_from_axis_angle(model.axes[idx, None, :], -qT[qi])"),
+    "transposed joint rotations": Edit("reference/kinematics.py", "theta = qT[qi]\n", "theta = -qT[qi]\n"),
     "swapped joints (children in reverse order)": Edit("reference/urdf.py",
                                                        "children.setdefault(j.parent, []).append(j)\n",
                                                        "children.setdefault(j.parent, []).insert(0, j)\n"),
@@ -135,7 +134,7 @@ def engine_name(cls) -> str:
     return "mutant_" + cls.__name__.lower()
 
 
-PLUGINS = ",".join(f"{engine_name(c)}={__name__}:{c.__name__}" for c in ADAPTER_MUTATIONS.values())
+PLUGINS = ",".join(f"{engine_name(c)}=benchmarks.mutations:{c.__name__}" for c in ADAPTER_MUTATIONS.values())
 
 
 class Outcome(NamedTuple):

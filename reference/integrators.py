@@ -45,10 +45,10 @@ import numpy as np
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from .dynamics import _crba, _rnea, forward_dynamics, tree_state, tree_sum
+from .dynamics import crba_passes, forward_dynamics, rnea_passes, spatial_velocities, tree_state
 from .kinematics import difference, integrate
 from .model import Model
-from .spatial import cross_motion, quat_exp, quat_multiply, quat_to_matrix, skew
+from .spatial import cross_motion_bl, quat_exp, quat_multiply, quat_to_matrix, skew
 
 # Störmer–Verlet's implicit equation is solved until the update is below this fraction of the step's
 # ξ: its rounding floor is 1e-14 to 5e-14 (measured on double_pendulum, panda, solo12)
@@ -62,12 +62,13 @@ Mechanics = Callable[[np.ndarray], tuple[np.ndarray, Callable[[np.ndarray], np.n
 class System:
     """One robot's dynamics as the integrators see them.
 
-    ``model`` gives the manifold (``integrate``, ``difference``, the free joints); ``forward_dynamics``
+    ``model`` gives the manifold (``integrate``, ``difference``, the free joints; None: q is a vector
+    space, for :func:`rk4` only); ``forward_dynamics``
     is any engine's ``(q, v, tau) -> v̇``; ``tau`` the constant generalized force. ``mechanics``,
     needed by ``stormer_verlet`` only, maps q to ``(M(q), v ↦ ∂L/∂q(q, v))``.
     """
 
-    model: Model
+    model: Model | None
     forward_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
     tau: np.ndarray
     mechanics: Mechanics | None = None
@@ -140,14 +141,15 @@ def lagrangian_gradient(model: Model, s: np.ndarray, D, v: np.ndarray) -> np.nda
     hangs from (the world for a root joint: a free base's ``∂T/∂q`` is zero, T is invariant under
     moving the whole robot). ``∂P/∂q`` is the convention's gravity vector.
     """
-    qd = np.asarray(v, float)[:, None, None]  # (nv, B = 1, 1)
-    body_velocity = tree_sum(model.col_ancestor, s * qd)  # (n, 1, 6)
-    subtree_momentum = tree_sum(model.subtree, D.times(body_velocity))
-    parents = model.parents[model.col_body]
+    qd = np.asarray(v, float)[:, None]  # (nv, B = 1)
+    body_velocity = spatial_velocities(model, s, qd)  # (n, 6, 1)
+    subtree_momentum = model.tree.sum_over_subtrees(D.times(body_velocity))
+    body = model.tree.dof_body
+    parents = model.parents[body]
     carrier = np.where((parents >= 0)[:, None, None], body_velocity[np.maximum(parents, 0)], 0.0)
-    dT = np.sum(subtree_momentum[model.col_body] * cross_motion(carrier, s), axis=-1)[:, 0]
+    dT = np.einsum("cxb,cxb->c", subtree_momentum[body], cross_motion_bl(carrier, s))
     zero = np.zeros((1, model.nv))
-    return dT - _rnea(model, s, D, zero, zero, model.gravity)[0]
+    return dT - rnea_passes(model, s, D, zero, zero, model.gravity)[0]
 
 
 def reference_mechanics(model: Model) -> Mechanics:
@@ -155,7 +157,7 @@ def reference_mechanics(model: Model) -> Mechanics:
 
     def mechanics(q):
         s, D = tree_state(model, np.asarray(q, float)[None])
-        return _crba(model, s, D)[0], lambda v: lagrangian_gradient(model, s, D, v)
+        return crba_passes(model, s, D)[0], lambda v: lagrangian_gradient(model, s, D, v)
 
     return mechanics
 
@@ -179,19 +181,22 @@ def semi_implicit_euler(system: System, q, v, h):
 
 
 def rk4(system: System, q, v, h):
-    """Classical RK4 on ``(ξ, v)`` with ``ξ(0) = 0``, ``q = q₀ ⊕ ξ`` (:func:`chart_rate`)."""
+    """Classical RK4 on ``(ξ, v)`` with ``ξ(0) = 0``, ``q = q₀ ⊕ ξ`` (:func:`chart_rate`); the one
+    RK4 of the project (with ``system.model`` None, q is a vector space and ``q₀ ⊕ ξ = q₀ + ξ``).
+    One state or, on a fixed base, a batch of them."""
     model = system.model
 
     def rate(xi, w):
+        if model is None:
+            return w, system.acceleration(q + xi, w)
         return chart_rate(model, xi, w), system.acceleration(integrate(model, q, xi), w)
 
-    zero = np.zeros(model.nv)
-    k1 = rate(zero, v)
+    k1 = rate(np.zeros_like(v), v)
     k2 = rate(h / 2 * k1[0], v + h / 2 * k1[1])
     k3 = rate(h / 2 * k2[0], v + h / 2 * k2[1])
     k4 = rate(h * k3[0], v + h * k3[1])
     xi, dv = ((a + 2 * b + 2 * c + d) * (h / 6) for a, b, c, d in zip(k1, k2, k3, k4))
-    return integrate(model, q, xi), v + dv
+    return (q + xi if model is None else integrate(model, q, xi)), v + dv
 
 
 def stormer_verlet(system: System, q, v, h):
@@ -217,7 +222,7 @@ def stormer_verlet(system: System, q, v, h):
         mu0, mu1 = M0 @ V0, M1 @ V1
         residual = p0 + 0.5 * (Ja0.T @ mu0 - Jb1.T @ mu1) + h / 2 * (grad0(V0) + tau)
         step = h * scipy.linalg.solve(0.5 * (M0 + M1), residual, assume_a="pos")
-        if np.max(np.abs(step)) <= SOLVE_RTOL * np.max(np.abs(xi)):
+        if np.abs(step).max(initial=0.0) <= SOLVE_RTOL * np.abs(xi).max(initial=0.0):  # nv = 0: at once
             break
         xi = xi + step
     else:
