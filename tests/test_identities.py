@@ -9,14 +9,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from benchmarks import mutations
 from harness import engines
 from harness.engines.reference import ReferenceEngine
 from harness.cli import main
 from harness.identities import BLIND_SPOTS, identity_residuals, run_identities
 from harness.report import identities_summary
 from harness.sampling import sample_states
-from benchmarks import mutations
 from models import catalog
+
+from . import fault_engines
 
 ROBOTS = ["double_pendulum", "solo12"]
 ENGINES = ["reference", "pinocchio", "mujoco", "dart", "pybullet"]
@@ -76,14 +78,21 @@ def test_faults_are_flagged(cls, flagged):
     assert all(r["passed"] for r in rows if r["identity"] not in flagged)
 
 
-@pytest.mark.parametrize("cls", [mutations.HeavierLink, mutations.SwappedJoints], ids=lambda c: c.__name__)
-def test_what_the_identities_cannot_see(cls, tmp_path, capsys, monkeypatch):
-    """A MuJoCo adapter with one link's inertia ×1.01, or two joints swapped in its map, is a consistent
+# consistent wrong models: (adapter class, its name for RBD_HARNESS_ENGINES, the plugins that register it)
+CONSISTENTLY_WRONG = [(cls, mutations.engine_name(cls), mutations.PLUGINS)
+                      for cls in (mutations.HeavierLink, mutations.SwappedJoints)]
+CONSISTENTLY_WRONG += [(cls, cls.name, fault_engines.PLUGINS) for cls in (fault_engines.MassFault, fault_engines.SwapFault)]
+
+
+@pytest.mark.parametrize("cls, name, plugins", CONSISTENTLY_WRONG, ids=[c[1] for c in CONSISTENTLY_WRONG])
+def test_what_the_identities_cannot_see(cls, name, plugins, tmp_path, capsys, monkeypatch):
+    """One link's inertia ×1.01, or two joints swapped in the joint map (MuJoCo's adapter changed in
+    benchmarks/mutations.py, Pinocchio's URDF or map in tests/fault_engines.py), is a consistent
     model of another robot: it passes every identity, and only ``harness check`` (against the
     reference) catches it (harness.identities.BLIND_SPOTS)."""
     assert mutations.identities_failed(cls) == set()
-    monkeypatch.setenv("RBD_HARNESS_ENGINES", mutations.PLUGINS)
-    code = main(["check", str(mutations.check_urdf()), "--engines", mutations.engine_name(cls), "--samples", "2",
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", plugins)
+    code = main(["check", str(mutations.check_urdf()), "--engines", name, "--samples", "2",
                  "--modes", "aligned", "--cache", str(tmp_path), "--quiet"])
     out = capsys.readouterr().out
     assert code == 1
