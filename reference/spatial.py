@@ -13,6 +13,9 @@ Every function works on a leading batch axis: ``r`` of shape ``(..., 3)`` gives 
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+
 import numpy as np
 
 
@@ -81,9 +84,12 @@ def parallel_axis(mass, com: np.ndarray, batch_last: bool = False) -> np.ndarray
     ``batch_last`` (``com (..., 3, B)`` gives ``(..., 3, 3, B)``, mass ``(...)``)."""
     c = np.asarray(com, dtype=float)
     if batch_last:
-        m = np.asarray(mass, dtype=float)[..., None, None, None]
-        out = -m * np.einsum("...ib,...jb->...ijb", c, c)
-        out[..., [0, 1, 2], [0, 1, 2], :] += m[..., 0, :, :] * np.einsum("...ib,...ib->...b", c, c)[..., None, :]
+        m = np.asarray(mass, dtype=float)[..., None, None]
+        mc = m * c
+        out = c[..., :, None, :] * -mc[..., None, :, :]  # the outer product (einsum: 1.5× the time)
+        mc2 = np.einsum("...ib,...ib->...b", c, mc)
+        for i in range(3):
+            out[..., i, i, :] += mc2
         return out
     m = np.asarray(mass, dtype=float)[..., None, None]
     return m * (np.einsum("...i,...i->...", c, c)[..., None, None] * np.eye(3) - c[..., :, None] * c[..., None, :])
@@ -233,6 +239,36 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 # (measured: a fresh 2.4 MB product 0.4-0.5 ms, 0.06 ms into a reused buffer; matmul_bl on talos'
 # 33 bodies 0.32 ms by einsum, 0.44 ms by broadcasting). The functions below are the ones above in
 # that layout (suffix ``_bl``).
+#
+# Fresh memory is what costs, so the process keeps the memory it frees (:func:`keep_freed_memory`,
+# called once on import): glibc's malloc hands arrays above its mmap threshold (128 KB at first,
+# a (10, 3, 1024) temporary is 240 KB) to the kernel and back on every call, and every page of
+# them is faulted in and zeroed again on the next. With freed memory kept in the heap, the same
+# pages serve the next call's temporaries. Measured at B = 1024 on the passes as they were before
+# (ms of CPU per call, the least of 15, without / with): panda crba 1.91 / 1.11, rnea 2.25 / 1.45,
+# forward dynamics 3.14 / 2.45; talos_reduced crba 10.7 / 6.0, rnea 10.0 / 5.9, forward dynamics
+# 19.1 / 14.6. A workspace of named buffers would do the same for the big arrays only, with an
+# ``out=`` threaded through every pass (the results must be fresh arrays anyway).
+
+MMAP_THRESHOLD = 32 << 20  # bytes: arrays up to this size come from the heap (glibc's largest on 64 bit)
+TRIM_THRESHOLD = 256 << 20  # bytes of freed heap the process keeps before giving memory back
+
+
+def keep_freed_memory() -> bool:
+    """Raise glibc's ``M_MMAP_THRESHOLD`` and ``M_TRIM_THRESHOLD`` (``mallopt``) to
+    :data:`MMAP_THRESHOLD` / :data:`TRIM_THRESHOLD` for this process, so that freed arrays are reused
+    rather than returned to the kernel; False (nothing changed) where the C library is not glibc.
+    The same as starting Python with ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` set."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # <malloc.h>
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+
+
+keep_freed_memory()
 
 
 def cross_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
