@@ -191,7 +191,7 @@ def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure makes Drake's calls at its own state: the same result again after another
     state's closures ran, a different one from the other state's."""
     drake, ref = pair("solo12")
-    first, second = (drake.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(ref.model, 2, 3))
+    first, second = (drake.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
     assert set(first) == set(TIMED)
 
     def arrays(out):

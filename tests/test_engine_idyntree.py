@@ -171,7 +171,7 @@ def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure sets iDynTree's state: the same result again after another state's closures
     ran, a different one from the other state's. KinDynComputations has no forward dynamics."""
     idyn, ref = pair("solo12")
-    first, second = (idyn.native_calls(s["q"], s["v"], s["a"], s["tau"]) for s in sample_states(ref.model, 2, 3))
+    first, second = (idyn.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
     assert set(first) == set(TIMED) - {"forward_dynamics"}
 
     def arrays(out):
