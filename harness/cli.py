@@ -155,31 +155,64 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
 
 
 def cmd_report(args) -> int:
-    """Write the accuracy + speed report (report.md, report.html, CSV and JSON data)."""
+    """Write the accuracy + speed report (report.md, report.html, CSV and JSON data); exit 1 when an
+    engine disagrees with the reference unexplained or failed."""
+    from harness import verdicts
+
     cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
     t0 = time.perf_counter()
+    judged = verdicts.judge(results)
     sections = _physics_sections(args, cfg.engines)
     seconds += time.perf_counter() - t0
-    summary = report.write_report(args.out, cfg, results, rows, seconds, _command(), sections)
-    print(f"{summary['pairs_compared']} comparisons, {summary['pairs_failed']} outside tolerance, "
-          f"{len(summary['failures'])} refusals; {seconds:.0f} s -> {Path(args.out) / 'report.md'}")
-    return 0
+    report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged)
+    code = verdicts.report_code(judged)
+    print(f"{('PASS', 'FAIL', 'NOTHING COMPARED')[code]}: {verdicts.breakdown(judged, results)}; {seconds:.0f} s "
+          f"-> {Path(args.out) / 'report.md'}")
+    return code
 
 
 def _verdict_table(rows) -> str:
+    """The worst engine pair per quantity (which pair differs most; the verdicts are per engine)."""
     worst = report.agreement(rows)
     lines = [f"{'quantity':18} {'worst error':>12}  {'tolerance':>9}  verdict  worst pair"]
     for (mode, robot, q), r in sorted(worst.items(), key=lambda kv: list(QUANTITIES).index(kv[0][2])):
         verdict = "agree" if r["passed"] else "DISAGREE"
         lines.append(f"{q:18} {r['max_rel']:12.2e}  {r['tolerance']:9.0e}  {verdict:8} {r['engine_a']}/{r['engine_b']}")
-        for cause in sorted(set(r.get("causes") or []))[:4]:
-            lines.append(f"{'':20}cause: {cause}")
     return "\n".join(lines)
 
 
+def _engine_verdicts(judged) -> str:
+    """Each engine's verdict against the reference, then its findings (largest first)."""
+    from harness.verdicts import findings_lines
+
+    lines = []
+    for v in judged:
+        d = v.diagnosis
+        off = [k for k, q in d.quantities.items() if q["verdict"] != "agree"]
+        said = f" on {', '.join(off)}" if off else ""
+        expected = " (known traits of the engine)" if d.verdict == "explained" and d.expected else ""
+        lines.append(f"{v.engine} ({v.mode}): {d.verdict.upper() if d.verdict in ('disagree', 'failed') else d.verdict}"
+                     f"{said}{expected}" + (f": {d.reason}" if d.reason else ""))
+        lines += [f"    {line}" for line in findings_lines(v, limit=8)]
+    return "\n".join(lines)
+
+
+def _nothing_to_compare(args) -> str | None:
+    """Why the options leave nothing to compare with the reference, before any work is done."""
+    if not args.modes:
+        return "no mode given (--modes is empty)"
+    if args.engines is not None and not [e for e in args.engines if e != "reference"]:
+        return "no engine besides the reference (--engines reference compares it with nothing)"
+    return None
+
+
 def cmd_check(args) -> int:
-    """Compare every installed engine on your URDF; exit 0 agree, 1 disagree or an engine failed, 2 bad input."""
+    """Compare every installed engine with the reference on your URDF and give each a verdict (agree,
+    explained, disagree, failed, refused) with its findings; exit 0 when every engine agrees or differs
+    only by known traits of that engine (--strict: agrees), 1 when anything is unexplained or failed,
+    2 for bad input or when nothing was compared."""
     import reference as rd
+    from harness import verdicts
 
     path = Path(args.urdf)
     try:
@@ -189,25 +222,56 @@ def cmd_check(args) -> int:
     except rd.URDFError as exc:
         print(f"harness check: {exc}", file=sys.stderr)
         return 2
+    nothing = _nothing_to_compare(args)
+    if nothing:
+        print(f"harness check: nothing compared: {nothing}", file=sys.stderr)
+        return 2
 
     class Robot:
         name, floating_base = path.stem, args.floating_base
 
     Robot.path = path.resolve()
     cfg, results, rows, seconds = _run(args, [Robot], timing=False)
+    judged = verdicts.judge(results)
+    code, line = verdicts.exit_code(judged, args.strict)
+    if args.json:
+        _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": args.samples,
+                                "modes": args.modes, "engines": cfg.engines, "exit_code": code, "message": line,
+                                "verdicts": {m: {v.engine: v.diagnosis.to_json() for v in judged if v.mode == m}
+                                             for m in args.modes}})
+        if args.json == "-":
+            return code
     print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {args.samples} states, "
           f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}")
+    print("\n".join(h.replace("**", "") for h in verdicts.headline(judged)))
+    print()
+    print(_engine_verdicts(judged))
+    print()
     print(_verdict_table(rows))
-    fails = report.failures(results)
-    for f in fails:
+    for f in report.failures(results):
         print(f"not compared: {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
-    failed = [f for f in fails if f["kind"] != "unsupported"]
-    return 0 if all(r["passed"] for r in rows) and not failed else 1
+    print(line, file=sys.stderr if code == 2 else sys.stdout)
+    return code
+
+
+def _write_json(target: str, data: dict) -> None:
+    """``data`` as JSON to the file ``target``, or to stdout for ``-``."""
+    import json
+
+    text = json.dumps(data, indent=1, default=float)
+    if target == "-":
+        print(text)
+    else:
+        Path(target).write_text(text + "\n")
 
 
 def cmd_compare(args) -> int:
-    """Compare a chosen slice of robots × engines × quantities and print the worst pairs."""
+    """Compare a chosen slice of robots × engines × quantities and print every engine pair; exit as
+    `check` does (0 every engine agrees or differs by known traits, 1 not, 2 nothing compared)."""
+    from harness import verdicts
+
     _, results, rows, _ = _run(args, _catalog_robots(args.robots), args.quantities, timing=False)
+    code, line = verdicts.exit_code(verdicts.judge(results))
     table = report.frame(rows, report.RESULT_COLUMNS)
     print(report.text_table(pd.DataFrame({
         "robot": table["robot"], "mode": table["mode"], "quantity": table["quantity"],
@@ -215,7 +279,8 @@ def cmd_compare(args) -> int:
         "tol": table["tolerance"].map("{:.0e}".format), "ok": table["passed"].map({True: "✓", False: "✗"})})))
     for f in report.failures(results):
         print(f"not compared: {f['robot']} {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
-    return 0 if all(r["passed"] for r in rows) else 1
+    print(line)
+    return code
 
 
 # ------------------------------------------------------------------ listings and the experiments
@@ -348,6 +413,10 @@ def parser() -> argparse.ArgumentParser:
     p = _command_parser(sub, cmd_check)
     p.add_argument("urdf", help="path to the URDF")
     p.add_argument("--floating-base", action="store_true", help="attach the root link by a free joint")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 on any difference, even one explained by a known trait of the engine")
+    p.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                   help="write the verdicts as JSON to FILE (to stdout, and nothing else, without FILE)")
     _run_options(p, samples=20, modes="aligned")
 
     p = _command_parser(sub, cmd_compare)

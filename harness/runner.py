@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.diagnose import diagnose
 from harness.engines import ENGINES
 from harness.quantities import QUANTITIES
 from harness.results import TaskResult
@@ -138,7 +137,7 @@ def _report(progress, done, total, task, result, seconds):
 
 def compare(results: list[TaskResult], quantities=None) -> list[dict]:
     """One row per robot × mode × quantity (of ``quantities``, default all) × engine pair that both
-    computed it."""
+    computed it (the worst-pair table; the verdicts are per engine: :func:`harness.verdicts.judge`)."""
     by_key: dict[tuple, dict] = {}
     for r in results:
         if not r.failure:
@@ -149,11 +148,11 @@ def compare(results: list[TaskResult], quantities=None) -> list[dict]:
         loaded = [k[2] for k in by_key if k[:2] == (robot, mode)]
         order = list(ENGINES)  # the built-in engines in their registry's order, then plugins as given
         present = sorted(loaded, key=lambda e: order.index(e) if e in order else len(order))
-        ref = by_key.get((robot, mode, "reference"))
+        ref = by_key.get((robot, mode, "reference"))  # its mass matrix weighs forward-dynamics errors
         for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):
                 A, B = by_key[(robot, mode, a)].arrays, by_key[(robot, mode, b)].arrays
-                if qname not in A or qname not in B or A[qname].shape != B[qname].shape:
+                if qname not in A or qname not in B or A[qname].shape != B[qname].shape or not A[qname].size:
                     continue
                 quantity = QUANTITIES[qname]
                 abs_err, rel_err = quantity.errors(A[qname], B[qname], ref and ref.arrays)
@@ -162,22 +161,5 @@ def compare(results: list[TaskResult], quantities=None) -> list[dict]:
                              "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
                              "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
                              "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))})
-        if ref is not None:
-            _attribute(rows, ref, {e: by_key[(robot, mode, e)] for e in present})
     return rows
 
-
-def _attribute(rows: list[dict], ref: TaskResult, results: dict[str, TaskResult]) -> None:
-    """Give each failing row of one robot and mode the causes of its *culprits*: the engines of the
-    pair that disagree with the reference on that quantity (both, when neither or the reference is
-    in the pair and the pair still disagrees)."""
-    robot, mode = ref.task["robot"], ref.task["mode"]
-    mine = [r for r in rows if r["robot"] == robot and r["mode"] == mode]
-    off = {(r["quantity"], r["engine_b"]) for r in mine if r["engine_a"] == "reference" and not r["passed"]}
-    causes = {e: diagnose(ref, result) for e, result in results.items()}  # once per engine, not per row
-    for r in mine:
-        if r["passed"]:
-            continue
-        culprits = [e for e in (r["engine_a"], r["engine_b"]) if (r["quantity"], e) in off] or \
-            [e for e in (r["engine_a"], r["engine_b"]) if e != "reference"]
-        r["causes"] = [c for e in culprits for c in causes[e]]

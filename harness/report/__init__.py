@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness import identities, loops, simulate
+from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
@@ -161,8 +161,9 @@ class Section:
 
 
 def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
-                 sections: list[Section] = ()) -> dict:
-    """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
+                 sections: list[Section] = (), judged: list = ()) -> dict:
+    """Write every report file into ``out_dir``; return the summary (also ``summary.json``).
+    ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -179,13 +180,16 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
-               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes}}
+               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes},
+               "verdict": {"exit_code": verdicts.report_code(judged), "breakdown": verdicts.breakdown(judged, results),
+                           "headline": verdicts.headline(judged)},
+               "verdicts": _nested(judged)}
     write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
-    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
+    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections, judged, results)
     (out / "report.md").write_text(md)
     pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
     pictures += [f for s in sections for f in s.figures]
@@ -194,10 +198,47 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     return summary
 
 
-def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section]) -> str:
+def _nested(judged) -> dict:
+    """``{robot: {mode: {engine: diagnosis JSON}}}``: summary.json's per-engine verdicts."""
+    out: dict = {}
+    for v in judged:
+        out.setdefault(v.robot, {}).setdefault(v.mode, {})[v.engine] = v.diagnosis.to_json()
+    return out
+
+
+def _verdict_section(judged, results) -> str:
+    """The first screen: per engine, what it got and where, with its top causes."""
+    code = verdicts.report_code(judged)
+    head = {0: "**PASS**: no engine differs from the reference unexplained.",
+            1: "**FAIL**: an engine differs from the reference unexplained, or failed.",
+            2: "**Nothing compared**: no engine besides the reference produced a result."}[code]
+    return "\n".join(["## Verdict", head, "", *verdicts.headline(judged), "",
+                      verdicts.breakdown(judged, results) + ". Findings per engine and body: "
+                      "*Findings* below; every verdict in summary.json (`verdicts`)."])
+
+
+def _findings_section(judged, limit: int = 8) -> str:
+    """Every engine that differs from the reference: its findings, largest first."""
+    parts = ["## Findings: why an engine differs from the reference",
+             "Each finding is proven: applied to the reference, which is run again; *size* is the largest "
+             "relative error it alone accounts for. ✓ reproduced within tolerance, ✗ left unexplained."]
+    differ = [v for v in judged if v.diagnosis.findings]
+    if not differ:
+        parts.append("No engine differs from the reference on any compared quantity.")
+    for v in differ:
+        d = v.diagnosis
+        expected = ", every cause a known trait of the engine" if d.expected else ""
+        parts.append(f"**{v.robot}** ({v.mode}) — {v.engine}: {d.verdict}{expected}\n\n" + "\n".join(
+            f"- {f.size:.2e} {'✓' if f.explained else '✗'} `{f.kind}`: {f.message}" for f in d.findings[:limit])
+            + (f"\n- … {len(d.findings) - limit} smaller findings in summary.json" if len(d.findings) > limit else ""))
+    return "\n\n".join(parts)
+
+
+def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section], judged=(), results=()) -> str:
     m = meta["machine"]
     parts = [
         "# rbd-harness report",
+        _verdict_section(judged, results),
         f"Generated {meta['date']} by `{meta['command']}` in {meta['seconds']} s on {m['cpu']} "
         f"({m['cores']} cores, {m['os']}), Python {m['python']}.",
         "Engine versions: " + ", ".join(f"{e} {v}" for e, v in meta["engine_versions"].items()) + ".",
@@ -220,22 +261,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
                     cells.append(f"{_fmt(r['max_rel'])} {mark}{pair}")
             body.append([robot] + cells)
         parts.append(md_table(pd.DataFrame(body, columns=["robot"] + list(QUANTITIES))))
-    causes = {}
-    for r in rows:
-        if not r["passed"]:
-            key = (r["mode"], r["robot"], r["quantity"])
-            causes.setdefault(key, set()).update(r.get("causes") or [])
-    parts.append("## Named causes of disagreement")
-    if not causes:
-        parts.append("Every compared quantity agreed within its tolerance.")
-    else:
-        by_robot: dict = {}
-        for (mode, robot, q), cs in sorted(causes.items()):
-            by_robot.setdefault((mode, robot), {}).setdefault(tuple(sorted(cs)), []).append(q)
-        for (mode, robot), groups in by_robot.items():
-            for cs, qs in groups.items():
-                text = "; ".join(cs) if cs else "no imported-parameter difference found: an algorithm or convention difference"
-                parts.append(f"- **{robot}** ({mode}) — {', '.join(qs)}: {text}")
+    parts.append(_findings_section(judged))
     parts.append("## Engines that refused a robot or a quantity")
     refused = [f for f in fails if f["kind"] != "unsupported"]
     if refused:

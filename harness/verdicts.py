@@ -1,0 +1,203 @@
+"""Per-engine verdicts against the reference, and the exit codes a CI gates on (issues 8, 9, 15).
+
+:func:`judge` runs the diagnosis (:mod:`harness.diagnosis`) once per robot × mode × engine on the
+arrays the workers saved, in the parent process: an engine within tolerance on every quantity is
+``agree`` without a search, one that differs gets its findings, proven by re-running the reference.
+An engine that raised when loading the robot is ``refused``; one whose worker crashed or hung, or
+that failed on a quantity it should compute, is ``failed``.
+
+:func:`exit_code` turns the verdicts into 0 (every engine agrees, or differs only by causes its
+adapter lists in ``known_traits``), 1 (something unexplained, unexpected or failed) or 2 (nothing
+was compared), with one line saying which.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+import reference as rd
+from harness.diagnosis import EngineDiagnosis, diagnose_engine
+from harness.engines import engine_class
+from harness.results import TaskResult
+from harness.sampling import sample_states
+
+# what the runner writes as the failure of a worker that never finished (a crash or a hang)
+_WORKER_FAILURES = ("the worker process crashed", "timed out after")
+
+
+@dataclass
+class Verdict:
+    """One engine on one robot and mode: its diagnosis against the reference."""
+
+    robot: str
+    mode: str
+    diagnosis: EngineDiagnosis
+
+    @property
+    def engine(self) -> str:
+        return self.diagnosis.engine
+
+    @property
+    def verdict(self) -> str:
+        return self.diagnosis.verdict
+
+    def known(self, strict: bool = False) -> bool:
+        """Does this verdict let a CI pass: agree, or (not ``strict``) explained by known traits only?"""
+        d = self.diagnosis
+        return d.verdict == "agree" or (not strict and d.verdict == "explained" and d.expected)
+
+    def to_json(self) -> dict:
+        return {"robot": self.robot, "mode": self.mode, "engine": self.engine, **self.diagnosis.to_json()}
+
+
+def known_traits(engine: str) -> dict:
+    """The adapter's ``known_traits`` (finding kind -> why it is expected of that engine)."""
+    try:
+        return dict(getattr(engine_class(engine), "known_traits", {}) or {})
+    except ImportError:
+        return {}
+
+
+def _status(result: TaskResult):
+    """``(verdict, reason)`` for an engine that produced nothing or failed a quantity, else None."""
+    if result.failure:
+        crashed = result.failure.startswith(_WORKER_FAILURES) or result.traceback
+        return ("failed" if crashed else "refused"), result.failure
+    errors = [f"{q}: {s['reason']}" for q, s in result.quantities.items() if s["status"] == "error"]
+    return ("failed", "; ".join(errors)) if errors else None
+
+
+def _compared(arrays: dict) -> dict:
+    """The arrays that hold values (a robot without moving joints has empty Jacobians and matrices)."""
+    return {k: v for k, v in arrays.items() if np.size(v)}
+
+
+def judge(results: list[TaskResult]) -> list[Verdict]:
+    """One :class:`Verdict` per robot × mode × engine other than the reference, in the results' order;
+    robots and modes without a reference result are not judged (nothing to judge against)."""
+    refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference" and not r.failure}
+    setups: dict = {}
+    out = []
+    for r in results:
+        key = (r.task["robot"], r.task["mode"])
+        if r.engine == "reference" or key not in refs:
+            continue
+        traits = known_traits(r.engine)
+        status = _status(r)
+        if r.failure:
+            out.append(Verdict(*key, diagnose_engine(None, None, r.engine, None, None, None, status=status)))
+            continue
+        if key not in setups:
+            setups[key] = _setup(refs[key])
+        model, states = setups[key]
+        ref = _compared(refs[key].arrays)
+        d = diagnose_engine(model, r.task["urdf"], r.engine, states, ref, _compared(r.arrays),
+                            body_parameters=r.body_parameters, notes=r.notes, known_traits=traits)
+        if status is not None:  # failed on a quantity: the findings stay, the verdict says it failed
+            d.verdict, d.reason, d.expected = "failed", status[1], False
+        out.append(Verdict(*key, d))
+    return out
+
+
+def _setup(ref: TaskResult):
+    """The reference model and the stacked sampled states of a task, as its worker had them."""
+    t = ref.task
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(t["urdf"], t["floating_base"])
+    listed = sample_states(model, t["samples"], t["seed"])
+    return model, {k: np.array([getattr(s, k) for s in listed]) for k in ("q", "v", "a", "tau")}
+
+
+def compared(verdicts: list[Verdict]) -> list[Verdict]:
+    """The verdicts of engines compared with the reference on at least one quantity."""
+    return [v for v in verdicts if v.diagnosis.quantities]
+
+
+def exit_code(verdicts: list[Verdict], strict: bool = False) -> tuple[int, str]:
+    """``(code, one line)``: 2 when no engine was compared with the reference on any quantity; 1 when
+    an engine failed, disagrees, or (``strict``: at all) differs by causes not among its known traits;
+    else 0."""
+    if not compared(verdicts):
+        refused = [f"{v.engine} ({v.mode}): {v.diagnosis.reason}" for v in verdicts if v.diagnosis.reason]
+        why = ("no engine besides the reference was run" if not verdicts else
+               "every engine refused or failed: " + "; ".join(refused)[:300])
+        return 2, f"nothing compared: {why}"
+    counts = Counter(v.verdict for v in verdicts)
+    said = ", ".join(f"{n} {k}" for k, n in counts.items())
+    bad = [v for v in verdicts if v.verdict in ("disagree", "failed")]
+    if bad:
+        return 1, f"FAIL: {said} ({', '.join(sorted({f'{v.engine} {v.verdict}' for v in bad}))})"
+    unknown = [v for v in verdicts if v.verdict == "explained" and not v.known(strict)]
+    if unknown:
+        how = "--strict: explained differences fail" if strict else "explained by causes not among its known traits"
+        return 1, f"FAIL: {said}; {', '.join(sorted({v.engine for v in unknown}))} {how}"
+    return 0, f"PASS: {said}"
+
+
+def report_code(verdicts: list[Verdict]) -> int:
+    """The report's exit code: 2 when nothing was compared, 1 when an engine disagrees unexplained or
+    failed, else 0 (differences explained by proven causes pass, expected or not: the report names them)."""
+    if not compared(verdicts):
+        return 2
+    return 1 if any(v.verdict in ("disagree", "failed") for v in verdicts) else 0
+
+
+# ------------------------------------------------------------------ what a person reads first
+
+LABELS = {"agree": "agrees", "expected": "differs only by named, expected importer behaviour",
+          "explained": "differs by named causes not listed as expected of it", "disagree": "differs UNEXPLAINED",
+          "failed": "FAILED", "refused": "refused"}
+
+
+def _label(v: Verdict) -> str:
+    return "expected" if v.verdict == "explained" and v.diagnosis.expected else v.verdict
+
+
+def headline(verdicts: list[Verdict], causes: int = 3) -> list[str]:
+    """Per engine, one line per kind of verdict it got: the robots concerned and its largest causes
+    (the first screen of ``check`` and of the report)."""
+    lines = []
+    engines = list(dict.fromkeys(v.engine for v in verdicts))
+    for engine in engines:
+        mine = [v for v in verdicts if v.engine == engine]
+        for label in LABELS:
+            these = [v for v in mine if _label(v) == label]
+            if not these:
+                continue
+            where = ", ".join(dict.fromkeys(f"{v.robot} ({v.mode})" for v in these))
+            text = f"- **{engine}** {LABELS[label]}: {where}"
+            if label in ("failed", "refused"):
+                text += " — " + "; ".join(dict.fromkeys((v.diagnosis.reason or "")[:160] for v in these))
+            else:
+                top = sorted((f for v in these for f in v.diagnosis.findings), key=lambda f: -f.size)
+                kinds = list(dict.fromkeys(f.kind + ("" if f.explained else " (unexplained)") for f in top))
+                if kinds:
+                    text += " — top causes: " + ", ".join(kinds[:causes])
+            lines.append(text)
+    return lines
+
+
+def findings_lines(v: Verdict, limit: int | None = None) -> list[str]:
+    """The findings of one verdict, largest first, each with its size and whether it is proven."""
+    fs = v.diagnosis.findings[:limit] if limit else v.diagnosis.findings
+    out = [f"{f.size:9.2e}  {f.kind:22} {'' if f.explained else 'UNEXPLAINED '}{f.message}" for f in fs]
+    if limit and len(v.diagnosis.findings) > limit:
+        out.append(f"… and {len(v.diagnosis.findings) - limit} smaller findings (--json for all)")
+    return out
+
+
+def breakdown(verdicts: list[Verdict], results: list[TaskResult]) -> str:
+    """The verdicts counted per mode and kind, and the engines' unsupported quantities and refusals:
+    the closing line of ``harness report``."""
+    parts = []
+    for mode in dict.fromkeys(v.mode for v in verdicts):
+        c = Counter(_label(v) for v in verdicts if v.mode == mode)
+        parts.append(f"{mode}: " + ", ".join(f"{c[k]} {k if k != 'expected' else 'explained (expected)'}"
+                                             for k in LABELS if c[k]))
+    unsupported = sum(s["status"] == "unsupported" for r in results for s in r.quantities.values())
+    return "; ".join(parts) + f"; {unsupported} quantities an engine does not provide"
