@@ -36,6 +36,19 @@ class NoisyEngine(ReferenceEngine):
         os.write(2, b"warning: a link has zero mass\n" * 20000)  # 600 kB, more than any pipe buffer
 
 
+class OffsetEngine(ReferenceEngine):
+    """Correct but for a constant torque added to the bias (and so to inverse dynamics): no importer
+    behaviour makes that, so the diagnosis must leave it unexplained."""
+
+    name = "offset"
+
+    def bias(self, q, v):
+        return super().bias(q, v) + 1e-3
+
+    def inverse_dynamics(self, q, v, a):
+        return super().inverse_dynamics(q, v, a) + 1e-3
+
+
 class BiasedEngine(ReferenceEngine):
     """Correct but for a constant added to the bias: the comparison must flag it."""
 
@@ -461,9 +474,16 @@ class DroppedCoriolisFault(SeededEngine):
         return np.linalg.solve(self.mass_matrix(q), np.asarray(tau) - self.gravity(q))
 
 
+class KnownMassFault(MassFault):
+    """The mass fault, declared a known trait of the engine (as PyBullet declares its diagonalized inertias)."""
+
+    name = "fault_mass_known"
+    known_traits = {"mass": "this test engine scales one body's mass by 1.01 on purpose"}
+
+
 SEEDED = (MassFault, ComFault, InertiaFault, RotatedInertiaFault, InertiaZeroedFault, InertiaDiagonalizedFault,
           InertiaReplacedFault,
           InertiaFromGeometryFault, LostLinkFault, DefaultInertiaFault, AxisFault, OriginFault, GravityFault,
           ArmatureFault, DampingFault, ForwardDampingFault, FrictionFault, SwapFault, WorldVelocityFault, DroppedCoriolisFault)
 PLUGINS = ",".join(f"{c.name}=tests.fault_engines:{c.__name__}" for c in
-                   (CrashingEngine, HangingEngine, NoisyEngine, BiasedEngine) + SEEDED)
+                   (CrashingEngine, HangingEngine, NoisyEngine, OffsetEngine, BiasedEngine, KnownMassFault) + SEEDED)

@@ -1,0 +1,129 @@
+"""Per-engine verdicts a CI can gate on (issues 8, 9, 14, 15): `check` exits 0 on agreement or known
+traits only, 1 on a fault (named in the terminal and in --json), 2 when nothing was compared; the
+report opens with the verdict and exits 1 on an unexplained difference."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from models import synthetic
+
+from .fault_engines import PLUGINS, MassFault
+
+
+@pytest.fixture
+def tree_urdf(tmp_path):
+    return synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(11), 8, p_massless=0.0), tmp_path / "tree.urdf")
+
+
+@pytest.fixture
+def plugins(monkeypatch):
+    monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def check(capsys, tmp_path, urdf, engines, *more):
+    return run(capsys, "check", urdf, "--engines", engines, "--samples", "4", "--cache", tmp_path / "c", *more)
+
+
+def test_agreeing_engine_exit_0_with_its_verdict_in_json(capsys, tmp_path, tree_urdf):
+    code, out, _ = check(capsys, tmp_path, tree_urdf, "pinocchio", "--json", tmp_path / "v.json")
+    assert code == 0, out
+    assert "pinocchio (aligned): agree" in out and out.splitlines()[-1].startswith("PASS")
+    data = json.loads((tmp_path / "v.json").read_text())
+    pin = data["verdicts"]["aligned"]["pinocchio"]
+    assert data["exit_code"] == 0 and pin["verdict"] == "agree" and pin["findings"] == []
+    assert pin["quantities"]["mass_matrix"]["verdict"] == "agree"
+    assert pin["quantities"]["mass_matrix"]["error"] <= pin["quantities"]["mass_matrix"]["tolerance"]
+
+
+def _seeded_mass(tree_urdf):
+    """The link and the mass MassFault seeds into the tree (read from the URDF, not assumed)."""
+    import reference as rd
+
+    model = rd.load_urdf(tree_urdf, False)
+    link = model.joints[MassFault.body].child_link
+    from lxml import etree
+
+    el = next(e for e in etree.parse(str(tree_urdf)).iter("link") if e.get("name") == link)
+    return link, float(el.find("inertial/mass").get("value")) * MassFault.factor
+
+
+def test_fault_exit_1_names_engine_link_kind_and_value(capsys, tmp_path, tree_urdf, plugins):
+    code, out, _ = check(capsys, tmp_path, tree_urdf, "pinocchio,fault_mass", "--json", tmp_path / "v.json")
+    link, mass = _seeded_mass(tree_urdf)
+    assert code == 1, out
+    assert "pinocchio (aligned): agree" in out
+    line = next(line for line in out.splitlines() if line.strip().split()[1:2] == ["mass"])
+    assert repr(link) in line and f"{mass:.6g}" in line, line
+    assert "not among its known traits" in out.splitlines()[-1]
+    d = json.loads((tmp_path / "v.json").read_text())["verdicts"]["aligned"]["fault_mass"]
+    assert d["verdict"] == "explained" and d["expected"] is False
+    (f,) = [f for f in d["findings"] if f["kind"] == "mass"]
+    assert f["link"] == link and f["explained"] and f["engine_value"] == pytest.approx(mass, rel=1e-9)
+    assert f["reference_value"] == pytest.approx(mass / MassFault.factor, rel=1e-9)
+    assert set(f) == {"kind", "link", "joint", "parameter", "engine_value", "reference_value", "size", "explained",
+                      "message"}
+
+
+def test_known_trait_exit_0_and_1_with_strict(capsys, tmp_path, tree_urdf, plugins):
+    code, out, _ = check(capsys, tmp_path, tree_urdf, "fault_mass_known")
+    assert code == 0, out
+    assert "fault_mass_known differs only by named, expected importer behaviour" in out
+    code, out, _ = check(capsys, tmp_path, tree_urdf, "fault_mass_known", "--strict")
+    assert code == 1 and "--strict" in out.splitlines()[-1]
+
+
+def test_unexplained_difference_exit_1_in_json_on_stdout(capsys, tmp_path, tree_urdf, plugins):
+    code, out, _ = check(capsys, tmp_path, tree_urdf, "offset", "--json")
+    data = json.loads(out)  # nothing but the JSON on stdout
+    d = data["verdicts"]["aligned"]["offset"]
+    assert code == 1 and data["exit_code"] == 1 and d["verdict"] == "disagree"
+    assert d["quantities"]["bias"]["verdict"] == "disagree" and d["quantities"]["mass_matrix"]["verdict"] == "agree"
+    assert any(f["kind"] == "unknown" and not f["explained"] and f["parameter"] == "bias" for f in d["findings"])
+
+
+@pytest.mark.parametrize("options, why", [(("--engines", "reference"), "no engine besides the reference"),
+                                         (("--engines", "pinocchio", "--modes", ""), "--modes is empty")])
+def test_nothing_compared_exit_2_one_line(capsys, tmp_path, tree_urdf, options, why):
+    code, out, err = run(capsys, "check", tree_urdf, "--cache", tmp_path / "c", *options)
+    assert code == 2 and out == ""
+    assert err.strip().startswith("harness check: nothing compared:") and why in err and len(err.splitlines()) == 1
+
+
+def test_robot_without_moving_joints_compares_what_exists(capsys, tmp_path):
+    from pathlib import Path
+
+    urdf = Path(__file__).parent / "data" / "all_fixed.urdf"
+    code, out, err = run(capsys, "check", urdf, "--engines", "pinocchio", "--samples", "2", "--cache", tmp_path / "c")
+    # the poses are compared (no exception on the empty Jacobians and matrices); Pinocchio's centre of
+    # mass of a robot whose every link is welded is NaN, which is a failure of that quantity, said so
+    assert code in (0, 1) and "Traceback" not in err, out + err
+    assert any(line.split()[:1] == ["link_position"] and "agree" in line for line in out.splitlines()), out
+
+
+def test_report_opens_with_verdict_and_exits_1_on_unexplained(capsys, tmp_path, plugins):
+    out_dir = tmp_path / "r"
+    code, out, _ = run(capsys, "report", "--robots", "double_pendulum", "--engines", "pinocchio,offset", "--modes",
+                       "aligned", "--samples", "3", "--no-timing", "--skip", "identities,simulate,loops",
+                       "--out", out_dir, "--cache", tmp_path / "c")
+    assert code == 1
+    last = out.splitlines()[-1]
+    assert last.startswith("FAIL: aligned: 1 agree, 1 disagree"), last
+    md = (out_dir / "report.md").read_text()
+    first = md.split("\n\n")[1]
+    assert first.startswith("## Verdict") and "**FAIL**" in first
+    assert "**offset** differs UNEXPLAINED: double_pendulum (aligned)" in md
+    assert "**pinocchio** agrees: double_pendulum (aligned)" in md
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["verdict"]["exit_code"] == 1
+    assert summary["verdicts"]["double_pendulum"]["aligned"]["offset"]["verdict"] == "disagree"
