@@ -127,3 +127,22 @@ def test_report_opens_with_verdict_and_exits_1_on_unexplained(capsys, tmp_path, 
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["verdict"]["exit_code"] == 1
     assert summary["verdicts"]["double_pendulum"]["aligned"]["offset"]["verdict"] == "disagree"
+
+
+@pytest.mark.slow
+def test_default_catalog_aligned_has_no_unexplained_difference(tmp_path):
+    """Every real engine on every default robot, aligned: agree, or differ only by proven causes."""
+    from harness import engines
+    from harness.runner import RunConfig, run_tasks
+    from harness.verdicts import judge
+    from models import catalog
+
+    installed = [e for e, v in engines.available().items() if v]
+    cfg = RunConfig(robots=[catalog.get(n) for n in catalog.DEFAULT_ROBOTS], engines=installed, samples=4,
+                    timing=False, cache_dir=tmp_path / "c", jobs=2)
+    judged = judge(run_tasks(cfg))
+    assert len(judged) == len(catalog.DEFAULT_ROBOTS) * (len(installed) - 1)
+    bad = [(v.robot, v.engine, v.verdict, v.diagnosis.reason, [f.message for f in v.diagnosis.findings if not f.explained])
+           for v in judged if v.verdict not in ("agree", "explained", "refused")]
+    assert not bad, bad
+    assert sum(v.verdict == "agree" for v in judged) > len(judged) // 2

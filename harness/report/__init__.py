@@ -184,6 +184,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
                "verdict": {"exit_code": verdicts.report_code(judged), "breakdown": verdicts.breakdown(judged, results),
                            "headline": verdicts.headline(judged)},
                "verdicts": _nested(judged)}
+    _attach_causes(rows, judged)
     write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
@@ -196,6 +197,16 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
     (out / "report.html").write_text(page.render(md, heatmaps, pictures))
     return summary
+
+
+def _attach_causes(rows: list[dict], judged, top: int = 3) -> None:
+    """Give each pair outside tolerance the largest findings of its engines (for results.csv and the
+    heatmap's hover text)."""
+    found = {(v.robot, v.mode, v.engine): v.diagnosis.findings for v in judged}
+    for r in rows:
+        if not r["passed"]:
+            r["causes"] = [f"{e}: {f.message}" for e in (r["engine_a"], r["engine_b"])
+                           for f in found.get((r["robot"], r["mode"], e), [])[:top]]
 
 
 def _nested(judged) -> dict:
