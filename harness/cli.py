@@ -333,7 +333,10 @@ def cmd_identities(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
+    """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders;
+    exit 1 when a fitted order of convergence misses its integrator's (±25 %) or a run failed."""
+    from harness import verdicts
+
     progress = Progress(args, desc="simulate")
     result = simulate.run_simulation(args.robots, args.engines, [dt * 1e-3 for dt in args.dt], args.duration,
                                      progress, args.seed, args.torque)
@@ -341,7 +344,9 @@ def cmd_simulate(args) -> int:
     section = report.write_simulation(result, Path(args.out))
     print(section.markdown)
     print(f"\n{len(result)} rows in {result.attrs['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
-    return 0
+    code, line = verdicts.simulation_code(result.attrs["orders"], int((result["status"] == "failed").sum()))
+    print(line)
+    return code
 
 
 def cmd_loops(args) -> int:

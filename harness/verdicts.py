@@ -201,3 +201,36 @@ def breakdown(verdicts: list[Verdict], results: list[TaskResult]) -> str:
                                              for k in LABELS if c[k]))
     unsupported = sum(s["status"] == "unsupported" for r in results for s in r.quantities.values())
     return "; ".join(parts) + f"; {unsupported} quantities an engine does not provide"
+
+
+# ------------------------------------------------------------------ the experiments' verdicts
+
+# a fitted order of convergence passes within ±25 % of its integrator's order: the default sweep's
+# coarse steps are not all asymptotic (measured: RK4 on double_pendulum fits 4.68, errors up to 1.3e-2;
+# Störmer–Verlet 1.86; Euler 0.96–1.02)
+ORDER_MARGIN = 0.25
+
+
+def order_verdict(order: dict) -> bool | None:
+    """An order row of :func:`harness.simulate.orders`: True when its fitted order is within
+    :data:`ORDER_MARGIN` of the expected one, False when not, None when either is missing (fewer than
+    two errors in the fit window, e.g. RK4 already at the reference solution's own accuracy)."""
+    if order.get("fitted") is None or order.get("expected") is None:
+        return None
+    return abs(order["fitted"] - order["expected"]) <= ORDER_MARGIN * order["expected"]
+
+
+def simulation_code(orders: list[dict], rows_failed: int = 0) -> tuple[int, str]:
+    """``(exit code, one line)`` of ``harness simulate``: 1 when a fitted order misses its integrator's
+    or a run failed, else 0."""
+    judged = [(o, order_verdict(o)) for o in orders]
+    bad = [f"{o['robot']}/{o['engine']}/{o['integrator']} {o['fitted']:.2f} (expected {o['expected']})"
+           for o, ok in judged if ok is False]
+    unmeasured = sum(ok is None for _, ok in judged)
+    passed = sum(ok is True for _, ok in judged)
+    said = (f"{passed} orders within ±{ORDER_MARGIN:.0%} of their integrator's, {len(bad)} not"
+            + (f", {unmeasured} not measurable (under two errors in the fit window)" if unmeasured else "")
+            + (f", {rows_failed} runs failed" if rows_failed else ""))
+    if bad or rows_failed:
+        return 1, f"FAIL: {said}" + (f": {'; '.join(bad)}" if bad else "")
+    return 0, f"PASS: {said}"

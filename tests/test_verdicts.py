@@ -146,3 +146,19 @@ def test_default_catalog_aligned_has_no_unexplained_difference(tmp_path):
            for v in judged if v.verdict not in ("agree", "explained", "refused")]
     assert not bad, bad
     assert sum(v.verdict == "agree" for v in judged) > len(judged) // 2
+
+
+def test_simulate_orders_judged_against_the_integrators(capsys, tmp_path):
+    """The reference's Euler, RK4 and Störmer–Verlet reach their orders (exit 0); an order documented
+    wrongly (Euler said to be 2) is a failure naming the curve (exit 1)."""
+    from harness.verdicts import order_verdict, simulation_code
+
+    code, out, _ = run(capsys, "simulate", "--robots", "double_pendulum", "--engines", "reference", "--dt", "2,4,8",
+                       "--duration", "0.2", "--out", tmp_path / "s")
+    assert code == 0, out
+    assert out.splitlines()[-1].startswith("PASS: ")
+    orders = json.loads((tmp_path / "s" / "simulation.json").read_text())["orders"]
+    assert {o["integrator"] for o in orders if order_verdict(o)} >= {"explicit_euler", "rk4", "stormer_verlet"}
+    wrong = [dict(o, expected=2) if o["integrator"] == "explicit_euler" else o for o in orders]
+    code, line = simulation_code(wrong)
+    assert code == 1 and "double_pendulum/reference/explicit_euler" in line and "(expected 2)" in line

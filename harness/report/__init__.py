@@ -394,7 +394,7 @@ def _sci(x, digits: int = 1) -> str:
 def _order_cell(o: dict) -> str:
     if o["fitted"] is None:
         return f"n/a ({o['expected']}; {o['points']} points in the window)"
-    return f"{o['fitted']:.2f} ({o['expected']})"
+    return f"{o['fitted']:.2f} ({o['expected']}) {_mark(verdicts.order_verdict(o))}"
 
 
 def _run_name(r) -> str:
@@ -414,7 +414,8 @@ def simulation_summary(rows: pd.DataFrame) -> str:
     out = [f"Simulated {config['duration_s']:g} s from a seeded state (gravity, no contacts, "
            f"{forcing}); truth: {config['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
            "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
-           f"over errors in [{window[0]:g}, {window[1]:g}]. Run time {rows.attrs['seconds']:.0f} s."]
+           f"over errors in [{window[0]:g}, {window[1]:g}]; ✓ within ±{verdicts.ORDER_MARGIN:.0%} of the expected "
+           f"order, ✗ not. Run time {rows.attrs['seconds']:.0f} s."]
     curves = simulate.curves(rows)
     for robot, info in rows.attrs["robots"].items():
         table = []
