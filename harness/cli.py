@@ -350,7 +350,11 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_loops(args) -> int:
-    """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
+    """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference;
+    exit 1 when a row exceeds its stated bound (exact solvers: q̈ and drift; every engine: drift) or an
+    installed engine could not run."""
+    from harness import verdicts
+
     progress = Progress(args, desc="loops")
     result = loops.run_loops(args.engines, progress=progress)
     progress.close()
@@ -358,7 +362,9 @@ def cmd_loops(args) -> int:
     if args.out:
         report.write_loops(result, Path(args.out))
         print(f"-> {args.out}/loops.csv, loops.json")
-    return 0
+    code, line = verdicts.loops_code(report.loops_frame(result))
+    print(line)
+    return code
 
 
 # ------------------------------------------------------------------ the parser

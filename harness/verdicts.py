@@ -234,3 +234,45 @@ def simulation_code(orders: list[dict], rows_failed: int = 0) -> tuple[int, str]
     if bad or rows_failed:
         return 1, f"FAIL: {said}" + (f": {'; '.join(bad)}" if bad else "")
     return 0, f"PASS: {said}"
+
+
+# kinematic loops: what each kind of solver is expected to hold (measured on the default loops, 1 ms
+# steps over 1 s: the exact KKT solvers' drift 1.5e-8 m and q̈ 2e-15 from the reference's; the
+# engines' soft or velocity-level constraints drift at most 1.6e-2 m, MuJoCo's default softness)
+EXACT_SOLVERS = ("reference", "pinocchio")
+EXACT_QDD, EXACT_CONSTRAINT_ACC, EXACT_DRIFT = 1e-9, 1e-9, 1e-6  # relative; m/s²; m
+ENGINE_DRIFT = 5e-2  # m over one second, any engine's own loop closure
+
+
+def loop_bound(engine: str, quantity: str) -> float | None:
+    """The bound a loop row is held to (see the constants above), None for what is only reported."""
+    exact = engine in EXACT_SOLVERS
+    if quantity.startswith("drift"):
+        return EXACT_DRIFT if exact else ENGINE_DRIFT
+    if exact and quantity in ("qdd", "qdd_rest"):
+        return EXACT_QDD
+    if exact and quantity == "constraint_acc":
+        return EXACT_CONSTRAINT_ACC
+    return None
+
+
+def loops_code(frame) -> tuple[int, str]:
+    """``(exit code, one line)`` of ``harness loops`` (rows of :func:`harness.loops.run_loops`): 1 when
+    a row exceeds its bound or an installed engine could not run, else 0."""
+    bad, exceeded, held = [], 0, 0
+    for r in frame.itertuples():
+        if r.quantity == "not_run":
+            if r.note != "not installed":
+                bad.append(f"{r.model}/{r.engine}: {r.note}")
+            continue
+        bound = loop_bound(r.engine, r.quantity)
+        if bound is None:
+            continue
+        value = r.vs_reference if r.quantity in ("qdd", "qdd_rest") else r.value
+        held += 1
+        if not value <= bound:
+            exceeded += 1
+            bad.append(f"{r.model}/{r.engine} {r.quantity} {value:.2e} > {bound:g}")
+    said = (f"{held - exceeded} of {held} bounded rows within their bounds (exact solvers: q̈ {EXACT_QDD:g} "
+            f"relative, drift {EXACT_DRIFT:g} m; engines' closures: drift {ENGINE_DRIFT:g} m over 1 s)")
+    return (1, f"FAIL: {said}: {'; '.join(bad)}") if bad else (0, f"PASS: {said}")

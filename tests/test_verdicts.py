@@ -162,3 +162,21 @@ def test_simulate_orders_judged_against_the_integrators(capsys, tmp_path):
     wrong = [dict(o, expected=2) if o["integrator"] == "explicit_euler" else o for o in orders]
     code, line = simulation_code(wrong)
     assert code == 1 and "double_pendulum/reference/explicit_euler" in line and "(expected 2)" in line
+
+
+def test_loops_held_to_their_stated_bounds(capsys, tmp_path):
+    """The exact KKT solvers keep the loops within the stated bounds (exit 0); a drift past its bound
+    fails naming the row (exit 1)."""
+    import pandas as pd
+
+    from harness.verdicts import EXACT_DRIFT, loops_code
+
+    code, out, _ = run(capsys, "loops", "--engines", "pinocchio", "--out", tmp_path / "l")
+    assert code == 0, out
+    assert out.splitlines()[-1].startswith("PASS: ")
+    rows = pd.read_csv(tmp_path / "l" / "loops.csv")
+    assert loops_code(rows)[0] == 0
+    drift = (rows["engine"] == "pinocchio") & (rows["quantity"] == "drift_1s") & (rows["model"] == "four_bar")
+    rows.loc[drift, "value"] = 10 * EXACT_DRIFT
+    code, line = loops_code(rows)
+    assert code == 1 and "four_bar/pinocchio drift_1s 1.00e-05 > 1e-06" in line

@@ -450,7 +450,8 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
                   "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
                   "seconds": rows.attrs["seconds"]}
     (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
-    text = simulation_summary(rows)
+    text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
+        simulation_summary(rows)
     (out / "simulation.md").write_text(text + "\n")
     pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
     for robot, path in zip(rows.attrs["robots"], pngs):
@@ -487,4 +488,5 @@ def write_loops(result, out: Path) -> Section:
         "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
     (out / "loops.json").write_text(json.dumps(everything, indent=1))
     text = loops.summary_markdown(result)
-    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip())
+    verdict = verdicts.loops_code(rows)[1]
+    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", verdict + "\n\n" + text.split("\n", 1)[1].strip())
