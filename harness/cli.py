@@ -4,7 +4,8 @@ Every engine is driven through an adapter into one convention (CONVENTIONS.md) a
 quantity by quantity, on seeded random states with the project's reference implementation.
 
   harness report                      the default accuracy + speed report -> reports/latest/
-  harness check my_robot.urdf         verdict for your own URDF (exit 0 agree, 1 disagree/failed, 2 bad input)
+  harness check my_robot.urdf         a verdict per engine on your URDF (exit 0 agree or known traits only,
+                                      1 unexplained or failed, 2 bad input or nothing compared)
   harness compare --robots panda ...  a chosen slice, printed as a table
   harness robots | harness engines    what is available
   harness bench                       the reference's speed against Pinocchio (batched and not)

@@ -77,14 +77,19 @@ def _compared(arrays: dict) -> dict:
 
 
 def judge(results: list[TaskResult]) -> list[Verdict]:
-    """One :class:`Verdict` per robot × mode × engine other than the reference, in the results' order;
-    robots and modes without a reference result are not judged (nothing to judge against)."""
-    refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference" and not r.failure}
+    """One :class:`Verdict` per robot × mode × engine other than the reference, in the results' order
+    (``failed`` where the reference itself produced nothing; robots and modes the reference was not
+    run on are not judged)."""
+    refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference"}
     setups: dict = {}
     out = []
     for r in results:
         key = (r.task["robot"], r.task["mode"])
         if r.engine == "reference" or key not in refs:
+            continue
+        if refs[key].failure:  # nothing to judge against: the engine is not compared, and that fails
+            why = f"not compared: the reference produced nothing ({refs[key].failure})"
+            out.append(Verdict(*key, diagnose_engine(None, None, r.engine, None, None, None, status=("failed", why))))
             continue
         traits = known_traits(r.engine)
         status = _status(r)
