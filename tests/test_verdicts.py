@@ -120,8 +120,9 @@ def test_report_opens_with_verdict_and_exits_1_on_unexplained(capsys, tmp_path, 
     last = out.splitlines()[-1]
     assert last.startswith("FAIL: aligned: 1 agree, 1 disagree"), last
     md = (out_dir / "report.md").read_text()
-    first = md.split("\n\n")[1]
-    assert first.startswith("## Verdict") and "**FAIL**" in first
+    assert md.split("\n\n")[1].startswith("**Verdict: FAIL**")
+    html = (out_dir / "report.html").read_text()
+    assert html.index("Verdict: FAIL") < html.index("<h2>")  # above the heatmaps and figures
     assert "**offset** differs UNEXPLAINED: double_pendulum (aligned)" in md
     assert "**pinocchio** agrees: double_pendulum (aligned)" in md
     summary = json.loads((out_dir / "summary.json").read_text())

@@ -220,10 +220,11 @@ def _nested(judged) -> dict:
 def _verdict_section(judged, results) -> str:
     """The first screen: per engine, what it got and where, with its top causes."""
     code = verdicts.report_code(judged)
-    head = {0: "**PASS**: no engine differs from the reference unexplained.",
-            1: "**FAIL**: an engine differs from the reference unexplained, or failed.",
-            2: "**Nothing compared**: no engine besides the reference produced a result."}[code]
-    return "\n".join(["## Verdict", head, "", *verdicts.headline(judged), "",
+    head = {0: "**Verdict: PASS**: no engine differs from the reference unexplained.",
+            1: "**Verdict: FAIL**: an engine differs from the reference unexplained, or failed.",
+            2: "**Verdict: nothing compared**: no engine besides the reference produced a result."}[code]
+    # no heading: the page (page.render) puts what precedes the first heading above the figures
+    return "\n".join([head, "", *verdicts.headline(judged), "",
                       verdicts.breakdown(judged, results) + ". Findings per engine and body: "
                       "*Findings* below; every verdict in summary.json (`verdicts`)."])
 
