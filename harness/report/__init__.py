@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness import identities, loops, simulate
+from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
@@ -166,8 +166,9 @@ class Section:
 
 
 def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
-                 sections: list[Section] = ()) -> dict:
-    """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
+                 sections: list[Section] = (), judged: list = ()) -> dict:
+    """Write every report file into ``out_dir``; return the summary (also ``summary.json``).
+    ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -185,13 +186,17 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
-               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes}}
+               "notes": {f"{r.engine}:{r.task['robot']}:{r.task['mode']}": r.notes for r in results if r.notes},
+               "verdict": {"exit_code": verdicts.report_code(judged), "breakdown": verdicts.breakdown(judged, results),
+                           "headline": verdicts.headline(judged)},
+               "verdicts": _nested(judged)}
+    _attach_causes(rows, judged)
     write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
-    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
+    md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections, judged, results)
     (out / "report.md").write_text(md)
     pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
     pictures += [f for s in sections for f in s.figures]
@@ -200,10 +205,58 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     return summary
 
 
-def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section]) -> str:
+def _attach_causes(rows: list[dict], judged, top: int = 3) -> None:
+    """Give each pair outside tolerance the largest findings of its engines (for results.csv and the
+    heatmap's hover text)."""
+    found = {(v.robot, v.mode, v.engine): v.diagnosis.findings for v in judged}
+    for r in rows:
+        if not r["passed"]:
+            r["causes"] = [f"{e}: {f.message}" for e in (r["engine_a"], r["engine_b"])
+                           for f in found.get((r["robot"], r["mode"], e), [])[:top]]
+
+
+def _nested(judged) -> dict:
+    """``{robot: {mode: {engine: diagnosis JSON}}}``: summary.json's per-engine verdicts."""
+    out: dict = {}
+    for v in judged:
+        out.setdefault(v.robot, {}).setdefault(v.mode, {})[v.engine] = v.diagnosis.to_json()
+    return out
+
+
+def _verdict_section(judged, results) -> str:
+    """The first screen: per engine, what it got and where, with its top causes."""
+    code = verdicts.report_code(judged)
+    head = {0: "**Verdict: PASS**: no engine differs from the reference unexplained.",
+            1: "**Verdict: FAIL**: an engine differs from the reference unexplained, or failed.",
+            2: "**Verdict: nothing compared**: no engine besides the reference produced a result."}[code]
+    # no heading: the page (page.render) puts what precedes the first heading above the figures
+    return "\n".join([head, "", *verdicts.headline(judged), "",
+                      verdicts.breakdown(judged, results) + ". Findings per engine and body: "
+                      "*Findings* below; every verdict in summary.json (`verdicts`)."])
+
+
+def _findings_section(judged, limit: int = 8) -> str:
+    """Every engine that differs from the reference: its findings, largest first."""
+    parts = ["## Findings: why an engine differs from the reference",
+             "Each finding is proven: applied to the reference, which is run again; *size* is the largest "
+             "relative error it alone accounts for. ✓ reproduced within tolerance, ✗ left unexplained."]
+    differ = [v for v in judged if v.diagnosis.findings]
+    if not differ:
+        parts.append("No engine differs from the reference on any compared quantity.")
+    for v in differ:
+        d = v.diagnosis
+        expected = ", every cause a known trait of the engine" if d.expected else ""
+        parts.append(f"**{v.robot}** ({v.mode}) — {v.engine}: {d.verdict}{expected}\n\n" + "\n".join(
+            f"- {f.size:.2e} {'✓' if f.explained else '✗'} `{f.kind}`: {f.message}" for f in d.findings[:limit])
+            + (f"\n- … {len(d.findings) - limit} smaller findings in summary.json" if len(d.findings) > limit else ""))
+    return "\n\n".join(parts)
+
+
+def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section], judged=(), results=()) -> str:
     m = meta["machine"]
     parts = [
         "# rbd-harness report",
+        _verdict_section(judged, results),
         f"Generated {meta['date']} by `{meta['command']}` in {meta['seconds']} s on {m['cpu']} "
         f"({m['cores']} cores, {m['os']}), Python {m['python']}.",
         "Engine versions: " + ", ".join(f"{e} {v}" for e, v in meta["engine_versions"].items()) + ".",
@@ -227,22 +280,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
                     cells.append(f"{_fmt(r['max_rel'])} {mark}{pair}")
             body.append([robot] + cells)
         parts.append(md_table(pd.DataFrame(body, columns=["robot"] + list(QUANTITIES))))
-    causes = {}
-    for r in rows:
-        if not r["passed"]:
-            key = (r["mode"], r["robot"], r["quantity"])
-            causes.setdefault(key, set()).update(r.get("causes") or [])
-    parts.append("## Named causes of disagreement")
-    if not causes:
-        parts.append("Every compared quantity agreed within its tolerance.")
-    else:
-        by_robot: dict = {}
-        for (mode, robot, q), cs in sorted(causes.items()):
-            by_robot.setdefault((mode, robot), {}).setdefault(tuple(sorted(cs)), []).append(q)
-        for (mode, robot), groups in by_robot.items():
-            for cs, qs in groups.items():
-                text = "; ".join(cs) if cs else "no imported-parameter difference found: an algorithm or convention difference"
-                parts.append(f"- **{robot}** ({mode}) — {', '.join(qs)}: {text}")
+    parts.append(_findings_section(judged))
     parts.append("## Engines that refused a robot or a quantity")
     refused = [f for f in fails if f["kind"] != "unsupported"]
     if refused:
@@ -378,7 +416,7 @@ def _sci(x, digits: int = 1) -> str:
 def _order_cell(o: dict) -> str:
     if o["fitted"] is None:
         return f"n/a ({o['expected']}; {o['points']} points in the window)"
-    return f"{o['fitted']:.2f} ({o['expected']})"
+    return f"{o['fitted']:.2f} ({o['expected']}) {_mark(verdicts.order_verdict(o))}"
 
 
 def _run_name(r) -> str:
@@ -398,7 +436,8 @@ def simulation_summary(rows: pd.DataFrame) -> str:
     out = [f"Simulated {config['duration_s']:g} s from a seeded state (gravity, no contacts, "
            f"{forcing}); truth: {config['truth']}. Cells: trajectory error (max ‖q_true ⊖ q‖) / "
            "energy drift (max |ΔH| / max T) / µs wall per simulated second. Order: fitted (expected), "
-           f"over errors in [{window[0]:g}, {window[1]:g}]. Run time {rows.attrs['seconds']:.0f} s."]
+           f"over errors in [{window[0]:g}, {window[1]:g}]; ✓ within ±{verdicts.ORDER_MARGIN:.0%} of the expected "
+           f"order, ✗ not. Run time {rows.attrs['seconds']:.0f} s."]
     curves = simulate.curves(rows)
     for robot, info in rows.attrs["robots"].items():
         table = []
@@ -433,7 +472,8 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
                   "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
                   "seconds": rows.attrs["seconds"]}
     (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
-    text = simulation_summary(rows)
+    text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
+        simulation_summary(rows)
     (out / "simulation.md").write_text(text + "\n")
     pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
     for robot, path in zip(rows.attrs["robots"], pngs):
@@ -470,4 +510,5 @@ def write_loops(result, out: Path) -> Section:
         "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
     (out / "loops.json").write_text(json.dumps(everything, indent=1))
     text = loops.summary_markdown(result)
-    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip())
+    verdict = verdicts.loops_code(rows)[1]
+    return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", verdict + "\n\n" + text.split("\n", 1)[1].strip())
