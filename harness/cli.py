@@ -16,8 +16,13 @@ quantity by quantity, on seeded random states with the project's reference imple
 from __future__ import annotations
 
 import argparse
+import difflib
+import math
+import os
+import re
 import shlex
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -28,6 +33,7 @@ from tqdm import tqdm
 from harness import engines, identities, loops, report, simulate
 from harness.engines.base import MODES
 from harness.quantities import QUANTITIES
+from harness.report.files import OutputError
 
 PHYSICS = ("identities", "simulate", "loops")  # the report's sections that --skip leaves out
 
@@ -40,15 +46,25 @@ def comma_list(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
-def _choice_list(what: str, choices):
+def _unknown(what: str, name: str, valid: list[str], listing: str = "") -> str:
+    """``unknown robot 'pnda'; did you mean 'panda'?`` (difflib), then the valid names or where they
+    are listed."""
+    close = difflib.get_close_matches(name, valid, n=3, cutoff=0.6)
+    hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+    return f"unknown {what} {name!r}{hint}; {listing or 'valid: ' + ', '.join(valid)}"
+
+
+def _choice_list(what: str, choices, listing: str = "", allow_empty: bool = False):
     """An argparse ``type``: a comma list whose every item is one of ``choices()`` (a bad one is a usage
-    error naming it and the valid names, exit 2)."""
+    error naming it, the closest valid names and where to find them, exit 2); empty only if allowed."""
     def parse(text: str) -> list[str]:
         valid = list(choices())
         items = comma_list(text)
         bad = [t for t in items if t not in valid]
         if bad:
-            raise argparse.ArgumentTypeError(f"unknown {what} {bad[0]!r}; valid: {', '.join(valid)}")
+            raise argparse.ArgumentTypeError(_unknown(what, bad[0], valid, listing))
+        if not items and not allow_empty:
+            raise argparse.ArgumentTypeError(f"no {what} given; {listing or 'valid: ' + ', '.join(valid)}")
         return items
     return parse
 
@@ -61,7 +77,7 @@ def _robot_names(text: str) -> list[str]:
         return list(catalog.DEFAULT_ROBOTS)
     if text == "all":
         return list(catalog.catalog())
-    return _choice_list("robot", catalog.catalog)(text)
+    return _choice_list("robot", catalog.catalog, "`harness robots` lists the valid names")(text)
 
 
 def _dts_ms(text: str) -> list[float]:
@@ -74,7 +90,7 @@ def _dts_ms(text: str) -> list[float]:
 ENGINE_LIST = _choice_list("engine", engines.registry)
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
-SKIP_LIST = _choice_list("section", lambda: PHYSICS)
+SKIP_LIST = _choice_list("section", lambda: PHYSICS, allow_empty=True)
 
 
 def _installed() -> list[str]:
@@ -86,6 +102,49 @@ def _compared(chosen: list[str] | None) -> list[str]:
     if not chosen:
         return _installed()
     return ["reference"] + [e for e in chosen if e != "reference"]
+
+
+# ------------------------------------------------------------------ numeric and folder options, checked before any work
+
+# options that must be finite and > 0 -> what they count
+POSITIVE = {"samples": "sampled states", "timeout": "seconds", "jobs": "worker processes", "batch": "states",
+            "duration": "simulated seconds"}
+FOLDERS = ("out", "cache")  # options naming a folder the command writes to
+
+
+def _unwritable(folder: str) -> str | None:
+    """Why ``folder`` cannot take the command's files (created if missing, a file tried in it), or None."""
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        return "it exists and is not a folder"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def _option_problem(args) -> str | None:
+    """The first bad option value, as ``--name value: reason``, or None: numbers that must be positive
+    and finite, seeds and torques, time steps, and the folders written to."""
+    given = vars(args)
+    for name, unit in POSITIVE.items():
+        value = given.get(name)
+        if isinstance(value, (int, float)) and not (math.isfinite(value) and value > 0):
+            return f"--{name} {value:g}: must be a positive, finite number ({unit})"
+    if isinstance(given.get("seed"), int) and given["seed"] < 0:
+        return f"--seed {given['seed']}: must be 0 or more (numpy's seeds are non-negative)"
+    if isinstance(given.get("torque"), float) and not (math.isfinite(given["torque"]) and given["torque"] >= 0):
+        return f"--torque {given['torque']:g}: must be a finite bound, 0 or more (N·m or N)"
+    bad_dt = [dt for dt in given.get("dt") or [] if not (math.isfinite(dt) and dt > 0)]
+    if bad_dt:
+        return f"--dt {bad_dt[0]:g}: time steps must be positive and finite (ms)"
+    for name in FOLDERS:
+        if isinstance(given.get(name), str) and (why := _unwritable(given[name])):
+            return f"--{name} {given[name]}: cannot write there: {why}"
+    return None
 
 
 # ------------------------------------------------------------------ progress
@@ -105,6 +164,16 @@ class Progress:
 
     def close(self):
         self.bar.close()
+
+
+def _simulate_steps(robots, engines) -> int:
+    """The progress calls of :func:`harness.simulate.run_simulation`: per robot, its truth, then each engine."""
+    return len(robots) * (1 + len(engines))
+
+
+def _loop_steps(engines) -> int:
+    """The progress calls of :func:`harness.loops.run_loops`: per loop, the reference and each engine."""
+    return len(loops.LOOPS) * len({"reference", *engines})
 
 
 # ------------------------------------------------------------------ the comparison commands
@@ -142,12 +211,12 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
         progress.close()
         sections.append(report.write_identities(frame, out))
     if "simulate" not in skip:
-        progress = Progress(args, desc="simulate")
+        progress = Progress(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate")
         result = simulate.run_simulation(engines=chosen, progress=progress)
         progress.close()
         sections.append(report.write_simulation(result, out))
     if "loops" not in skip:
-        progress = Progress(args, desc="loops")
+        progress = Progress(args, _loop_steps(chosen), "loops")
         result = loops.run_loops(chosen, progress=progress)
         progress.close()
         sections.append(report.write_loops(result, out))
@@ -164,6 +233,18 @@ def cmd_report(args) -> int:
     print(f"{summary['pairs_compared']} comparisons, {summary['pairs_failed']} outside tolerance, "
           f"{len(summary['failures'])} refusals; {seconds:.0f} s -> {Path(args.out) / 'report.md'}")
     return 0
+
+
+def _print_refusals(fails: list[dict], name_robot: bool = True, width: int = 240):
+    """One line per robot × mode × quantity × reason that was not compared, the engines that gave it
+    together, the URDF's folders left out of the reason (the robot is named), cut to ``width``."""
+    grouped: dict = {}
+    for f in fails:
+        reason = re.sub(r"(?<![\w.])/\S*/([^/\s]+\.urdf)", r"\1", f["reason"])
+        grouped.setdefault((f["robot"], f["mode"], f["quantity"], reason), []).append(f["engine"])
+    for (robot, mode, quantity, reason), names in grouped.items():
+        line = f"not compared: {robot + ' ' if name_robot else ''}{', '.join(names)} ({mode}) {quantity}: {reason}"
+        print(line if len(line) <= width else line[:width - 1] + "…")
 
 
 def _verdict_table(rows) -> str:
@@ -199,22 +280,24 @@ def cmd_check(args) -> int:
           f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}")
     print(_verdict_table(rows))
     fails = report.failures(results)
-    for f in fails:
-        print(f"not compared: {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
+    _print_refusals(fails, name_robot=False)
     failed = [f for f in fails if f["kind"] != "unsupported"]
     return 0 if all(r["passed"] for r in rows) and not failed else 1
 
 
 def cmd_compare(args) -> int:
-    """Compare a chosen slice of robots × engines × quantities and print the worst pairs."""
-    _, results, rows, _ = _run(args, _catalog_robots(args.robots), args.quantities, timing=False)
+    """Compare a chosen slice of robots × engines × quantities: print every engine pair's worst relative
+    error against the tolerance (✓/✗), one row per robot × mode × quantity × pair, then what was not compared."""
+    cfg, results, rows, _ = _run(args, _catalog_robots(args.robots), args.quantities, timing=False)
+    added = args.engines and "reference" not in args.engines
+    added = " (the reference added: every engine is compared with it)" if added else ""
+    print(f"engines: {', '.join(cfg.engines)}{added}")
     table = report.frame(rows, report.RESULT_COLUMNS)
     print(report.text_table(pd.DataFrame({
         "robot": table["robot"], "mode": table["mode"], "quantity": table["quantity"],
         "pair": table["engine_a"] + "/" + table["engine_b"], "max rel": table["max_rel"].map("{:.1e}".format),
         "tol": table["tolerance"].map("{:.0e}".format), "ok": table["passed"].map({True: "✓", False: "✗"})})))
-    for f in report.failures(results):
-        print(f"not compared: {f['robot']} {f['engine']} ({f['mode']}) {f['quantity']}: {f['reason']}")
+    _print_refusals(report.failures(results))
     return 0 if all(r["passed"] for r in rows) else 1
 
 
@@ -222,7 +305,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_robots(args) -> int:
-    """List the robot catalog (short name, base, coordinates, source)."""
+    """List the robot catalog: short name (what --robots takes), base, nq/nv/links or why the reference
+    refuses it, source file; * marks the default report's robots."""
     import reference as rd
     from models.catalog import DEFAULT_ROBOTS, catalog
 
@@ -242,14 +326,15 @@ def cmd_robots(args) -> int:
 
 
 def cmd_engines(args) -> int:
-    """List the engines and their versions."""
+    """List the engines (what --engines takes) and their installed versions, or how to install them."""
     for name, version in engines.available().items():
         print(f"{name:10} {version or 'not installed (pip install rbd-harness[engines])'}")
     return 0
 
 
 def cmd_bench(args) -> int:
-    """Time the reference (B = 1 and B = 1024) against Pinocchio's crba/rnea/aba per state."""
+    """Time the reference's mass_matrix (CRBA), inverse_dynamics (RNEA) and forward_dynamics, per state at
+    B = 1 and in a batch, against Pinocchio's crba/rnea/aba called once per state; prints µs and ratios."""
     from benchmarks.bench_reference import main as bench
 
     return bench(args.robots, args.batch)
@@ -262,14 +347,14 @@ def cmd_identities(args) -> int:
     frame = identities.run_identities(args.robots, chosen, args.samples, args.seed, progress)
     progress.close()
     print(report.identities_table(frame))
-    if args.out:
-        report.write_identities(frame, Path(args.out))
+    report.write_identities(frame, Path(args.out))
+    print(f"-> {Path(args.out) / 'identities.csv'}, identities.json")
     return 1 if (frame["passed"] == False).any() else 0  # noqa: E712 - None (not measured) is not a failure
 
 
 def cmd_simulate(args) -> int:
     """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
-    progress = Progress(args, desc="simulate")
+    progress = Progress(args, _simulate_steps(args.robots, args.engines or _installed()), "simulate")
     result = simulate.run_simulation(args.robots, args.engines, [dt * 1e-3 for dt in args.dt], args.duration,
                                      progress, args.seed, args.torque)
     progress.close()
@@ -281,13 +366,12 @@ def cmd_simulate(args) -> int:
 
 def cmd_loops(args) -> int:
     """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
-    progress = Progress(args, desc="loops")
+    progress = Progress(args, _loop_steps(args.engines or loops.ENGINES), "loops")
     result = loops.run_loops(args.engines, progress=progress)
     progress.close()
     print(report.loops_table(result))
-    if args.out:
-        report.write_loops(result, Path(args.out))
-        print(f"-> {args.out}/loops.csv, loops.json")
+    report.write_loops(result, Path(args.out))
+    print(f"-> {Path(args.out) / 'loops.csv'}, loops.json")
     return 0
 
 
@@ -310,7 +394,8 @@ def _robots_option(p, default: str):
 
 
 def _quiet_option(p):
-    p.add_argument("--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (default: one on a terminal, none when stderr is not one)")
 
 
 def _run_options(p, samples=100, modes="aligned,as_loaded"):
@@ -332,22 +417,30 @@ def _command_parser(sub, fn, **kw):
     return p
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage errors are one line (what is wrong, then where help is), exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message}; see {self.prog} --help\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="harness", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(prog="harness", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = _command_parser(sub, cmd_report)
     _robots_option(p, "default")
     p.add_argument("--out", default="reports/latest", help="output folder (default reports/latest)")
-    p.add_argument("--no-timing", action="store_true", help="skip the timings")
+    p.add_argument("--no-timing", action="store_true", help="skip the timings (default: timed)")
     p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
                    help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
-                        "(the slow ones; e.g. --skip simulate,loops)")
+                        "(the slow ones; e.g. --skip simulate,loops; default: none)")
     _run_options(p)
 
     p = _command_parser(sub, cmd_check)
     p.add_argument("urdf", help="path to the URDF")
-    p.add_argument("--floating-base", action="store_true", help="attach the root link by a free joint")
+    p.add_argument("--floating-base", action="store_true",
+                   help="attach the root link to the world by a free joint named root_joint (default: fixed base)")
     _run_options(p, samples=20, modes="aligned")
 
     p = _command_parser(sub, cmd_compare)
@@ -361,14 +454,15 @@ def parser() -> argparse.ArgumentParser:
 
     p = _command_parser(sub, cmd_bench)
     _robots_option(p, "panda,talos_reduced")
-    p.add_argument("--batch", type=int, default=1024, help="the batch size (default 1024)")
+    p.add_argument("--batch", type=int, default=1024, help="states in the reference's batch (default 1024)")
 
     p = _command_parser(sub, cmd_identities)
     _robots_option(p, ",".join(identities.DEFAULT_ROBOTS))
     _engines_option(p)
     p.add_argument("--samples", type=int, default=5, help="sampled states per robot (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled states (default 0)")
-    p.add_argument("--out", help="folder for identities.csv and identities.json")
+    p.add_argument("--out", default="reports/identities",
+                   help="folder for identities.csv and identities.json (default reports/identities)")
     _quiet_option(p)
 
     p = _command_parser(sub, cmd_simulate)
@@ -387,14 +481,41 @@ def parser() -> argparse.ArgumentParser:
 
     p = _command_parser(sub, cmd_loops)
     _engines_option(p, "all; the reference always")
-    p.add_argument("--out", help="folder to write loops.csv and loops.json to")
+    p.add_argument("--out", default="reports/loops",
+                   help="folder for loops.csv and loops.json, with the drift series (default reports/loops)")
     _quiet_option(p)
+    _state_defaults(sub)
     return ap
 
 
+def _state_defaults(sub):
+    """Every option's help ends with its default: added where its text does not already say it."""
+    for command in sub.choices.values():
+        for action in command._actions:
+            if action.option_strings and action.help and action.help != argparse.SUPPRESS \
+                    and "default" not in action.help and action.dest != "help":
+                off = isinstance(action, argparse._StoreTrueAction)
+                action.help += " (default: off)" if off else f" (default {action.default})"
+
+
 def main(argv=None) -> int:
+    """Parse, check the options (exit 2 with one line before any work), run; output cut short by its
+    reader (``harness robots | head``) ends quietly with 141, as a shell reports SIGPIPE."""
     args = parser().parse_args(argv)
-    return args.fn(args)
+    problem = _option_problem(args)
+    if problem:
+        print(f"harness {args.command}: {problem}", file=sys.stderr)
+        return 2
+    try:
+        code = args.fn(args)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing left to flush at exit
+        return 141
+    except OutputError as exc:
+        print(f"harness {args.command}: {exc}", file=sys.stderr)
+        return 2
+    return code
 
 
 if __name__ == "__main__":

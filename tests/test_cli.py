@@ -113,7 +113,7 @@ def test_report_files_and_resume(capsys, tmp_path):
     (["compare", "--quantities", "mass"], "unknown quantity 'mass'; valid: link_position"),
     (["report", "--modes", "aligned,loose"], "unknown mode 'loose'; valid: aligned, as_loaded"),
     (["report", "--skip", "simulate,timings"], "unknown section 'timings'; valid: identities, simulate, loops"),
-    (["identities", "--robots", "panda,no_such_robot"], "unknown robot 'no_such_robot'; valid: "),
+    (["identities", "--robots", "panda,no_such_robot"], "`harness robots` lists the valid names"),
 ])
 def test_list_options_are_checked_when_parsed(capsys, argv, message):
     with pytest.raises(SystemExit) as exit_:

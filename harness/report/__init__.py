@@ -26,6 +26,7 @@ from harness import identities, loops, simulate
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
+from harness.report.files import atomic, write_text
 from harness.results import TaskResult
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
@@ -137,7 +138,8 @@ def frame(rows, columns: list[str] | None = None) -> pd.DataFrame:
 def write_csv(data, path: Path, columns: list[str] | None = None) -> Path:
     """A DataFrame (or rows) as CSV, without the index."""
     data = data if isinstance(data, pd.DataFrame) else frame(data, columns)
-    data.to_csv(path, index=False)
+    with atomic(path) as tmp:
+        data.to_csv(tmp, index=False)
     return path
 
 
@@ -183,14 +185,14 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    write_text(out / "summary.json", json.dumps(summary, indent=1, default=float))
 
     md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
-    (out / "report.md").write_text(md)
+    write_text(out / "report.md", md)
     pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
     pictures += [f for s in sections for f in s.figures]
     heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
-    (out / "report.html").write_text(page.render(md, heatmaps, pictures))
+    write_text(out / "report.html", page.render(md, heatmaps, pictures))
     return summary
 
 
@@ -346,7 +348,7 @@ def write_identities(rows: pd.DataFrame, out: Path) -> Section:
     """``identities.csv`` and ``identities.json`` in ``out``; the report's section on them."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "identities.csv")
-    (out / "identities.json").write_text(rows.to_json(orient="records", indent=1, force_ascii=False))
+    write_text(out / "identities.json", rows.to_json(orient="records", indent=1, force_ascii=False))
     return Section("Physics identities (identities.csv)", identities_summary(rows))
 
 
@@ -411,9 +413,9 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     everything = {"config": rows.attrs["config"], "robots": rows.attrs["robots"],
                   "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
                   "seconds": rows.attrs["seconds"]}
-    (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
+    write_text(out / "simulation.json", json.dumps(everything, indent=1, ensure_ascii=False))
     text = simulation_summary(rows)
-    (out / "simulation.md").write_text(text + "\n")
+    write_text(out / "simulation.md", text + "\n")
     pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
     for robot, path in zip(rows.attrs["robots"], pngs):
         figures.simulation_png(robot, rows, path)
@@ -447,6 +449,6 @@ def write_loops(result, out: Path) -> Section:
     write_csv(rows, out / "loops.csv")
     everything = result if isinstance(result, dict) else {
         "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
-    (out / "loops.json").write_text(json.dumps(everything, indent=1))
+    write_text(out / "loops.json", json.dumps(everything, indent=1))
     text = loops.summary_markdown(result)
     return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", text.split("\n", 1)[1].strip())

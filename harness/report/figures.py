@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402 - after choosing the non-interacti
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
+from harness.report.files import atomic  # noqa: E402
 from harness.simulate import curves  # noqa: E402
 
 
@@ -89,4 +90,5 @@ def simulation_png(robot: str, rows, path: Path):
     torque = config["torque"]
     motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
     fig.suptitle(f"{robot}: {config['duration_s']:g} s of {motion}, every engine's own stepping")
-    fig.savefig(path, dpi=90, bbox_inches="tight")
+    with atomic(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90, bbox_inches="tight")
