@@ -189,10 +189,16 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
 
     md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
     write_text(out / "report.md", md)
-    pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
-    pictures += [f for s in sections for f in s.figures]
-    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
-    write_text(out / "report.html", page.render(md, heatmaps, pictures))
+    refused: dict = {}  # (mode, robot) -> the engines that refused the robot, marked in the figures
+    for f in fails:
+        if f["quantity"] == "*":
+            refused.setdefault((f["mode"], f["robot"]), []).append(f["engine"])
+    pictures = [("Timings", figures.timing_png(timings, robots, _timing_index(timings, "aligned"),
+                                               refused))] if timings else []
+    pictures += [(s.title, f) for s in sections for f in s.figures]
+    tolerances = {q.name: q.tolerance for q in QUANTITIES.values()}
+    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode, tolerances, refused) for mode in cfg.modes]
+    write_text(out / "report.html", page.render(md, heatmaps, pictures, tolerances))
     return summary
 
 
@@ -257,7 +263,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     for section in sections:
         parts.append(f"## {section.title}\n{section.markdown}")
     parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
-                 "handles it at its boundary (harness/engines/<engine>.py).")
+                 "handles it at its boundary (`harness/engines/<engine>.py`).")
     for engine in meta["engine_versions"]:
         parts.append(f"**{engine}**: " + " ".join(adapter_converts(engine)))
     parts.append("## Tolerances\n" + md_table(pd.DataFrame(
@@ -277,7 +283,7 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     to the baseline's native time and the time through the adapter."""
     parts = [f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)",
              "Each cell: the engine's native call, with the state already in the engine's format (converted "
-             "once beforehand: `native_calls` in harness/engines/<engine>.py names the calls), what the engine "
+             "once beforehand: `native_calls` in `harness/engines/<engine>.py` names the calls), what the engine "
              f"costs, with its ratio to {BASELINE}'s; then the same quantity through the adapter, which converts "
              "to and from the project's convention at every call (joint order, quaternions, frames, loops over "
              "links), what a call through the harness costs. PyBullet has no forward dynamics: its native time is "

@@ -26,11 +26,12 @@ def png_base64(fig) -> str:
     return base64.b64encode(buf.getvalue()).decode()
 
 
-def timing_png(timings: list[dict], robots: list[str], index: dict) -> str:
+def timing_png(timings: list[dict], robots: list[str], index: dict, refused: dict | None = None) -> str:
     """Time per call per robot and engine of four quantities, native (solid) and through the adapter
-    (hatched); ``index``: the aligned timing rows by ``(robot, engine, quantity, path)``."""
+    (hatched); ``index``: the aligned timing rows by ``(robot, engine, quantity, path)``; ``refused``:
+    ``{(mode, robot): engines}`` that refused a robot, written where their bar would be."""
     qs = ["mass_matrix", "bias", "forward_dynamics", "link_poses"]
-    engines = list(dict.fromkeys(r["engine"] for r in timings))
+    engines = list(dict.fromkeys([r["engine"] for r in timings] + [e for es in (refused or {}).values() for e in es]))
 
     def medians(engine, q, path):
         return [index[key]["median_us"] if (key := (rb, engine, q, path)) in index else np.nan for rb in robots]
@@ -43,6 +44,10 @@ def timing_png(timings: list[dict], robots: list[str], index: dict) -> str:
             y = np.arange(len(robots)) + k * width
             ax.barh(y, medians(e, q, "adapter"), height=width, color=f"C{k}", alpha=0.35, hatch="///")
             ax.barh(y, medians(e, q, "native"), height=width, color=f"C{k}", label=e)
+            for i, robot in enumerate(robots):
+                if e in (refused or {}).get(("aligned", robot), []):
+                    ax.text(0.01, y[i], f"{e}: refused", transform=ax.get_yaxis_transform(), va="center",
+                            fontsize=7, color=f"C{k}")
         ax.set_xscale("log")
         ax.set_title(q, fontsize=9)
         ax.set_xlabel("µs per call")
