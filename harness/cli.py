@@ -25,13 +25,14 @@ import sys
 import tempfile
 import time
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import pandas as pd
 from tqdm import tqdm
 
 from harness import engines, identities, loops, report, simulate
-from harness.engines.base import MODES
+from harness.engines.base import MODES, native_output
 from harness.quantities import QUANTITIES
 from harness.report.files import OutputError
 
@@ -154,9 +155,10 @@ class Progress:
     """A progress bar on stderr (tqdm), advanced once per call and showing the call's message; off
     with ``--quiet`` and when stderr is not a terminal."""
 
-    def __init__(self, args, total: int | None = None, desc: str = ""):
-        quiet = getattr(args, "quiet", False) or not sys.stderr.isatty()
-        self.bar = tqdm(total=total, desc=desc, file=sys.stderr, disable=quiet, leave=False, dynamic_ncols=True)
+    def __init__(self, args, total: int | None = None, desc: str = "", stream=None):
+        stream = stream or sys.stderr
+        quiet = getattr(args, "quiet", False) or not stream.isatty()
+        self.bar = tqdm(total=total, desc=desc, file=stream, disable=quiet, leave=False, dynamic_ncols=True)
 
     def __call__(self, message: str):
         self.bar.set_postfix_str(message[:100], refresh=False)
@@ -164,6 +166,29 @@ class Progress:
 
     def close(self):
         self.bar.close()
+
+
+@contextmanager
+def _engines_logged(args, total: int | None, desc: str):
+    """A :class:`Progress` on the terminal while whatever engines print in this process (banners,
+    warnings of their URDF parsers) goes to ``engines.log`` in the output folder instead; one line
+    says where, when there was something."""
+    terminal = os.fdopen(os.dup(2), "w")
+    lines: list[str] = []
+    try:
+        with native_output(lines):
+            progress = Progress(args, total, desc, stream=terminal)
+            try:
+                yield progress
+            finally:
+                progress.close()
+    finally:
+        terminal.close()
+    if lines:
+        log = Path(args.out) / "engines.log"
+        with log.open("a") as fh:
+            fh.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {_command()}: {desc}\n" + "\n".join(lines) + "\n")
+        print(f"{desc}: the engines printed {len(lines)} lines (banners, warnings) -> {log}", file=sys.stderr)
 
 
 def _simulate_steps(robots, engines) -> int:
@@ -206,19 +231,16 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
     skip, out, sections = set(args.skip), Path(args.out), []
     if "identities" not in skip:
         names = list(identities.DEFAULT_ROBOTS)
-        progress = Progress(args, len(names) * len(chosen), "identities")
-        frame = identities.run_identities(names, chosen, progress=progress)
-        progress.close()
+        with _engines_logged(args, len(names) * len(chosen), "identities") as progress:
+            frame = identities.run_identities(names, chosen, progress=progress)
         sections.append(report.write_identities(frame, out))
     if "simulate" not in skip:
-        progress = Progress(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate")
-        result = simulate.run_simulation(engines=chosen, progress=progress)
-        progress.close()
+        with _engines_logged(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate") as progress:
+            result = simulate.run_simulation(engines=chosen, progress=progress)
         sections.append(report.write_simulation(result, out))
     if "loops" not in skip:
-        progress = Progress(args, _loop_steps(chosen), "loops")
-        result = loops.run_loops(chosen, progress=progress)
-        progress.close()
+        with _engines_logged(args, _loop_steps(chosen), "loops") as progress:
+            result = loops.run_loops(chosen, progress=progress)
         sections.append(report.write_loops(result, out))
     return sections
 
@@ -343,9 +365,8 @@ def cmd_bench(args) -> int:
 def cmd_identities(args) -> int:
     """Physics identities (no ground truth needed) per engine: residual, bound, verdict; exit 1 on a failure."""
     chosen = args.engines or _installed()
-    progress = Progress(args, len(args.robots) * len(chosen), "identities")
-    frame = identities.run_identities(args.robots, chosen, args.samples, args.seed, progress)
-    progress.close()
+    with _engines_logged(args, len(args.robots) * len(chosen), "identities") as progress:
+        frame = identities.run_identities(args.robots, chosen, args.samples, args.seed, progress)
     print(report.identities_table(frame))
     report.write_identities(frame, Path(args.out))
     print(f"-> {Path(args.out) / 'identities.csv'}, identities.json")
@@ -354,10 +375,9 @@ def cmd_identities(args) -> int:
 
 def cmd_simulate(args) -> int:
     """Each engine's time stepping from one state: trajectory error, energy drift, wall time, orders."""
-    progress = Progress(args, _simulate_steps(args.robots, args.engines or _installed()), "simulate")
-    result = simulate.run_simulation(args.robots, args.engines, [dt * 1e-3 for dt in args.dt], args.duration,
-                                     progress, args.seed, args.torque)
-    progress.close()
+    with _engines_logged(args, _simulate_steps(args.robots, args.engines or _installed()), "simulate") as progress:
+        result = simulate.run_simulation(args.robots, args.engines, [dt * 1e-3 for dt in args.dt], args.duration,
+                                         progress, args.seed, args.torque)
     section = report.write_simulation(result, Path(args.out))
     print(section.markdown)
     print(f"\n{len(result)} rows in {result.attrs['seconds']:.0f} s -> {Path(args.out) / 'simulation.md'}")
@@ -366,9 +386,8 @@ def cmd_simulate(args) -> int:
 
 def cmd_loops(args) -> int:
     """Kinematic loops (four-bar, two arms holding hands): constrained q̈ and drift against the reference."""
-    progress = Progress(args, _loop_steps(args.engines or loops.ENGINES), "loops")
-    result = loops.run_loops(args.engines, progress=progress)
-    progress.close()
+    with _engines_logged(args, _loop_steps(args.engines or loops.ENGINES), "loops") as progress:
+        result = loops.run_loops(args.engines, progress=progress)
     print(report.loops_table(result))
     report.write_loops(result, Path(args.out))
     print(f"-> {Path(args.out) / 'loops.csv'}, loops.json")

@@ -117,6 +117,15 @@ def test_no_engine_banner_on_the_terminal(tmp_path):
                    "--quantities", "mass_matrix", "--cache", str(tmp_path)).stderr == ""
 
 
+def test_engine_messages_in_process_go_to_a_log(tmp_path):
+    done = harness("simulate", "--robots", "double_pendulum", "--dt", "8", "--duration", "0.02", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    log = tmp_path / "engines.log"
+    assert "WARNING" not in done.stderr and "build time" not in done.stderr
+    assert done.stderr == (f"simulate: the engines printed {len(log.read_text().splitlines()) - 1} lines (banners, "
+                           f"warnings) -> {log}\n" if log.exists() else "")
+
+
 def test_refused_robot_is_one_line_without_site_packages(capsys, tmp_path):
     code = main(["compare", "--robots", "tiago", "--engines", "pinocchio", "--samples", "2", "--cache", str(tmp_path),
                  "--quiet"])

@@ -32,15 +32,23 @@ def test_readme_python_snippet_runs_as_pasted(tmp_path):
     assert len(errors) == 3 and max(errors) < 1e-9, done.stdout
 
 
-def test_readme_lists_what_report_writes(tmp_path):
-    listed = set(re.findall(r"`([\w<>]+\.(?:csv|json|md|html|png))`", _section(README, "The report")))
+def test_readme_lists_what_report_writes(tmp_path, monkeypatch):
+    from harness import identities, simulate
+
+    # every section, on the smallest workload: one robot, one time step (the files do not depend on it)
+    monkeypatch.setattr(identities, "DEFAULT_ROBOTS", ("double_pendulum",))
+    monkeypatch.setattr(simulate, "DEFAULT_ROBOTS", ("double_pendulum",))
+    monkeypatch.setattr(simulate, "DEFAULT_DTS", (8e-3,))
+    listed = set(re.findall(r"`([\w<>]+\.(?:csv|json|md|html|png|log))`", _section(README, "The report")))
     out = tmp_path / "report"
     assert main(["report", "--robots", "double_pendulum", "--engines", "pinocchio", "--samples", "2", "--modes",
                  "aligned", "--no-timing", "--out", str(out), "--cache", str(tmp_path / "cache"), "--quiet"]) == 0
     written = sorted(p.name for p in out.iterdir())
     patterns = {name: re.compile(re.escape(name).replace("<robot>", r"\w+") + "$") for name in listed}
     assert [f for f in written if not any(p.match(f) for p in patterns.values())] == [], "written, not in README"
-    assert [n for n, p in patterns.items() if not any(p.match(f) for f in written)] == [], "in README, not written"
+    optional = {"engines.log"}  # only when an engine printed something
+    assert [n for n, p in patterns.items() if n not in optional and not any(p.match(f) for f in written)] == [], \
+        "in README, not written"
 
 
 def test_nothing_points_outside_the_repository():
