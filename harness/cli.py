@@ -48,7 +48,7 @@ def comma_list(text: str) -> list[str]:
 
 
 def _unknown(what: str, name: str, valid: list[str], listing: str = "") -> str:
-    """``unknown robot 'pnda'; did you mean 'panda'?`` (difflib), then the valid names or where they
+    """``unknown robot 'pnda' (did you mean 'panda'?)`` (difflib), then the valid names or where they
     are listed."""
     close = difflib.get_close_matches(name, valid, n=3, cutoff=0.6)
     hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
@@ -105,7 +105,7 @@ def _compared(chosen: list[str] | None) -> list[str]:
     return ["reference"] + [e for e in chosen if e != "reference"]
 
 
-# ------------------------------------------------------------------ numeric and folder options, checked before any work
+# ------------------------------------------------------------------ numbers and folders, checked before any work
 
 # options that must be finite and > 0 -> what they count
 POSITIVE = {"samples": "sampled states", "timeout": "seconds", "jobs": "worker processes", "batch": "states",
@@ -246,7 +246,8 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
 
 
 def cmd_report(args) -> int:
-    """Write the accuracy + speed report (report.md, report.html, CSV and JSON data)."""
+    """Write the accuracy + speed report into --out: report.md, report.html, the CSV and JSON data, and the
+    identities, simulation and loops sections (--skip leaves them out); prints one summary line."""
     cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
     t0 = time.perf_counter()
     sections = _physics_sections(args, cfg.engines)
@@ -409,7 +410,7 @@ def _engines_option(p, default="every installed one"):
 def _robots_option(p, default: str):
     p.add_argument("--robots", type=_robot_names, default=default, metavar="LIST",
                    help=f"'default', 'all' or comma-separated catalog names, as `harness robots` lists them "
-                        f"(default {default})")
+                        f"(default {'the report robots, marked * there' if default == 'default' else default})")
 
 
 def _quiet_option(p):

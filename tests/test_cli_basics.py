@@ -104,7 +104,8 @@ def test_reference_added_to_the_engines_is_said(capsys, tmp_path):
                  "--quantities", "mass_matrix", "--cache", str(tmp_path), "--quiet"])
     out = capsys.readouterr().out
     assert code == 0
-    assert out.splitlines()[0] == "engines: reference, pinocchio (the reference added: every engine is compared with it)"
+    added = "(the reference added: every engine is compared with it)"
+    assert out.splitlines()[0] == f"engines: reference, pinocchio {added}"
 
 
 def test_no_engine_banner_on_the_terminal(tmp_path):

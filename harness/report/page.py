@@ -89,15 +89,16 @@ def heatmap(worst: dict, robots: list[str], quantities: list[str], mode: str, to
         for q in quantities:
             r = worst.get((mode, robot, q))
             if r is None:
-                cells.append({"color": "#fff", "title": f"{robot}, {q} ({mode}): not compared", "text": "–", "cls": ""})
+                cells.append({"color": "#fff", "title": f"{robot}, {q} ({mode}): not compared", "text": "–",
+                              "cls": ""})
                 continue
             log = math.log10(max(r["max_rel"], 1e-17))
             causes = sorted(set(r.get("causes") or []))
             title = (f"{robot}, {q} ({mode}): worst pair {r['engine_a']}/{r['engine_b']}, error {r['max_rel']:.1e}, "
                      f"tolerance {r['tolerance']:g}: {'agree' if r['passed'] else 'DISAGREE'}"
                      + ("; causes: " + "; ".join(causes) if causes else ""))
-            cells.append({"color": _color(log), "title": title, "text": str(round(log)) + ("" if r["passed"] else " ✗"),
-                          "cls": "" if r["passed"] else "over"})
+            cells.append({"color": _color(log), "title": title, "cls": "" if r["passed"] else "over",
+                          "text": str(round(log)) + ("" if r["passed"] else " ✗")})
         rows.append((robot, ", ".join((refused or {}).get((mode, robot), [])), cells))
     return {"mode": mode, "quantities": quantities, "rows": rows,
             "tolerances": {q: f"{tolerances[q]:g}" for q in quantities}}
