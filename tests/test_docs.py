@@ -54,7 +54,8 @@ def test_readme_lists_what_report_writes(tmp_path, monkeypatch):
 def test_nothing_points_outside_the_repository():
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     texts = [f for f in tracked if f.endswith((".md", ".py", ".toml", ".html")) and (ROOT / f).is_file()]
-    outside = [f for f in texts if "../shared" in (ROOT / f).read_text(errors="replace")]
+    needle = "/".join(["..", "shared"])  # the seed's folder beside a checkout (spelt so that this file has none)
+    outside = [f for f in texts if needle in (ROOT / f).read_text(errors="replace")]
     assert outside == [] and len(texts) > 20
 
 
