@@ -26,6 +26,7 @@ from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
+from harness.report.files import atomic, write_text
 from harness.worker import TIMING_BUDGET
 from harness.results import TaskResult
 
@@ -142,7 +143,8 @@ def frame(rows, columns: list[str] | None = None) -> pd.DataFrame:
 def write_csv(data, path: Path, columns: list[str] | None = None) -> Path:
     """A DataFrame (or rows) as CSV, without the index."""
     data = data if isinstance(data, pd.DataFrame) else frame(data, columns)
-    data.to_csv(path, index=False)
+    with atomic(path) as tmp:
+        data.to_csv(tmp, index=False)
     return path
 
 
@@ -194,14 +196,20 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     write_csv(rows, out / "results.csv", None if rows else RESULT_COLUMNS)  # "causes" only where one failed
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    write_text(out / "summary.json", json.dumps(summary, indent=1, default=float))
 
     md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections, judged, results)
-    (out / "report.md").write_text(md)
-    pictures = [figures.timing_png(timings, robots, _timing_index(timings, "aligned"))] if timings else []
-    pictures += [f for s in sections for f in s.figures]
-    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode) for mode in cfg.modes]
-    (out / "report.html").write_text(page.render(md, heatmaps, pictures))
+    write_text(out / "report.md", md)
+    refused: dict = {}  # (mode, robot) -> the engines that refused the robot, marked in the figures
+    for f in fails:
+        if f["quantity"] == "*":
+            refused.setdefault((f["mode"], f["robot"]), []).append(f["engine"])
+    pictures = [("Timings", figures.timing_png(timings, robots, _timing_index(timings, "aligned"),
+                                               refused))] if timings else []
+    pictures += [(s.title, f) for s in sections for f in s.figures]
+    tolerances = {q.name: q.tolerance for q in QUANTITIES.values()}
+    heatmaps = [page.heatmap(worst, robots, list(QUANTITIES), mode, tolerances, refused) for mode in cfg.modes]
+    write_text(out / "report.html", page.render(md, heatmaps, pictures, tolerances))
     return summary
 
 
@@ -300,7 +308,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     for section in sections:
         parts.append(f"## {section.title}\n{section.markdown}")
     parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
-                 "handles it at its boundary (harness/engines/<engine>.py).")
+                 "handles it at its boundary (`harness/engines/<engine>.py`).")
     for engine in meta["engine_versions"]:
         parts.append(f"**{engine}**: " + " ".join(adapter_converts(engine)))
     parts.append("## Tolerances\n" + md_table(pd.DataFrame(
@@ -320,7 +328,7 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
     to the baseline's native time and the time through the adapter."""
     parts = [f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)",
              "Each cell: the engine's native call, with the state already in the engine's format (converted "
-             "once beforehand: `native_calls` in harness/engines/<engine>.py names the calls), what the engine "
+             "once beforehand: `native_calls` in `harness/engines/<engine>.py` names the calls), what the engine "
              f"costs, with its ratio to {BASELINE}'s; then the same quantity through the adapter, which converts "
              "to and from the project's convention at every call (joint order, quaternions, frames, loops over "
              "links), what a call through the harness costs. PyBullet has no forward dynamics: its native time is "
@@ -405,7 +413,7 @@ def write_identities(rows: pd.DataFrame, out: Path) -> Section:
     """``identities.csv`` and ``identities.json`` in ``out``; the report's section on them."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "identities.csv")
-    (out / "identities.json").write_text(rows.to_json(orient="records", indent=1, force_ascii=False))
+    write_text(out / "identities.json", rows.to_json(orient="records", indent=1, force_ascii=False))
     return Section("Physics identities (identities.csv)", identities_summary(rows))
 
 
@@ -471,10 +479,10 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     everything = {"config": rows.attrs["config"], "robots": rows.attrs["robots"],
                   "rows": json.loads(rows.to_json(orient="records")), "orders": rows.attrs["orders"],
                   "seconds": rows.attrs["seconds"]}
-    (out / "simulation.json").write_text(json.dumps(everything, indent=1, ensure_ascii=False))
+    write_text(out / "simulation.json", json.dumps(everything, indent=1, ensure_ascii=False))
     text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
         simulation_summary(rows)
-    (out / "simulation.md").write_text(text + "\n")
+    write_text(out / "simulation.md", text + "\n")
     pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
     for robot, path in zip(rows.attrs["robots"], pngs):
         figures.simulation_png(robot, rows, path)
@@ -508,7 +516,7 @@ def write_loops(result, out: Path) -> Section:
     write_csv(rows, out / "loops.csv")
     everything = result if isinstance(result, dict) else {
         "rows": json.loads(rows.to_json(orient="records")), **rows.attrs}
-    (out / "loops.json").write_text(json.dumps(everything, indent=1))
+    write_text(out / "loops.json", json.dumps(everything, indent=1))
     text = loops.summary_markdown(result)
     verdict = verdicts.loops_code(rows)[1]
     return Section(text.splitlines()[0].lstrip("# ") + " (loops.csv)", verdict + "\n\n" + text.split("\n", 1)[1].strip())

@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402 - after choosing the non-interacti
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
+from harness.report.files import atomic  # noqa: E402
 from harness.simulate import curves  # noqa: E402
 
 
@@ -25,11 +26,12 @@ def png_base64(fig) -> str:
     return base64.b64encode(buf.getvalue()).decode()
 
 
-def timing_png(timings: list[dict], robots: list[str], index: dict) -> str:
+def timing_png(timings: list[dict], robots: list[str], index: dict, refused: dict | None = None) -> str:
     """Time per call per robot and engine of four quantities, native (solid) and through the adapter
-    (hatched); ``index``: the aligned timing rows by ``(robot, engine, quantity, path)``."""
+    (hatched); ``index``: the aligned timing rows by ``(robot, engine, quantity, path)``; ``refused``:
+    ``{(mode, robot): engines}`` that refused a robot, written where their bar would be."""
     qs = ["mass_matrix", "bias", "forward_dynamics", "link_poses"]
-    engines = list(dict.fromkeys(r["engine"] for r in timings))
+    engines = list(dict.fromkeys([r["engine"] for r in timings] + [e for es in (refused or {}).values() for e in es]))
 
     def medians(engine, q, path):
         return [index[key]["median_us"] if (key := (rb, engine, q, path)) in index else np.nan for rb in robots]
@@ -42,6 +44,10 @@ def timing_png(timings: list[dict], robots: list[str], index: dict) -> str:
             y = np.arange(len(robots)) + k * width
             ax.barh(y, medians(e, q, "adapter"), height=width, color=f"C{k}", alpha=0.35, hatch="///")
             ax.barh(y, medians(e, q, "native"), height=width, color=f"C{k}", label=e)
+            for i, robot in enumerate(robots):
+                if e in (refused or {}).get(("aligned", robot), []):
+                    ax.text(0.01, y[i], f"{e}: refused", transform=ax.get_yaxis_transform(), va="center",
+                            fontsize=7, color=f"C{k}")
         ax.set_xscale("log")
         ax.set_title(q, fontsize=9)
         ax.set_xlabel("µs per call")
@@ -89,4 +95,5 @@ def simulation_png(robot: str, rows, path: Path):
     torque = config["torque"]
     motion = f"motion under joint torques in ±{torque:g}" if torque else "unforced motion"
     fig.suptitle(f"{robot}: {config['duration_s']:g} s of {motion}, every engine's own stepping")
-    fig.savefig(path, dpi=90, bbox_inches="tight")
+    with atomic(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90, bbox_inches="tight")
