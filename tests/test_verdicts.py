@@ -26,7 +26,10 @@ def plugins(monkeypatch):
 
 
 def run(capsys, *argv):
-    code = main([str(a) for a in argv])
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:  # options refused when parsed: argparse's usage error
+        code = exc.code
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -92,12 +95,14 @@ def test_unexplained_difference_exit_1_in_json_on_stdout(capsys, tmp_path, tree_
     assert any(f["kind"] == "unknown" and not f["explained"] and f["parameter"] == "bias" for f in d["findings"])
 
 
-@pytest.mark.parametrize("options, why", [(("--engines", "reference"), "no engine besides the reference"),
-                                         (("--engines", "pinocchio", "--modes", ""), "--modes is empty")])
+@pytest.mark.parametrize("options, why", [
+    (("--engines", "reference"), "harness check: nothing compared: no engine besides the reference"),
+    (("--engines", "pinocchio", "--modes", ""), "no mode given"),  # refused when the options are parsed
+])
 def test_nothing_compared_exit_2_one_line(capsys, tmp_path, tree_urdf, options, why):
     code, out, err = run(capsys, "check", tree_urdf, "--cache", tmp_path / "c", *options)
     assert code == 2 and out == ""
-    assert err.strip().startswith("harness check: nothing compared:") and why in err and len(err.splitlines()) == 1
+    assert why in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_robot_without_moving_joints_compares_what_exists(capsys, tmp_path):
