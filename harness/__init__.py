@@ -8,11 +8,12 @@ Layers, each importing only from the layers before it (``tests/test_layers.py`` 
    sampled states; one task's result, which writes and reads its own files;
 3. ``diagnose``, ``worker``, ``runner``: one task per process, the comparison of their results;
 4. ``identities``, ``simulate``, ``loops``: the experiments, returning data;
-5. ``report``: every output file (CSV, JSON, markdown, figures, HTML) from that data;
-6. ``cli``: every subcommand and its options.
+5. ``report``: every output file (CSV, JSON, markdown, figures, HTML) from that data; ``diff``: what
+   changed between two reports;
+6. ``cli``: every subcommand and its options; ``testing``: the pytest plugin.
 """
 
 # module (the first part of its name under harness) -> layer; the import-direction test reads it
 LAYERS = {"errors": 0, "urdf_prep": 0, "timing": 0, "engines": 1, "quantities": 2, "sampling": 2, "results": 2,
-          "diagnose": 3, "worker": 3, "runner": 3, "identities": 4, "simulate": 4, "loops": 4, "report": 5,
-          "cli": 6}
+          "diagnose": 3, "diagnosis": 3, "worker": 3, "runner": 3, "identities": 4, "simulate": 4, "loops": 4, "report": 5,
+          "diff": 5, "cli": 6, "testing": 6}

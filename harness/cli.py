@@ -71,6 +71,16 @@ def _dts_ms(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"time steps are numbers in ms: {exc}") from None
 
 
+def _factor(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not value > 1:
+        raise argparse.ArgumentTypeError(f"a factor is a number above 1, not {text!r}")
+    return value
+
+
 ENGINE_LIST = _choice_list("engine", engines.registry)
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
@@ -218,6 +228,22 @@ def cmd_compare(args) -> int:
     return 0 if all(r["passed"] for r in rows) else 1
 
 
+def cmd_diff(args) -> int:
+    """What changed from report OLD to report NEW; exit 0 no regression, 1 a regression, 2 bad input."""
+    import json
+
+    from harness import diff
+
+    try:
+        old, new = diff.load(args.old), diff.load(args.new)
+    except diff.BadReport as exc:
+        print(f"harness diff: {exc}", file=sys.stderr)
+        return 2
+    result = diff.diff(old, new, args.factor, args.fail_on_slower)
+    print(json.dumps(result.to_json(), indent=1, default=str) if args.json else result.markdown())
+    return 1 if result.regression else 0
+
+
 # ------------------------------------------------------------------ listings and the experiments
 
 
@@ -355,6 +381,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quantities", type=QUANTITY_LIST, metavar="LIST",
                    help="comma-separated, from: " + ", ".join(QUANTITIES) + " (default: all)")
     _run_options(p, samples=20, modes="aligned")
+
+    p = _command_parser(sub, cmd_diff)
+    p.add_argument("old", help="the earlier report: its folder (e.g. reports/baseline) or its summary.json")
+    p.add_argument("new", help="the later report: its folder (e.g. reports/latest) or its summary.json")
+    p.add_argument("--factor", type=_factor, default=10.0,
+                   help="an error that moved by more than this factor is listed, larger is a regression (default 10)")
+    p.add_argument("--fail-on-slower", action="store_true",
+                   help="a timing ratio slower beyond both runs' measured spread is a regression (default: listed "
+                        "only, since two machines' timings are not comparable)")
+    p.add_argument("--json", action="store_true", help="the changes as JSON instead of markdown")
 
     _command_parser(sub, cmd_robots)
     _command_parser(sub, cmd_engines)

@@ -1,0 +1,279 @@
+"""What changed between two reports (``harness diff OLD NEW``, ``harness report --baseline DIR``).
+
+A report is a folder ``harness report`` wrote (or its ``summary.json``; ``results.csv`` and
+``timings.csv`` are read from next to it where they are). Per robot × mode × quantity × engine:
+
+- ``verdict``: the engine's verdict on the quantity against the reference (the diagnosis's
+  ``agree``/``explained``/``disagree`` where summary.json has the per-engine blocks, otherwise
+  ``agree``/``disagree`` from results.csv); worse is a regression;
+- ``error``: the engine's largest relative error against the reference moved by more than
+  ``factor`` (errors below :data:`FLOOR` of their tolerance count as that floor: rounding); larger
+  is a regression;
+- ``finding``: a diagnosis finding (kind, link, joint, parameter) that appeared (a regression) or
+  vanished; older summaries without findings are compared without them;
+- ``refusal``: an engine that newly refuses a robot or a quantity (a regression), or no longer does;
+- ``version``: engine and project versions (listed);
+- ``timing``: a ratio to Pinocchio whose interval in one report does not overlap its interval in the
+  other (each ratio's interval from the measured quartiles, or the run's own ``ratio_lo``/``ratio_hi``
+  where timings.csv has them); slower is a regression only with ``fail_on_slower``: timings from two
+  machines are not comparable.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+FLOOR = 1e-6  # of a quantity's tolerance: errors below are rounding, compared as this floor
+RANK = {"agree": 0, "explained": 1, "disagree": 2, "failed": 2, "refused": 2}
+TIMING_BASELINE = "pinocchio"
+KINDS = ("verdict", "error", "finding", "refusal", "version", "timing")
+
+
+class BadReport(ValueError):
+    """Not a report: the message is the one line the CLI prints."""
+
+
+@dataclass
+class Report:
+    path: Path
+    summary: dict
+    results: pd.DataFrame
+    timings: pd.DataFrame
+
+
+def _csv(path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path) if path.is_file() else pd.DataFrame()
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise BadReport(f"{path}: not a report's CSV ({str(exc).splitlines()[0]})") from None
+
+
+def load(path) -> Report:
+    """The report in folder ``path`` (or the folder of the ``summary.json`` given)."""
+    path = Path(path)
+    folder = path.parent if path.name == "summary.json" else path
+    summary_path = folder / "summary.json"
+    if not folder.exists():
+        raise BadReport(f"{folder}: no such folder")
+    if not summary_path.is_file():
+        raise BadReport(f"{path}: not a report (give a folder `harness report --out` wrote, or its summary.json)")
+    try:
+        summary = json.loads(summary_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BadReport(f"{summary_path}: not JSON ({exc})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("meta"), dict):
+        raise BadReport(f"{summary_path}: not a report's summary (no 'meta' object)")
+    return Report(folder, summary, _csv(folder / "results.csv"), _csv(folder / "timings.csv"))
+
+
+@dataclass
+class Change:
+    kind: str  # one of KINDS
+    robot: str | None
+    mode: str | None
+    quantity: str | None
+    engine: str | None
+    old: object
+    new: object
+    regression: bool
+    message: str
+
+
+@dataclass
+class Diff:
+    old: str
+    new: str
+    factor: float
+    changes: list[Change] = field(default_factory=list)
+
+    @property
+    def regression(self) -> bool:
+        return any(c.regression for c in self.changes)
+
+    def to_json(self) -> dict:
+        return {"old": self.old, "new": self.new, "factor": self.factor, "regression": self.regression,
+                "changes": [asdict(c) for c in self.changes]}
+
+    def markdown(self) -> str:
+        from harness.report import md_table
+
+        n = sum(c.regression for c in self.changes)
+        head = (f"{self.old} → {self.new}: {len(self.changes)} change(s), {n} regression(s) "
+                f"(errors compared at a factor of {self.factor:g})")
+        if not self.changes:
+            return head + "\n\nNothing changed."
+        parts = [head]
+        for kind in KINDS:
+            mine = [c for c in self.changes if c.kind == kind]
+            if mine:
+                table = pd.DataFrame([{"": "✗" if c.regression else "", "robot": c.robot or "", "mode": c.mode or "",
+                                       "quantity": c.quantity or "", "engine": c.engine or "", "change": c.message}
+                                      for c in mine])
+                parts.append(f"### {kind} ({len(mine)})\n\n{md_table(table)}")
+        return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------ what each report says, keyed alike
+
+
+def diagnoses(summary: dict) -> dict[tuple, dict]:
+    """``{(robot, mode, engine): block}`` of the per-engine diagnosis blocks (``{"verdict", "findings",
+    "quantities"}``) in ``summary["diagnosis"]``: a list of blocks with ``robot``, ``mode`` and ``engine``,
+    or nested ``{robot: {mode: {engine: block}}}``; empty for an older summary without them."""
+    data = summary.get("diagnosis") or {}
+    if isinstance(data, list):
+        return {(b["robot"], b["mode"], b["engine"]): b for b in data if isinstance(b, dict) and "engine" in b}
+    return {(r, m, e): b for r, modes in data.items() if isinstance(modes, dict)
+            for m, engs in modes.items() if isinstance(engs, dict) for e, b in engs.items() if isinstance(b, dict)}
+
+
+def _errors(report: Report) -> dict[tuple, dict]:
+    """``{(robot, mode, quantity, engine): {"error", "tolerance", "verdict"}}`` against the reference."""
+    out = {}
+    res = report.results
+    if not res.empty and {"engine_a", "engine_b", "max_rel"} <= set(res.columns):
+        for r in res[res["engine_a"] == "reference"].itertuples(index=False):
+            out[(r.robot, r.mode, r.quantity, r.engine_b)] = {
+                "error": float(r.max_rel), "tolerance": float(r.tolerance),
+                "verdict": "agree" if str(r.passed) == "True" else "disagree"}
+    for (robot, mode, engine), block in diagnoses(report.summary).items():
+        for q, v in (block.get("quantities") or {}).items():
+            out[(robot, mode, q, engine)] = {"error": v.get("error"), "tolerance": v.get("tolerance"),
+                                             "verdict": v.get("verdict")}
+    return out
+
+
+def _engine_verdicts(report: Report) -> dict[tuple, dict]:
+    """``{(robot, mode, engine): block}`` of engines that produced nothing (failed or refused)."""
+    return {k: b for k, b in diagnoses(report.summary).items() if b.get("verdict") in ("failed", "refused")}
+
+
+def _findings(report: Report) -> dict[tuple, dict]:
+    out = {}
+    for (robot, mode, engine), block in diagnoses(report.summary).items():
+        for f in block.get("findings") or []:
+            out[(robot, mode, engine, f.get("kind"), f.get("link"), f.get("joint"), f.get("parameter"))] = f
+    return out
+
+
+def _refusals(report: Report) -> dict[tuple, dict]:
+    return {(f["robot"], f["mode"], f["quantity"], f["engine"]): f for f in report.summary.get("failures") or []}
+
+
+def _versions(report: Report) -> dict[str, str]:
+    meta = report.summary["meta"]
+    out = dict(meta.get("engine_versions") or {})
+    if meta.get("harness_version"):
+        out["rbd-harness"] = meta["harness_version"]
+    return out
+
+
+def _ratio_intervals(report: Report) -> dict[tuple, tuple[float, float, float]]:
+    """``{(robot, mode, quantity, engine, path): (ratio, lo, hi)}``: each timing's ratio to
+    :data:`TIMING_BASELINE` and its interval (the run's own, or quartile over quartile)."""
+    t = report.timings
+    ratio = f"ratio_to_{TIMING_BASELINE}"
+    if t.empty or ratio not in t.columns:
+        return {}
+    t = t[t[ratio].notna() & (t["engine"] != TIMING_BASELINE)]
+    if {"ratio_lo", "ratio_hi"} <= set(t.columns):
+        lo, hi = t["ratio_lo"], t["ratio_hi"]
+    else:  # the engine's quartiles over the baseline's, the baseline row the ratio was taken to
+        lo, hi = t[ratio] * t["q1_us"] / t["median_us"], t[ratio] * t["q3_us"] / t["median_us"]
+        base = report.timings[report.timings["engine"] == TIMING_BASELINE]
+        spread = {(b.robot, b.mode, b.quantity, b.path): (b.q1_us / b.median_us, b.q3_us / b.median_us)
+                  for b in base.itertuples(index=False)}
+        path = t["path"].map(lambda p: "native" if p == "batch1024" else p)
+        keys = list(zip(t["robot"], t["mode"], t["quantity"], path))
+        lo = lo / [spread.get(k, (1.0, 1.0))[1] for k in keys]
+        hi = hi / [spread.get(k, (1.0, 1.0))[0] for k in keys]
+    return {(r.robot, r.mode, r.quantity, r.engine, r.path): (float(getattr(r, ratio)), float(a), float(b))
+            for r, a, b in zip(t.itertuples(index=False), lo, hi)}
+
+
+# ------------------------------------------------------------------ the comparison
+
+
+def _sci(x) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.2e}"
+
+
+def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = False) -> Diff:
+    """Every change from ``old`` to ``new`` (see the module docstring)."""
+    out = Diff(str(old.path), str(new.path), factor)
+    add = out.changes.append
+
+    a, b = _errors(old), _errors(new)
+    for key in sorted(a.keys() & b.keys()):
+        robot, mode, q, engine = key
+        o, n = a[key], b[key]
+        if o["verdict"] != n["verdict"]:
+            worse = RANK.get(n["verdict"], 2) > RANK.get(o["verdict"], 2)
+            add(Change("verdict", robot, mode, q, engine, o["verdict"], n["verdict"], worse,
+                       f"{o['verdict']} → {n['verdict']} (error {_sci(o['error'])} → {_sci(n['error'])}, "
+                       f"tolerance {n['tolerance']:g})"))
+        elif o["error"] is not None and n["error"] is not None:
+            floor = FLOOR * (n["tolerance"] or 1.0)
+            moved = max(n["error"], floor) / max(o["error"], floor)
+            if moved > factor or moved < 1 / factor:
+                add(Change("error", robot, mode, q, engine, o["error"], n["error"], moved > factor,
+                           f"error {_sci(o['error'])} → {_sci(n['error'])} (×{moved:.3g}; tolerance {n['tolerance']:g})"))
+    refused = _refusals(old).keys() | _refusals(new).keys()
+    for key in sorted(a.keys() ^ b.keys()):
+        robot, mode, q, engine = key
+        if key in refused or (robot, mode, "*", engine) in refused:
+            continue  # a refusal, listed below
+        gone = key in a
+        v = (a if gone else b)[key]["verdict"]
+        add(Change("verdict", robot, mode, q, engine, v if gone else None, None if gone else v, False,
+                   f"no longer compared (was {v})" if gone else f"newly compared: {v}"))
+
+    a, b = _engine_verdicts(old), _engine_verdicts(new)
+    for key in sorted(b.keys() - a.keys()):
+        add(Change("verdict", key[0], key[1], None, key[2], None, b[key]["verdict"], True,
+                   f"{b[key]['verdict']}: {b[key].get('reason', '')}"))
+
+    a, b = _findings(old), _findings(new)
+    for key in sorted(a.keys() ^ b.keys(), key=str):
+        robot, mode, engine = key[:3]
+        appeared = key in b
+        f = (b if appeared else a)[key]
+        add(Change("finding", robot, mode, f.get("parameter") if f.get("kind") == "unknown" else None, engine,
+                   None if appeared else f.get("message"), f.get("message") if appeared else None, appeared,
+                   f"{'appeared' if appeared else 'vanished'}: {f.get('kind')}: {f.get('message')}"))
+
+    a, b = _refusals(old), _refusals(new)
+    for key in sorted(a.keys() | b.keys()):
+        robot, mode, q, engine = key
+        o, n = a.get(key), b.get(key)
+        if o and n and o.get("reason") == n.get("reason"):
+            continue
+        if o and n:
+            add(Change("refusal", robot, mode, q, engine, o["reason"], n["reason"], False,
+                       f"reason changed: {o['reason']} → {n['reason']}"))
+        elif n:
+            add(Change("refusal", robot, mode, q, engine, None, n["reason"], True, f"newly refused ({n['kind']}): {n['reason']}"))
+        else:
+            add(Change("refusal", robot, mode, q, engine, o["reason"], None, False, f"no longer refused (was: {o['reason']})"))
+
+    a, b = _versions(old), _versions(new)
+    for name in sorted(a.keys() | b.keys()):
+        if a.get(name) != b.get(name):
+            add(Change("version", None, None, None, name, a.get(name), b.get(name), False,
+                       f"{name} {a.get(name) or 'absent'} → {b.get(name) or 'absent'}"))
+
+    a, b = _ratio_intervals(old), _ratio_intervals(new)
+    for key in sorted(a.keys() & b.keys()):
+        robot, mode, q, engine, path = key
+        (r0, lo0, hi0), (r1, lo1, hi1) = a[key], b[key]
+        if lo1 > hi0 or hi1 < lo0:
+            slower = lo1 > hi0
+            add(Change("timing", robot, mode, q, f"{engine} ({path})", r0, r1, slower and fail_on_slower,
+                       f"ratio to {TIMING_BASELINE} {r0:.3g} [{lo0:.3g}, {hi0:.3g}] → {r1:.3g} [{lo1:.3g}, {hi1:.3g}] "
+                       f"({'slower' if slower else 'faster'})"))
+    return out
