@@ -81,6 +81,16 @@ def _factor(text: str) -> float:
     return value
 
 
+def _report_folder(text: str) -> str:
+    from harness import diff
+
+    try:
+        diff.load(text)
+    except diff.BadReport as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 ENGINE_LIST = _choice_list("engine", engines.registry)
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
@@ -170,7 +180,7 @@ def cmd_report(args) -> int:
     t0 = time.perf_counter()
     sections = _physics_sections(args, cfg.engines)
     seconds += time.perf_counter() - t0
-    summary = report.write_report(args.out, cfg, results, rows, seconds, _command(), sections)
+    summary = report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, args.baseline)
     print(f"{summary['pairs_compared']} comparisons, {summary['pairs_failed']} outside tolerance, "
           f"{len(summary['failures'])} refusals; {seconds:.0f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -366,6 +376,9 @@ def parser() -> argparse.ArgumentParser:
     _robots_option(p, "default")
     p.add_argument("--out", default="reports/latest", help="output folder (default reports/latest)")
     p.add_argument("--no-timing", action="store_true", help="skip the timings")
+    p.add_argument("--baseline", type=_report_folder, metavar="DIR",
+                   help="an earlier report folder (e.g. reports/baseline): adds a 'Changes since the baseline' "
+                        "section, as `harness diff DIR OUT` prints it")
     p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
                    help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
                         "(the slow ones; e.g. --skip simulate,loops)")

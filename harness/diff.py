@@ -3,6 +3,8 @@
 A report is a folder ``harness report`` wrote (or its ``summary.json``; ``results.csv`` and
 ``timings.csv`` are read from next to it where they are). Per robot × mode × quantity × engine:
 
+- ``coverage``: a robot, mode or engine that only one of the two reports ran (listed once, its rows
+  not compared);
 - ``verdict``: the engine's verdict on the quantity against the reference (the diagnosis's
   ``agree``/``explained``/``disagree`` where summary.json has the per-engine blocks, otherwise
   ``agree``/``disagree`` from results.csv); worse is a regression;
@@ -10,7 +12,7 @@ A report is a folder ``harness report`` wrote (or its ``summary.json``; ``result
   ``factor`` (errors below :data:`FLOOR` of their tolerance count as that floor: rounding); larger
   is a regression;
 - ``finding``: a diagnosis finding (kind, link, joint, parameter) that appeared (a regression) or
-  vanished; older summaries without findings are compared without them;
+  vanished, when both summaries have the diagnosis (an older one without it is compared without them);
 - ``refusal``: an engine that newly refuses a robot or a quantity (a regression), or no longer does;
 - ``version``: engine and project versions (listed);
 - ``timing``: a ratio to Pinocchio whose interval in one report does not overlap its interval in the
@@ -31,7 +33,7 @@ import pandas as pd
 FLOOR = 1e-6  # of a quantity's tolerance: errors below are rounding, compared as this floor
 RANK = {"agree": 0, "explained": 1, "disagree": 2, "failed": 2, "refused": 2}
 TIMING_BASELINE = "pinocchio"
-KINDS = ("verdict", "error", "finding", "refusal", "version", "timing")
+KINDS = ("coverage", "verdict", "error", "finding", "refusal", "version", "timing")
 
 
 class BadReport(ValueError):
@@ -180,7 +182,7 @@ def _ratio_intervals(report: Report) -> dict[tuple, tuple[float, float, float]]:
     ratio = f"ratio_to_{TIMING_BASELINE}"
     if t.empty or ratio not in t.columns:
         return {}
-    t = t[t[ratio].notna() & (t["engine"] != TIMING_BASELINE)]
+    t = t[t[ratio].notna() & (t["engine"] != TIMING_BASELINE) & ~t["quantity"].str.startswith("_")]  # not the loop's own
     if {"ratio_lo", "ratio_hi"} <= set(t.columns):
         lo, hi = t["ratio_lo"], t["ratio_hi"]
     else:  # the engine's quartiles over the baseline's, the baseline row the ratio was taken to
@@ -207,8 +209,20 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
     """Every change from ``old`` to ``new`` (see the module docstring)."""
     out = Diff(str(old.path), str(new.path), factor)
     add = out.changes.append
+    ran = {}
+    for what in ("robots", "modes", "engines"):
+        a, b = (list(r.summary["meta"].get(what) or []) for r in (old, new))
+        ran[what] = set(a) & set(b)
+        for name in [x for x in a if x not in b] + [x for x in b if x not in a]:
+            add(Change("coverage", name if what == "robots" else None, name if what == "modes" else None, None,
+                       name if what == "engines" else None, name in a, name in b, False,
+                       f"{what[:-1]} {name!r} only in the {'old' if name in a else 'new'} report"))
 
-    a, b = _errors(old), _errors(new)
+    def both(key):  # (robot, mode, ..., engine) both reports ran
+        engine = key[-1].split(" (")[0]
+        return key[0] in ran["robots"] and key[1] in ran["modes"] and (engine in ran["engines"] or not ran["engines"])
+
+    a, b = ({k: v for k, v in _errors(r).items() if both(k)} for r in (old, new))
     for key in sorted(a.keys() & b.keys()):
         robot, mode, q, engine = key
         o, n = a[key], b[key]
@@ -233,12 +247,13 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
         add(Change("verdict", robot, mode, q, engine, v if gone else None, None if gone else v, False,
                    f"no longer compared (was {v})" if gone else f"newly compared: {v}"))
 
-    a, b = _engine_verdicts(old), _engine_verdicts(new)
+    with_findings = bool(diagnoses(old.summary)) and bool(diagnoses(new.summary))  # both newer than findings
+    a, b = ({k: v for k, v in _engine_verdicts(r).items() if both(k) and with_findings} for r in (old, new))
     for key in sorted(b.keys() - a.keys()):
         add(Change("verdict", key[0], key[1], None, key[2], None, b[key]["verdict"], True,
                    f"{b[key]['verdict']}: {b[key].get('reason', '')}"))
 
-    a, b = _findings(old), _findings(new)
+    a, b = ({k: v for k, v in _findings(r).items() if both(k[:3]) and with_findings} for r in (old, new))
     for key in sorted(a.keys() ^ b.keys(), key=str):
         robot, mode, engine = key[:3]
         appeared = key in b
@@ -247,7 +262,7 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
                    None if appeared else f.get("message"), f.get("message") if appeared else None, appeared,
                    f"{'appeared' if appeared else 'vanished'}: {f.get('kind')}: {f.get('message')}"))
 
-    a, b = _refusals(old), _refusals(new)
+    a, b = ({k: v for k, v in _refusals(r).items() if both(k)} for r in (old, new))
     for key in sorted(a.keys() | b.keys()):
         robot, mode, q, engine = key
         o, n = a.get(key), b.get(key)
@@ -267,7 +282,7 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
             add(Change("version", None, None, None, name, a.get(name), b.get(name), False,
                        f"{name} {a.get(name) or 'absent'} → {b.get(name) or 'absent'}"))
 
-    a, b = _ratio_intervals(old), _ratio_intervals(new)
+    a, b = ({k: v for k, v in _ratio_intervals(r).items() if both(k[:4])} for r in (old, new))
     for key in sorted(a.keys() & b.keys()):
         robot, mode, q, engine, path = key
         (r0, lo0, hi0), (r1, lo1, hi1) = a[key], b[key]

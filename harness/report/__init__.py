@@ -161,8 +161,9 @@ class Section:
 
 
 def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
-                 sections: list[Section] = ()) -> dict:
-    """Write every report file into ``out_dir``; return the summary (also ``summary.json``)."""
+                 sections: list[Section] = (), baseline=None) -> dict:
+    """Write every report file into ``out_dir``; return the summary (also ``summary.json``). With a
+    ``baseline`` report folder, the report ends with the changes since it (:mod:`harness.diff`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -184,6 +185,10 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    if baseline is not None:
+        from harness.report.changes import changes_section
+
+        sections = [*sections, changes_section(baseline, out)]
 
     md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections)
     (out / "report.md").write_text(md)
