@@ -1,0 +1,82 @@
+"""The pytest plugin from a project that is not this one: a temporary folder outside the repository,
+no conftest.py, ``python -m pytest`` (the plugin comes in through its ``pytest11`` entry point).
+Pinocchio agrees on ur5; a fault engine (Pinocchio with 'wrist_1_link' 1 % heavier) fails with the
+diagnosis's finding as its message; the generated ids are ``[<urdf stem>-<engine>-<quantity>]``."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from harness.quantities import QUANTITIES
+from models.catalog import get
+
+ROOT = Path(__file__).resolve().parent.parent
+TESTS = '''
+from harness.testing import assert_engines_agree
+
+def test_agree():
+    assert_engines_agree("my_robot.urdf", engines=["pinocchio"], samples=5)
+
+def test_disagree():
+    assert_engines_agree("my_robot.urdf", engines=["fault_mass"], samples=5)
+'''
+
+
+def pytest_in(folder: Path, *args):
+    env = dict(os.environ, RBD_HARNESS_ENGINES="fault_mass=tests.fault_engines:MassFault", PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args], cwd=folder,
+                          capture_output=True, text=True, env=env)
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("team_project")
+    assert ROOT not in folder.parents
+    shutil.copy(get("ur5").path, folder / "my_robot.urdf")
+    (folder / "test_robot.py").write_text(TESTS)
+    p = pytest_in(folder, "--rbd-urdf", "my_robot.urdf", "--rbd-engines", "pinocchio,fault_mass", "--rbd-samples", "5",
+                  "-k", "test_agree or test_disagree or mass_matrix or link_position", "--junitxml", "junit.xml")
+    cases = {c.get("name"): c for c in ET.parse(folder / "junit.xml").getroot().iter("testcase")}
+    return folder, p, cases
+
+
+def test_assert_engines_agree_passes_on_an_agreeing_urdf(project):
+    _, p, cases = project
+    assert p.returncode == 1  # test_disagree fails
+    assert cases["test_agree"].find("failure") is None and cases["test_agree"].find("skipped") is None
+
+
+def test_assert_engines_agree_fails_with_the_findings(project):
+    _, _, cases = project
+    failure = cases["test_disagree"].find("failure")
+    assert failure is not None
+    text = failure.text + failure.get("message", "")
+    assert "fault_mass explained" in text and "mass: body 'wrist_1_link' mass 1.23119 kg vs URDF 1.21900 kg" in text
+
+
+def test_generated_tests_per_engine_and_quantity(project):
+    _, _, cases = project
+    ok, bad = cases["engines_agree[my_robot-pinocchio-mass_matrix]"], cases["engines_agree[my_robot-fault_mass-mass_matrix]"]
+    assert ok.find("failure") is None
+    assert "mass_matrix: error" in bad.find("failure").text and "wrist_1_link" in bad.find("failure").text
+    assert cases["engines_agree[my_robot-fault_mass-link_position]"].find("failure") is None  # kinematics agree
+
+
+def test_generated_ids(project):
+    folder, _, _ = project
+    p = pytest_in(folder, "--collect-only", "-q", "--rbd-urdf", "my_robot.urdf", "--rbd-engines", "pinocchio,mujoco")
+    ids = [line for line in p.stdout.splitlines() if "engines_agree[" in line]
+    assert ids == [f"my_robot.urdf::engines_agree[my_robot-{e}-{q}]" for e in ("pinocchio", "mujoco") for q in QUANTITIES]
+
+
+def test_a_missing_urdf_is_a_usage_error(project):
+    folder, _, _ = project
+    p = pytest_in(folder, "--collect-only", "--rbd-urdf", "nowhere.urdf")
+    assert p.returncode == 4 and "--rbd-urdf nowhere.urdf: no such file" in p.stderr
