@@ -29,9 +29,10 @@ def test_disagree():
 '''
 
 
-def pytest_in(folder: Path, *args):
-    env = dict(os.environ, RBD_HARNESS_ENGINES="fault_mass=tests.fault_engines:MassFault", PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args], cwd=folder,
+def pytest_in(folder: Path, *args, env=None):
+    env = {**os.environ, "RBD_HARNESS_ENGINES": "fault_mass=tests.fault_engines:MassFault", "PYTHONPATH": str(ROOT),
+           **(env or {})}
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *map(str, args)], cwd=folder,
                           capture_output=True, text=True, env=env)
 
 
@@ -80,3 +81,16 @@ def test_a_missing_urdf_is_a_usage_error(project):
     folder, _, _ = project
     p = pytest_in(folder, "--collect-only", "--rbd-urdf", "nowhere.urdf")
     assert p.returncode == 4 and "--rbd-urdf nowhere.urdf: no such file" in p.stderr
+
+
+def test_baseline_written_by_rbd_report_then_a_change_since_it_fails(project, tmp_path):
+    folder, _, _ = project
+    common = ["my_robot.urdf", "--rbd-engines", "candidate", "--rbd-samples", "5", "-k", "candidate-mass_matrix"]
+    env = {"RBD_HARNESS_ENGINES": "candidate=harness.engines.pinocchio:PinocchioEngine"}
+    first = pytest_in(folder, "--rbd-urdf", *common, "--rbd-report", tmp_path / "base", env=env)
+    assert first.returncode == 0, first.stdout
+    assert (tmp_path / "base" / "summary.json").is_file()
+    env = {"RBD_HARNESS_ENGINES": "candidate=tests.fault_engines:MassFault"}
+    second = pytest_in(folder, "--rbd-urdf", *common, "--rbd-baseline", tmp_path / "base", env=env)
+    assert second.returncode == 1
+    assert f"since the baseline {tmp_path / 'base'}: agree → disagree" in second.stdout
