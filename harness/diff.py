@@ -3,8 +3,8 @@
 A report is a folder ``harness report`` wrote (or its ``summary.json``; ``results.csv`` and
 ``timings.csv`` are read from next to it where they are). Per robot × mode × quantity × engine:
 
-- ``coverage``: a robot, mode or engine that only one of the two reports ran (listed once, its rows
-  not compared);
+- ``coverage``: robots, modes or engines that only one of the two reports ran (listed once, their rows
+  not compared), and other sampled states (samples, seed);
 - ``verdict``: the engine's verdict on the quantity against the reference (the diagnosis's
   ``agree``/``explained``/``disagree`` where summary.json has the per-engine blocks, otherwise
   ``agree``/``disagree`` from results.csv); worse is a regression;
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pandas as pd
 
-FLOOR = 1e-6  # of a quantity's tolerance: errors below are rounding, compared as this floor
+FLOOR = 1e-3  # of a quantity's tolerance: errors below are rounding (they differ by machine), compared as this floor
 RANK = {"agree": 0, "explained": 1, "disagree": 2, "failed": 2, "refused": 2}
 TIMING_BASELINE = "pinocchio"
 KINDS = ("coverage", "verdict", "error", "finding", "refusal", "version", "timing")
@@ -213,10 +213,15 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
     for what in ("robots", "modes", "engines"):
         a, b = (list(r.summary["meta"].get(what) or []) for r in (old, new))
         ran[what] = set(a) & set(b)
-        for name in [x for x in a if x not in b] + [x for x in b if x not in a]:
-            add(Change("coverage", name if what == "robots" else None, name if what == "modes" else None, None,
-                       name if what == "engines" else None, name in a, name in b, False,
-                       f"{what[:-1]} {name!r} only in the {'old' if name in a else 'new'} report"))
+        for side, only in (("old", [x for x in a if x not in b]), ("new", [x for x in b if x not in a])):
+            if only:
+                add(Change("coverage", None, None, None, None, only if side == "old" else None,
+                           only if side == "new" else None, False, f"{what} only in the {side} report: {', '.join(only)}"))
+    for setting in ("samples", "seed"):
+        a, b = (r.summary["meta"].get(setting) for r in (old, new))
+        if a != b:
+            add(Change("coverage", None, None, None, None, a, b, False,
+                       f"{setting} {a} → {b}: the errors are over other states"))
 
     def both(key):  # (robot, mode, ..., engine) both reports ran
         engine = key[-1].split(" (")[0]
@@ -277,7 +282,7 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
             add(Change("refusal", robot, mode, q, engine, o["reason"], None, False, f"no longer refused (was: {o['reason']})"))
 
     a, b = _versions(old), _versions(new)
-    for name in sorted(a.keys() | b.keys()):
+    for name in sorted(n for n in a.keys() | b.keys() if n in ran["engines"] or n == "rbd-harness"):
         if a.get(name) != b.get(name):
             add(Change("version", None, None, None, name, a.get(name), b.get(name), False,
                        f"{name} {a.get(name) or 'absent'} → {b.get(name) or 'absent'}"))

@@ -218,8 +218,18 @@ class EngineQuantity(pytest.Item):
 
 @pytest.hookimpl(tryfirst=True)  # before -k / -m deselect
 def pytest_collection_modifyitems(session, config, items):
+    valid = engine_registry.registry()
+    bad = [e for e in (config.getoption("rbd_engines") or "").split(",") if e.strip() and e.strip() not in valid]
+    if bad:
+        raise pytest.UsageError(f"--rbd-engines: unknown engine {bad[0].strip()!r}; valid: {', '.join(valid)}")
     for urdf in config.getoption("rbd_urdf"):
         path = Path(urdf).resolve()
         if not path.is_file():
             raise pytest.UsageError(f"--rbd-urdf {urdf}: no such file")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                rd.load_urdf(path, floating_base=config.getoption("rbd_floating_base"))
+        except rd.URDFError as exc:
+            raise pytest.UsageError(f"--rbd-urdf {exc}") from None
         items.extend(UrdfFile.from_parent(session, path=path).collect())

@@ -77,10 +77,17 @@ def test_generated_ids(project):
     assert ids == [f"my_robot.urdf::engines_agree[my_robot-{e}-{q}]" for e in ("pinocchio", "mujoco") for q in QUANTITIES]
 
 
-def test_a_missing_urdf_is_a_usage_error(project):
+@pytest.mark.parametrize("case", ["missing", "unreadable", "engine"])
+def test_bad_options_are_one_line_usage_errors(project, case):
     folder, _, _ = project
-    p = pytest_in(folder, "--collect-only", "--rbd-urdf", "nowhere.urdf")
-    assert p.returncode == 4 and "--rbd-urdf nowhere.urdf: no such file" in p.stderr
+    (folder / "bad.urdf").write_text('<robot name="x"><link name="a"/><joint name="j" type="revolute">'
+                                     '<parent link="a"/><child link="ghost"/></joint></robot>')
+    args, expect = {"missing": (["--rbd-urdf", "nowhere.urdf"], "--rbd-urdf nowhere.urdf: no such file"),
+                    "unreadable": (["--rbd-urdf", "bad.urdf"], "joint 'j': child link 'ghost' is not defined"),
+                    "engine": (["--rbd-urdf", "my_robot.urdf", "--rbd-engines", "mujocoo"],
+                               "--rbd-engines: unknown engine 'mujocoo'; valid:")}[case]
+    p = pytest_in(folder, "--collect-only", *args)
+    assert p.returncode == 4 and expect in p.stderr and "Traceback" not in p.stderr
 
 
 def test_baseline_written_by_rbd_report_then_a_change_since_it_fails(project, tmp_path):

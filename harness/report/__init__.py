@@ -11,6 +11,7 @@ Every number in them was measured in the run that wrote them.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import platform
@@ -51,6 +52,14 @@ def machine() -> dict:
     except OSError:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(), "python": sys.version.split()[0]}
+
+
+def harness_version() -> str | None:
+    """This project's installed version (``summary.json``'s ``meta.harness_version``, which ``harness diff`` compares)."""
+    try:
+        return importlib.metadata.version("rbd-harness")
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def _fmt(x: float) -> str:
@@ -174,7 +183,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
         if r.version:
             versions[r.engine] = r.version
     meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
-            "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
+            "machine": machine(), "engine_versions": versions, "harness_version": harness_version(), "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
             "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
                                              for q in QUANTITIES.values()}}
