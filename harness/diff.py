@@ -134,8 +134,9 @@ def diagnoses(summary: dict) -> dict[tuple, dict]:
             for m, engs in modes.items() if isinstance(engs, dict) for e, b in engs.items() if isinstance(b, dict)}
 
 
-def _errors(report: Report) -> dict[tuple, dict]:
-    """``{(robot, mode, quantity, engine): {"error", "tolerance", "verdict"}}`` against the reference."""
+def _errors(report: Report, with_diagnosis: bool = True) -> dict[tuple, dict]:
+    """``{(robot, mode, quantity, engine): {"error", "tolerance", "verdict"}}`` against the reference
+    (the diagnosis's verdicts where ``with_diagnosis``, else results.csv's agree/disagree)."""
     out = {}
     res = report.results
     if not res.empty and {"engine_a", "engine_b", "max_rel"} <= set(res.columns):
@@ -143,7 +144,7 @@ def _errors(report: Report) -> dict[tuple, dict]:
             out[(r.robot, r.mode, r.quantity, r.engine_b)] = {
                 "error": float(r.max_rel), "tolerance": float(r.tolerance),
                 "verdict": "agree" if str(r.passed) == "True" else "disagree"}
-    for (robot, mode, engine), block in diagnoses(report.summary).items():
+    for (robot, mode, engine), block in (diagnoses(report.summary) if with_diagnosis else {}).items():
         for q, v in (block.get("quantities") or {}).items():
             out[(robot, mode, q, engine)] = {"error": v.get("error"), "tolerance": v.get("tolerance"),
                                              "verdict": v.get("verdict")}
@@ -227,7 +228,8 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
         engine = key[-1].split(" (")[0]
         return key[0] in ran["robots"] and key[1] in ran["modes"] and (engine in ran["engines"] or not ran["engines"])
 
-    a, b = ({k: v for k, v in _errors(r).items() if both(k)} for r in (old, new))
+    with_findings = bool(diagnoses(old.summary)) and bool(diagnoses(new.summary))  # both newer than findings
+    a, b = ({k: v for k, v in _errors(r, with_findings).items() if both(k)} for r in (old, new))
     for key in sorted(a.keys() & b.keys()):
         robot, mode, q, engine = key
         o, n = a[key], b[key]
@@ -252,7 +254,6 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
         add(Change("verdict", robot, mode, q, engine, v if gone else None, None if gone else v, False,
                    f"no longer compared (was {v})" if gone else f"newly compared: {v}"))
 
-    with_findings = bool(diagnoses(old.summary)) and bool(diagnoses(new.summary))  # both newer than findings
     a, b = ({k: v for k, v in _engine_verdicts(r).items() if both(k) and with_findings} for r in (old, new))
     for key in sorted(b.keys() - a.keys()):
         add(Change("verdict", key[0], key[1], None, key[2], None, b[key]["verdict"], True,
