@@ -114,6 +114,26 @@ def _cache_dir(text: str) -> str:
     return text
 
 
+def _factor(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not value > 1:
+        raise argparse.ArgumentTypeError(f"a factor is a number above 1, not {text!r}")
+    return value
+
+
+def _report_folder(text: str) -> str:
+    from harness import diff
+
+    try:
+        diff.load(text)
+    except diff.BadReport as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 ENGINE_LIST = _choice_list("engine", engines.registry)
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
@@ -302,7 +322,7 @@ def cmd_report(args) -> int:
     judged = verdicts.judge(results)
     sections = _physics_sections(args, cfg.engines)
     seconds += time.perf_counter() - t0
-    report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged)
+    report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged, args.baseline)
     code = verdicts.report_code(judged)
     print(f"{('PASS', 'FAIL', 'NOTHING COMPARED')[code]}: {verdicts.breakdown(judged, results)}; {seconds:.0f} s "
           f"-> {Path(args.out) / 'report.md'}")
@@ -433,6 +453,22 @@ def cmd_compare(args) -> int:
     _print_refusals(report.failures(results))
     print(line)
     return code
+
+
+def cmd_diff(args) -> int:
+    """What changed from report OLD to report NEW; exit 0 no regression, 1 a regression, 2 bad input."""
+    import json
+
+    from harness import diff
+
+    try:
+        old, new = diff.load(args.old), diff.load(args.new)
+    except diff.BadReport as exc:
+        print(f"harness diff: {exc}", file=sys.stderr)
+        return 2
+    result = diff.diff(old, new, args.factor, args.fail_on_slower)
+    print(json.dumps(result.to_json(), indent=1, default=str) if args.json else result.markdown())
+    return 1 if result.regression else 0
 
 
 # ------------------------------------------------------------------ listings and the experiments
@@ -583,6 +619,9 @@ def parser() -> argparse.ArgumentParser:
     _robots_option(p, "default")
     p.add_argument("--out", default="reports/latest", help="output folder (default reports/latest)")
     p.add_argument("--no-timing", action="store_true", help="skip the timings (default: timed)")
+    p.add_argument("--baseline", type=_report_folder, metavar="DIR",
+                   help="an earlier report folder (e.g. reports/baseline): adds a 'Changes since the baseline' "
+                        "section, as `harness diff DIR OUT` prints it (default: none)")
     p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
                    help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
                         "(the slow ones; e.g. --skip simulate,loops; default: none)")
@@ -603,6 +642,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quantities", type=QUANTITY_LIST, metavar="LIST",
                    help="comma-separated, from: " + ", ".join(QUANTITIES) + " (default: all)")
     _run_options(p, samples=20, modes="aligned")
+
+    p = _command_parser(sub, cmd_diff)
+    p.add_argument("old", help="the earlier report: its folder (e.g. reports/baseline) or its summary.json")
+    p.add_argument("new", help="the later report: its folder (e.g. reports/latest) or its summary.json")
+    p.add_argument("--factor", type=_factor, default=10.0,
+                   help="an error that moved by more than this factor is listed, larger is a regression (default 10)")
+    p.add_argument("--fail-on-slower", action="store_true",
+                   help="a timing ratio slower beyond both runs' measured spread is a regression (default: listed "
+                        "only, since two machines' timings are not comparable)")
+    p.add_argument("--json", action="store_true", help="the changes as JSON instead of markdown")
 
     _command_parser(sub, cmd_robots)
     _command_parser(sub, cmd_engines)

@@ -11,6 +11,7 @@ Every number in them was measured in the run that wrote them.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import platform
@@ -53,6 +54,14 @@ def machine() -> dict:
     except OSError:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(), "python": sys.version.split()[0]}
+
+
+def harness_version() -> str | None:
+    """This project's installed version (``summary.json``'s ``meta.harness_version``, which ``harness diff`` compares)."""
+    try:
+        return importlib.metadata.version("rbd-harness")
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def _fmt(x: float) -> str:
@@ -168,9 +177,10 @@ class Section:
 
 
 def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
-                 sections: list[Section] = (), judged: list = ()) -> dict:
+                 sections: list[Section] = (), judged: list = (), baseline=None) -> dict:
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``).
-    ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`)."""
+    ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`);
+    with a ``baseline`` report folder, the report ends with the changes since it (:mod:`harness.diff`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -181,7 +191,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
         if r.version:
             versions[r.engine] = r.version
     meta = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
-            "machine": machine(), "engine_versions": versions, "seconds": round(seconds, 1),
+            "machine": machine(), "engine_versions": versions, "harness_version": harness_version(), "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
             "accuracy_on": f"the Dask cluster at {cfg.scheduler}" if cfg.executor == "dask" else "this machine",
             "timings_on": "this machine", "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
@@ -197,6 +207,10 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     write_csv(timings, out / "timings.csv", TIMING_COLUMNS)
     write_csv(fails, out / "failures.csv", FAILURE_COLUMNS)
     write_text(out / "summary.json", json.dumps(summary, indent=1, default=float))
+    if baseline is not None:
+        from harness.report.changes import changes_section
+
+        sections = [*sections, changes_section(baseline, out)]
 
     md = _markdown(meta, cfg, worst, rows, fails, timings, robots, sections, judged, results)
     write_text(out / "report.md", md)
