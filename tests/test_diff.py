@@ -63,12 +63,13 @@ def test_one_engine_changed_is_a_regression_naming_robot_quantity_engine(reports
     changes = json.loads(p.stdout)["changes"]
     mass = [c for c in changes if c["kind"] == "verdict" and c["quantity"] == "mass_matrix"]
     assert mass == [{"kind": "verdict", "robot": ROBOT, "mode": "aligned", "quantity": "mass_matrix",
-                     "engine": "candidate", "old": "agree", "new": "disagree", "regression": True,
+                     # the report's diagnosis explains the seeded mass (a finding): still a regression
+                     "engine": "candidate", "old": "agree", "new": "explained", "regression": True,
                      "message": mass[0]["message"]}]
     assert {c["quantity"] for c in changes if c["regression"]} >= {"mass_matrix", "gravity", "inverse_dynamics"}
     assert not [c for c in changes if c["quantity"] in ("link_position", "jacobian")]  # kinematics untouched
     text = harness("diff", old, new, engines=AFTER).stdout
-    assert "| ✗  | ur5" in text and "agree → disagree" in text
+    assert "| ✗  | ur5" in text and "agree → explained" in text
 
 
 def _with_diagnosis(report: Path, engines: str, out: Path, monkeypatch) -> Path:
@@ -92,13 +93,18 @@ def test_a_finding_that_appeared_is_named(reports, tmp_path, monkeypatch):
     assert len(found) == 1 and found[0].regression and found[0].engine == "candidate" and found[0].robot == ROBOT
     assert found[0].message.startswith("appeared: mass: body 'wrist_1_link' mass")
     assert diff.diff(diff.load(old), diff.load(old)).changes == []  # with findings, against itself: nothing
-    assert not [c for c in diff.diff(diff.load(reports[0]), diff.load(new)).changes if c.kind == "finding"]  # an older summary
+    older = tmp_path / "older"  # a summary from before the diagnosis: no verdicts block
+    shutil.copytree(reports[0], older)
+    summary = json.loads((older / "summary.json").read_text())
+    summary.pop("verdicts")
+    (older / "summary.json").write_text(json.dumps(summary))
+    assert not [c for c in diff.diff(diff.load(older), diff.load(new)).changes if c.kind == "finding"]
 
 
 def test_report_baseline_section(reports):
     text = (reports[1] / "report.md").read_text()
     section = text[text.index("Changes since the baseline"):]
-    assert "regression(s)" in section and "mass_matrix" in section and "agree → disagree" in section
+    assert "regression(s)" in section and "mass_matrix" in section and "agree → explained" in section
 
 
 def test_timing_moved_beyond_its_spread(tmp_path):
@@ -133,5 +139,5 @@ def test_bad_input_is_one_line_exit_2(tmp_path, case):
         args, expect = [good, good, "--factor", "0.5"], "a factor is a number above 1"
     p = harness("diff", *args)
     assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()  # a usage error: argparse's usage line, then the reason
-    assert len(lines) == (2 if case == "bad_factor" else 1) and expect in lines[-1] and "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()  # one line, a usage error included
+    assert len(lines) == 1 and expect in lines[-1] and "Traceback" not in p.stderr
