@@ -36,6 +36,8 @@ class DartEngine(Engine):
     name = "dart"
     known_traits = {"default_inertia": "as loaded, DartLoader gives a link without <inertial> 1 kg and unit inertia", "damping": "as loaded, DoFs keep the URDF's damping (in forward dynamics)", "friction": "as loaded, DoFs keep the URDF's friction (in forward dynamics)"}
     integrators = ("step",)
+    # the versions this adapter is tested on (harness.envs refuses others)
+    supported_versions = ">=6.20,<6.21"
 
     @staticmethod
     def version() -> str:

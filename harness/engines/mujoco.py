@@ -24,6 +24,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import numpy as np
+from packaging.version import Version
 
 from reference.integrators import record
 from reference.spatial import fused_inertia
@@ -35,6 +36,12 @@ import mujoco  # noqa: E402  (the adapter imports only its own engine)
 # simulate()'s integrators: m.opt.integrator for mj_step
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+# the full mass matrix: mj_fullM(m, dst, d.qM) before MuJoCo 3.10, mj_fullM(m, d, dst) from 3.10 on
+if Version(mujoco.__version__) < Version("3.10"):
+    def full_mass_matrix(m, d, dst):
+        mujoco.mj_fullM(m, dst, d.qM)
+else:
+    full_mass_matrix = mujoco.mj_fullM
 # mj_step's checks: a bad qpos, qvel or qacc makes MuJoCo reset the state (and warn) instead of failing
 BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
              "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
@@ -86,6 +93,8 @@ class MujocoEngine(Engine):
     name = "mujoco"
     known_traits = {"damping": "as loaded, the URDF's damping (in forward dynamics, not in the bias)", "friction": "as loaded, the URDF's friction loss (in forward dynamics, not in the bias)", "armature": "as loaded, armature from the URDF (in forward dynamics)"}
     integrators = tuple(INTEGRATORS)
+    # the versions this adapter is tested on (harness.envs refuses others; benchmarks/version_matrix.py)
+    supported_versions = ">=3.3.7,<4.2"
 
     @staticmethod
     def version() -> str:
@@ -282,7 +291,7 @@ class MujocoEngine(Engine):
     def mass_matrix(self, q):
         R = self._positions(q)
         mujoco.mj_crb(self.mm, self.md)
-        mujoco.mj_fullM(self.mm, self.md, self._M)
+        full_mass_matrix(self.mm, self.md, self._M)
         M = self._M[self._M_perm]
         if R is not None:
             M[:, :3] = M[:, :3] @ R
@@ -353,7 +362,7 @@ class MujocoEngine(Engine):
         def mass_matrix():
             positions()
             mujoco.mj_crb(m, d)
-            mujoco.mj_fullM(m, d, M)
+            full_mass_matrix(m, d, M)
             return M
 
         def rne(velocities, accelerations=None):

@@ -26,6 +26,11 @@ class PinocchioEngine(Engine):
     name = "pinocchio"
     known_traits: dict[str, str] = {}  # reads the URDF's inertias as written: no expected differences
     integrators = tuple(schemes.INTEGRATORS)
+    # the versions this adapter is tested on (harness.envs refuses others; benchmarks/version_matrix.py)
+    supported_versions = ">=3.9,<4.2"
+    # pin 3.x requires cmeel-urdfdom>=4 (and urdfdom any tinyxml2), but links liburdfdom_*.so.4.0 and
+    # libtinyxml2.so.10: the newest of both (urdfdom 6, tinyxml2 11) do not load
+    install_constraints = {"<4": ["cmeel-urdfdom>=4,<5", "cmeel-tinyxml2>=10,<11"]}
 
     @staticmethod
     def version() -> str:

@@ -67,6 +67,8 @@ class PybulletEngine(Engine):
     name = "pybullet"
     known_traits = {"inertia_diagonalized": "the importer diagonalizes a full inertia tensor (btMatrix3x3::diagonalize, Jacobi rotations stopped at 1e-6 × trace)", "inertia_zeroed": "the importer zeroes an inertia breaking the triangle inequality, with only a warning", "default_inertia": "as loaded, a link without <inertial> gets 1 kg and unit inertia", "inertia_from_geometry": "as loaded (default flags), a link with collision geometry gets its shapes' bounding-box inertia"}
     integrators = ("step",)
+    # the versions this adapter is tested on (harness.envs refuses others)
+    supported_versions = ">=3.2.7,<3.3"
 
     @staticmethod
     def version() -> str:

@@ -1,0 +1,211 @@
+"""Engine versions side by side (issue 10): the default catalog on several pinned versions of one
+engine, each in its own environment (:mod:`harness.envs`), compared with the reference and with
+each other (``python -m benchmarks.version_matrix [--specs ...] [--out DIR]``).
+
+For each spec it states the time to build its environment once (the marker's ``build_seconds``) and
+the time of the second, reused :func:`~harness.envs.ensure_env` call; then it runs one worker per
+robot × mode × spec (the reference in the running environment) and writes ``version_matrix.md`` and
+``version_matrix.csv``: per robot × mode × quantity, each version's error to the reference and the
+largest difference between two versions of one engine, with the loads, quantities and imported
+body parameters that differ between versions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from harness import envs
+from harness.quantities import QUANTITIES, errors
+from models.catalog import DEFAULT_ROBOTS, get
+
+SPECS = ["mujoco==3.3.7", "mujoco==4.0.1", "mujoco==4.1.0", "pinocchio==3.9.0", "pinocchio==4.1.0"]
+MODES = ["aligned", "as_loaded"]
+
+
+def worker_task(robot, engine: str, mode: str, samples: int, seed: int = 0) -> dict:
+    """A task for ``python -m harness.worker`` (the fields :mod:`harness.runner` writes), untimed."""
+    return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base, "engine": engine,
+            "mode": mode, "samples": samples, "seed": seed, "quantities": list(QUANTITIES), "timing": False}
+
+
+def run_worker(python, task: dict, stem: Path, timeout: float = 600.0) -> dict:
+    """Run one worker task with the interpreter ``python``: its JSON report, with ``arrays`` (the
+    sampled values) added, or ``{"fatal": reason}``."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    Path(f"{stem}.task.json").write_text(json.dumps(task))
+    Path(f"{stem}.json").unlink(missing_ok=True)
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    try:
+        proc = subprocess.run([str(python), "-m", "harness.worker", f"{stem}.task.json"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"fatal": f"timed out after {timeout:.0f} s"}
+    if not Path(f"{stem}.json").is_file():
+        last = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
+        return {"fatal": f"the worker crashed: {last}"}
+    report = json.loads(Path(f"{stem}.json").read_text())
+    report["arrays"] = dict(np.load(f"{stem}.npz"))
+    return report
+
+
+def build_envs(specs: list[envs.EngineSpec], cache_dir) -> list[dict]:
+    """Per spec: the interpreter, the build time (first call, from the marker) and the reused call's time."""
+    rows = []
+    for spec in specs:
+        t0 = time.perf_counter()
+        try:
+            env = envs.ensure_env(spec.engine, spec.version, cache_dir)
+        except envs.EnvError as exc:
+            rows.append({"spec": spec.label, "error": str(exc)})
+            continue
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        envs.ensure_env(spec.engine, spec.version, cache_dir)
+        marker = envs.read_marker(env)
+        rows.append({"spec": spec.label, "python": env / "bin" / "python", "tool": marker["tool"],
+                     "build_seconds": marker["build_seconds"], "this_call_seconds": round(first, 2),
+                     "reuse_seconds": round(time.perf_counter() - t0, 4), "engine_version": marker["engine_version"]})
+    return rows
+
+
+def _status(result: dict) -> str:
+    return result.get("fatal") or result.get("load_error") or "loaded"
+
+
+def _max_rel(name: str, a: dict, b: dict, ref: dict | None) -> tuple[float, float] | None:
+    A, B = a.get("arrays", {}), b.get("arrays", {})
+    if name not in A or name not in B or A[name].shape != B[name].shape:
+        return None
+    abs_err, rel_err = errors(name, A[name], B[name], (ref or {}).get("arrays", {}).get("mass_matrix"))
+    return float(abs_err.max()), float(rel_err.max())
+
+
+def _body_difference(a: dict, b: dict) -> str | None:
+    """The largest difference between two versions' imported body parameters, in words."""
+    pa, pb = a.get("body_parameters", {}), b.get("body_parameters", {})
+    if set(pa) != set(pb):
+        return f"bodies differ: {sorted(set(pa) ^ set(pb))[:4]}"
+    worst = (0.0, None)
+    for body, key in itertools.product(pa, ("mass", "com", "inertia")):
+        d = float(np.max(np.abs(np.asarray(pa[body][key]) - np.asarray(pb[body][key]))))
+        worst = max(worst, (d, f"{body}.{key}"), key=lambda t: t[0])
+    return f"{worst[1]} by {worst[0]:.3g}" if worst[0] > 0 else None
+
+
+def compare(results: dict, specs: list[envs.EngineSpec]) -> tuple[list[dict], list[str]]:
+    """``(rows, differences)``: one row per robot × mode × quantity × pair (each spec against the
+    reference, and every two versions of one engine), and each difference between versions in words."""
+    rows, diffs = [], []
+    pairs = [(s.label, "reference") for s in specs] + [
+        (a.label, b.label) for a, b in itertools.combinations(specs, 2) if a.engine == b.engine]
+    for robot, mode in sorted({k[:2] for k in results}):
+        ref = results.get((robot, mode, "reference"))
+        for a, b in pairs:
+            ra, rb = results[(robot, mode, a)], results[(robot, mode, b)]
+            vs_versions = b != "reference"
+            if vs_versions and _status(ra) != _status(rb):
+                diffs.append(f"{robot} ({mode}): {a}: {_status(ra)}; {b}: {_status(rb)}")
+            if vs_versions and ra.get("notes", []) != rb.get("notes", []):
+                diffs.append(f"{robot} ({mode}): adapter notes differ: {a}: {ra.get('notes')}; {b}: {rb.get('notes')}")
+            if vs_versions and (body := _body_difference(ra, rb)):
+                diffs.append(f"{robot} ({mode}): imported body parameters differ: {body}")
+            for name, quantity in QUANTITIES.items():
+                sa = ra.get("quantities", {}).get(name, {}).get("status")
+                sb = rb.get("quantities", {}).get(name, {}).get("status")
+                if vs_versions and sa != sb and _status(ra) == _status(rb) == "loaded":
+                    diffs.append(f"{robot} ({mode}) {name}: {a}: {sa}; {b}: {sb}")
+                err = _max_rel(name, ra, rb, ref)
+                if err is None:
+                    continue
+                rows.append({"robot": robot, "mode": mode, "quantity": name, "a": a, "b": b, "max_abs": err[0],
+                             "max_rel": err[1], "passed": err[1] <= quantity.tolerance})
+                if vs_versions and err[1] > quantity.tolerance:
+                    diffs.append(f"{robot} ({mode}) {name}: {a} vs {b}: max rel {err[1]:.3g} "
+                                 f"(abs {err[0]:.3g}; tolerance {quantity.tolerance:g})")
+    return rows, diffs
+
+
+def _markdown(builds: list[dict], rows: list[dict], diffs: list[str], specs, samples: int) -> str:
+    out = ["# Engine versions side by side", "",
+           f"Default catalog ({len(DEFAULT_ROBOTS)} robots) × {', '.join(MODES)}, {samples} sampled states, "
+           f"seed 0; Python {sys.version.split()[0]}. `python -m benchmarks.version_matrix` wrote this.", "",
+           "## Environments", "", "| spec | tool | engine version | build (first call), s | reused call, s |",
+           "| --- | --- | --- | --- | --- |"]
+    for b in builds:
+        if "error" in b:
+            out.append(f"| {b['spec']} | refused: {b['error']} | | | |")
+        else:
+            out.append(f"| {b['spec']} | {b['tool']} | {b['engine_version']} | {b['build_seconds']} | "
+                       f"{b['reuse_seconds']} |")
+    out += ["", "## Each version against the reference (worst relative error over robots and quantities)", "",
+            "| spec | mode | worst max rel | where | failing rows |", "| --- | --- | --- | --- | --- |"]
+    for spec, mode in itertools.product([s.label for s in specs], MODES):
+        mine = [r for r in rows if r["a"] == spec and r["b"] == "reference" and r["mode"] == mode]
+        if mine:
+            worst = max(mine, key=lambda r: r["max_rel"])
+            out.append(f"| {spec} | {mode} | {worst['max_rel']:.3g} | {worst['robot']} {worst['quantity']} | "
+                       f"{sum(not r['passed'] for r in mine)} of {len(mine)} |")
+    out += ["", "## Between versions of one engine (largest difference per pair and mode)", "",
+            "| pair | mode | worst max rel | where | rows over tolerance |", "| --- | --- | --- | --- | --- |"]
+    for (a, b), mode in itertools.product(sorted({(r["a"], r["b"]) for r in rows if r["b"] != "reference"}), MODES):
+        mine = [r for r in rows if (r["a"], r["b"], r["mode"]) == (a, b, mode)]
+        if mine:
+            worst = max(mine, key=lambda r: r["max_rel"])
+            out.append(f"| {a} vs {b} | {mode} | {worst['max_rel']:.3g} | {worst['robot']} {worst['quantity']} | "
+                       f"{sum(not r['passed'] for r in mine)} of {len(mine)} |")
+    out += ["", "## Every difference between versions", ""] + ([f"- {d}" for d in diffs] or ["none"])
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--specs", default=",".join(SPECS), help="comma-separated name==version specs")
+    p.add_argument("--robots", default=",".join(DEFAULT_ROBOTS))
+    p.add_argument("--samples", type=int, default=20)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--cache", default=None, help=f"environment cache (default ${envs.CACHE_VAR} or ~/.cache/...)")
+    p.add_argument("--out", default="reports/versions")
+    args = p.parse_args(argv)
+    try:
+        specs = [envs.parse_spec(s) for s in args.specs.split(",")]
+    except envs.EnvError as exc:
+        print(f"version_matrix: {exc}", file=sys.stderr)
+        return 2
+    builds = build_envs(specs, args.cache)
+    pythons = {b["spec"]: b["python"] for b in builds if "python" in b} | {"reference": sys.executable}
+    specs = [s for s in specs if s.label in pythons]
+    robots = [get(name) for name in args.robots.split(",")]
+    out = Path(args.out)
+    jobs = [(r, m, label) for r, m, label in itertools.product(robots, MODES, pythons)]
+
+    def one(job):
+        robot, mode, label = job
+        engine = envs.parse_spec(label).engine
+        stem = out / "runs" / f"{robot.name}__{label}__{mode}"
+        return (robot.name, mode, label), run_worker(pythons[label], worker_task(robot, engine, mode, args.samples), stem)
+
+    with ThreadPoolExecutor(args.jobs) as pool:
+        results = dict(pool.map(one, jobs))
+    rows, diffs = compare(results, specs)
+    with open(out / "version_matrix.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "version_matrix.md").write_text(_markdown(builds, rows, diffs, specs, args.samples))
+    print(out / "version_matrix.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
