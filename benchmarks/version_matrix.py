@@ -60,7 +60,8 @@ def run_worker(python, task: dict, stem: Path, timeout: float = 600.0) -> dict:
 
 
 def build_envs(specs: list[envs.EngineSpec], cache_dir) -> list[dict]:
-    """Per spec: the interpreter, the build time (first call, from the marker) and the reused call's time."""
+    """Per spec: the build time (the first call, from the marker), this run's first call and the
+    reused second call's time, or the reason there is no environment."""
     rows = []
     for spec in specs:
         t0 = time.perf_counter()
@@ -73,7 +74,7 @@ def build_envs(specs: list[envs.EngineSpec], cache_dir) -> list[dict]:
         t0 = time.perf_counter()
         envs.ensure_env(spec.engine, spec.version, cache_dir)
         marker = envs.read_marker(env)
-        rows.append({"spec": spec.label, "python": env / "bin" / "python", "tool": marker["tool"],
+        rows.append({"spec": spec.label, "tool": marker["tool"],
                      "build_seconds": marker["build_seconds"], "this_call_seconds": round(first, 2),
                      "reuse_seconds": round(time.perf_counter() - t0, 4), "engine_version": marker["engine_version"]})
     return rows
@@ -140,14 +141,15 @@ def _markdown(builds: list[dict], rows: list[dict], diffs: list[str], specs, sam
     out = ["# Engine versions side by side", "",
            f"Default catalog ({len(DEFAULT_ROBOTS)} robots) × {', '.join(MODES)}, {samples} sampled states, "
            f"seed 0; Python {sys.version.split()[0]}. `python -m benchmarks.version_matrix` wrote this.", "",
-           "## Environments", "", "| spec | tool | engine version | build (first call), s | reused call, s |",
-           "| --- | --- | --- | --- | --- |"]
+           "## Environments", "",
+           "| spec | tool | engine version | build, s (once, from the marker) | this run's first call, s | second call, s |",
+           "| --- | --- | --- | --- | --- | --- |"]
     for b in builds:
         if "error" in b:
-            out.append(f"| {b['spec']} | refused: {b['error']} | | | |")
+            out.append(f"| {b['spec']} | refused: {b['error']} | | | | |")
         else:
             out.append(f"| {b['spec']} | {b['tool']} | {b['engine_version']} | {b['build_seconds']} | "
-                       f"{b['reuse_seconds']} |")
+                       f"{b['this_call_seconds']} | {b['reuse_seconds']} |")
     out += ["", "## Each version against the reference (worst relative error over robots and quantities)", "",
             "| spec | mode | worst max rel | where | failing rows |", "| --- | --- | --- | --- | --- |"]
     for spec, mode in itertools.product([s.label for s in specs], MODES):
@@ -183,8 +185,8 @@ def main(argv=None) -> int:
         print(f"version_matrix: {exc}", file=sys.stderr)
         return 2
     builds = build_envs(specs, args.cache)
-    pythons = {b["spec"]: b["python"] for b in builds if "python" in b} | {"reference": sys.executable}
-    specs = [s for s in specs if s.label in pythons]
+    specs = [s for s in specs if s.label not in {b["spec"] for b in builds if "error" in b}]
+    pythons = {label: envs.worker_python(label, args.cache) for label in [s.label for s in specs] + ["reference"]}
     robots = [get(name) for name in args.robots.split(",")]
     out = Path(args.out)
     jobs = [(r, m, label) for r, m, label in itertools.product(robots, MODES, pythons)]

@@ -166,8 +166,8 @@ def _python(env: Path) -> Path:
 
 
 def read_marker(env: Path) -> dict | None:
-    """The environment's marker (spec, requirements, dependency hash, installed versions, build
-    time), or None when there is none: the build did not finish."""
+    """The environment's marker (spec, requirements, dependency hash, tool, the engine's version and
+    every installed package's, build time), or None when there is none: the build did not finish."""
     try:
         return json.loads((env / MARKER).read_text())
     except (OSError, ValueError):
@@ -181,7 +181,7 @@ def _deps_hash(reqs: list[str]) -> str:
 def ensure_env(engine: str, version: str, cache_dir=None, timeout: float = INSTALL_TIMEOUT) -> Path:
     """The environment folder of ``engine==version``: reused when its marker matches the current
     requirements, else (missing, interrupted or stale) built from scratch. Raises :class:`EnvError`."""
-    spec = EngineSpec(engine, version)
+    spec = parse_spec(f"{engine}=={version}")
     reqs = requirements(spec)
     env = env_dir(spec, cache_dir)
     env.parent.mkdir(parents=True, exist_ok=True)
@@ -204,6 +204,13 @@ def ensure_env(engine: str, version: str, cache_dir=None, timeout: float = INSTA
 def python_for(engine: str, version: str, cache_dir=None) -> Path:
     """The interpreter that runs workers for ``engine==version`` (:func:`ensure_env` first)."""
     return _python(ensure_env(engine, version, cache_dir))
+
+
+def worker_python(label: str, cache_dir=None) -> str:
+    """The interpreter for ``python -m harness.worker`` of an engine spec: this process's for a plain
+    name (``mujoco``), the pinned version's environment's for ``mujoco==4.1.0`` (built on first use)."""
+    spec = parse_spec(label)
+    return sys.executable if spec.version is None else str(python_for(spec.engine, spec.version, cache_dir))
 
 
 def _installer() -> str:
@@ -238,6 +245,12 @@ def install(spec: EngineSpec, env: Path, reqs: list[str], timeout: float) -> str
     return tool
 
 
+# run in a new environment: its engine's version through the adapter, and every installed package
+_PROBE = ("import importlib.metadata as md, json; from harness import engines; "
+          "print(json.dumps({{'engine_version': engines.engine_class({engine!r}).version(), "
+          "'packages': {{d.metadata['Name']: d.version for d in md.distributions()}}}}))")
+
+
 def _build(spec: EngineSpec, env: Path, reqs: list[str], timeout: float) -> None:
     t0 = time.perf_counter()
     tool = install(spec, env, reqs, timeout)
@@ -246,14 +259,13 @@ def _build(spec: EngineSpec, env: Path, reqs: list[str], timeout: float) -> None
     marker = {"spec": spec.label, "requirements": reqs, "deps_hash": _deps_hash(reqs), "tool": tool,
               "python": sys.version.split()[0], "pth": str(Path(site) / PTH)}
     _link_checkout(env, marker)
-    # the adapter imports in the new environment, and reports the version that was asked for
-    out = _run([_python(env), "-c", f"from harness import engines; print(engines.engine_class({spec.engine!r}).version())"],
-               spec, "importing the adapter", 300)
-    got = out.strip().splitlines()[-1] if out.strip() else "?"
-    if Version(got) != Version(spec.version):
-        raise EnvError(f"{spec.label}: the environment's {spec.engine} reports version {got}")
-    marker |= {"engine_version": got, "build_seconds": round(time.perf_counter() - t0, 1),
-               "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    # the adapter imports in the new environment and reports the version that was asked for
+    out = _run([_python(env), "-c", _PROBE.format(engine=spec.engine)], spec, "importing the adapter", 300)
+    probe = json.loads(out.strip().splitlines()[-1])
+    if Version(probe["engine_version"]) != Version(spec.version):
+        raise EnvError(f"{spec.label}: the environment's {spec.engine} reports version {probe['engine_version']}")
+    marker |= probe | {"build_seconds": round(time.perf_counter() - t0, 1),
+                       "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     tmp = env / f"{MARKER}.tmp"
     tmp.write_text(json.dumps(marker, indent=1))
     tmp.replace(env / MARKER)  # written last: its presence means the build finished

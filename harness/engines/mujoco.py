@@ -36,12 +36,15 @@ import mujoco  # noqa: E402  (the adapter imports only its own engine)
 # simulate()'s integrators: m.opt.integrator for mj_step
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "rk4": mujoco.mjtIntegrator.mjINT_RK4}
-# the full mass matrix: mj_fullM(m, dst, d.qM) before MuJoCo 3.10, mj_fullM(m, d, dst) from 3.10 on
+# the mass matrix: mj_crb, then mj_fullM(m, d, dst) from MuJoCo 3.10 on; before 3.10 mj_crb fills only
+# the sparse d.M, mj_makeM (CRB, then the legacy d.qM) and mj_fullM(m, dst, d.qM) give the dense one
 if Version(mujoco.__version__) < Version("3.10"):
+    composite_rigid_body = mujoco.mj_makeM
+
     def full_mass_matrix(m, d, dst):
         mujoco.mj_fullM(m, dst, d.qM)
 else:
-    full_mass_matrix = mujoco.mj_fullM
+    composite_rigid_body, full_mass_matrix = mujoco.mj_crb, mujoco.mj_fullM
 # mj_step's checks: a bad qpos, qvel or qacc makes MuJoCo reset the state (and warn) instead of failing
 BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
              "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
@@ -74,12 +77,12 @@ def _spec_inertia(body):
         return 0.0, np.zeros(3), np.zeros((3, 3))
     full = np.asarray(body.fullinertia)
     if np.isnan(full[0]):
-        I = np.diag(body.inertia)
-    else:
-        ixx, iyy, izz, ixy, ixz, iyz = full
-        I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    R = _rotation(body.iquat)
-    return body.mass, np.array(body.ipos), R @ I @ R.T
+        R = _rotation(body.iquat)
+        return body.mass, np.array(body.ipos), R @ np.diag(body.inertia) @ R.T
+    # fullinertia is in the body's axes and the compiler ignores iquat then (MuJoCo < 4's URDF importer
+    # also writes the principal axes into iquat; 4.x leaves it the identity)
+    ixx, iyy, izz, ixy, ixz, iyz = full
+    return body.mass, np.array(body.ipos), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
 
 
 def _set_spec_inertia(body, mass, com, I):
@@ -290,7 +293,7 @@ class MujocoEngine(Engine):
     # -- quantities
     def mass_matrix(self, q):
         R = self._positions(q)
-        mujoco.mj_crb(self.mm, self.md)
+        composite_rigid_body(self.mm, self.md)
         full_mass_matrix(self.mm, self.md, self._M)
         M = self._M[self._M_perm]
         if R is not None:
@@ -361,7 +364,7 @@ class MujocoEngine(Engine):
 
         def mass_matrix():
             positions()
-            mujoco.mj_crb(m, d)
+            composite_rigid_body(m, d)
             full_mass_matrix(m, d, M)
             return M
 
@@ -398,7 +401,7 @@ class MujocoEngine(Engine):
         self._set(q, v)
         mujoco.mj_kinematics(self.mm, self.md)
         mujoco.mj_comPos(self.mm, self.md)
-        mujoco.mj_crb(self.mm, self.md)
+        composite_rigid_body(self.mm, self.md)
         mujoco.mj_energyVel(self.mm, self.md)
         return float(self.md.energy[1])
 
