@@ -19,6 +19,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import envs
-from harness.quantities import QUANTITIES, errors
+from harness.quantities import EXACT, QUANTITIES, errors
 from models.catalog import DEFAULT_ROBOTS, get
 
 SPECS = ["mujoco==3.3.7", "mujoco==4.0.1", "mujoco==4.1.0", "pinocchio==3.9.0", "pinocchio==4.1.0"]
@@ -93,21 +94,24 @@ def _max_rel(name: str, a: dict, b: dict, ref: dict | None) -> tuple[float, floa
 
 
 def _body_difference(a: dict, b: dict) -> str | None:
-    """The largest difference between two versions' imported body parameters, in words."""
+    """The largest relative difference (over the exact tolerance) between two versions' imported body
+    parameters, in words."""
     pa, pb = a.get("body_parameters", {}), b.get("body_parameters", {})
     if set(pa) != set(pb):
         return f"bodies differ: {sorted(set(pa) ^ set(pb))[:4]}"
-    worst = (0.0, None)
+    worst = (EXACT, None)
     for body, key in itertools.product(pa, ("mass", "com", "inertia")):
-        d = float(np.max(np.abs(np.asarray(pa[body][key]) - np.asarray(pb[body][key]))))
-        worst = max(worst, (d, f"{body}.{key}"), key=lambda t: t[0])
-    return f"{worst[1]} by {worst[0]:.3g}" if worst[0] > 0 else None
+        x, y = np.asarray(pa[body][key]), np.asarray(pb[body][key])
+        rel = float(np.max(np.abs(x - y)) / max(np.max(np.abs(x)), np.max(np.abs(y)), 1e-300))
+        worst = max(worst, (rel, f"{body}.{key}"), key=lambda t: t[0])
+    return f"{worst[1]} (relative {worst[0]:.2g})" if worst[1] else None
 
 
-def compare(results: dict, specs: list[envs.EngineSpec]) -> tuple[list[dict], list[str]]:
+def compare(results: dict, specs: list[envs.EngineSpec]) -> tuple[list[dict], dict[tuple, list[str]]]:
     """``(rows, differences)``: one row per robot × mode × quantity × pair (each spec against the
-    reference, and every two versions of one engine), and each difference between versions in words."""
-    rows, diffs = [], []
+    reference, and every two versions of one engine), and per ``(robot, mode, what)`` the pairs of
+    versions that differ there, in words."""
+    rows, diffs = [], {}
     pairs = [(s.label, "reference") for s in specs] + [
         (a.label, b.label) for a, b in itertools.combinations(specs, 2) if a.engine == b.engine]
     for robot, mode in sorted({k[:2] for k in results}):
@@ -115,29 +119,33 @@ def compare(results: dict, specs: list[envs.EngineSpec]) -> tuple[list[dict], li
         for a, b in pairs:
             ra, rb = results[(robot, mode, a)], results[(robot, mode, b)]
             vs_versions = b != "reference"
-            if vs_versions and _status(ra) != _status(rb):
-                diffs.append(f"{robot} ({mode}): {a}: {_status(ra)}; {b}: {_status(rb)}")
-            if vs_versions and ra.get("notes", []) != rb.get("notes", []):
-                diffs.append(f"{robot} ({mode}): adapter notes differ: {a}: {ra.get('notes')}; {b}: {rb.get('notes')}")
-            if vs_versions and (body := _body_difference(ra, rb)):
-                diffs.append(f"{robot} ({mode}): imported body parameters differ: {body}")
+
+            def differ(what: str, detail: str) -> None:
+                if vs_versions:
+                    diffs.setdefault((robot, mode, what), []).append(f"{a} vs {b}: {detail}")
+
+            if _status(ra) != _status(rb):
+                differ("load", f"{_status(ra)}; {_status(rb)}")
+            if ra.get("notes", []) != rb.get("notes", []):
+                differ("adapter notes", f"{ra.get('notes')}; {rb.get('notes')}")
+            if body := _body_difference(ra, rb):
+                differ("imported body parameters", body)
             for name, quantity in QUANTITIES.items():
                 sa = ra.get("quantities", {}).get(name, {}).get("status")
                 sb = rb.get("quantities", {}).get(name, {}).get("status")
-                if vs_versions and sa != sb and _status(ra) == _status(rb) == "loaded":
-                    diffs.append(f"{robot} ({mode}) {name}: {a}: {sa}; {b}: {sb}")
+                if sa != sb and _status(ra) == _status(rb) == "loaded":
+                    differ(name, f"{sa}; {sb}")
                 err = _max_rel(name, ra, rb, ref)
                 if err is None:
                     continue
                 rows.append({"robot": robot, "mode": mode, "quantity": name, "a": a, "b": b, "max_abs": err[0],
                              "max_rel": err[1], "passed": err[1] <= quantity.tolerance})
-                if vs_versions and err[1] > quantity.tolerance:
-                    diffs.append(f"{robot} ({mode}) {name}: {a} vs {b}: max rel {err[1]:.3g} "
-                                 f"(abs {err[0]:.3g}; tolerance {quantity.tolerance:g})")
+                if err[1] > quantity.tolerance:
+                    differ(name, f"{err[1]:.2g} (abs {err[0]:.2g})")
     return rows, diffs
 
 
-def _markdown(builds: list[dict], rows: list[dict], diffs: list[str], specs, samples: int) -> str:
+def _markdown(builds: list[dict], rows: list[dict], diffs: dict, specs, samples: int) -> str:
     out = ["# Engine versions side by side", "",
            f"Default catalog ({len(DEFAULT_ROBOTS)} robots) × {', '.join(MODES)}, {samples} sampled states, "
            f"seed 0; Python {sys.version.split()[0]}. `python -m benchmarks.version_matrix` wrote this.", "",
@@ -166,7 +174,8 @@ def _markdown(builds: list[dict], rows: list[dict], diffs: list[str], specs, sam
             worst = max(mine, key=lambda r: r["max_rel"])
             out.append(f"| {a} vs {b} | {mode} | {worst['max_rel']:.3g} | {worst['robot']} {worst['quantity']} | "
                        f"{sum(not r['passed'] for r in mine)} of {len(mine)} |")
-    out += ["", "## Every difference between versions", ""] + ([f"- {d}" for d in diffs] or ["none"])
+    out += ["", "## Every difference between versions of one engine (relative, over the exact tolerance)", ""]
+    out += [f"- {robot} ({mode}) {what}: {'; '.join(pairs)}" for (robot, mode, what), pairs in diffs.items()] or ["none"]
     return "\n".join(out) + "\n"
 
 
@@ -191,14 +200,15 @@ def main(argv=None) -> int:
     out = Path(args.out)
     jobs = [(r, m, label) for r, m, label in itertools.product(robots, MODES, pythons)]
 
-    def one(job):
+    def one(job, runs: Path):
         robot, mode, label = job
         engine = envs.parse_spec(label).engine
-        stem = out / "runs" / f"{robot.name}__{label}__{mode}"
+        stem = runs / f"{robot.name}__{label}__{mode}"
         return (robot.name, mode, label), run_worker(pythons[label], worker_task(robot, engine, mode, args.samples), stem)
 
-    with ThreadPoolExecutor(args.jobs) as pool:
-        results = dict(pool.map(one, jobs))
+    with tempfile.TemporaryDirectory() as runs, ThreadPoolExecutor(args.jobs) as pool:
+        results = dict(pool.map(lambda job: one(job, Path(runs)), jobs))
+    out.mkdir(parents=True, exist_ok=True)
     rows, diffs = compare(results, specs)
     with open(out / "version_matrix.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -219,7 +219,7 @@ def _installer() -> str:
 
 def _run(cmd: list[str], spec: EngineSpec, what: str, timeout: float) -> str:
     """Run one step of the build; its output on success, else :class:`EnvError` with the tool's
-    reason (its last ``ERROR``/``error`` line, or its last line)."""
+    reason: its last ``ERROR``/``error`` line and the lines after it (uv's ``cause:``), or its last line."""
     try:
         proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -227,8 +227,8 @@ def _run(cmd: list[str], spec: EngineSpec, what: str, timeout: float) -> str:
     if proc.returncode == 0:
         return proc.stdout
     lines = [line.strip() for line in (proc.stderr + "\n" + proc.stdout).splitlines() if line.strip()]
-    errors = [line for line in lines if line.lower().startswith(("error:", "×"))]
-    reason = (errors or lines or [f"exit code {proc.returncode}"])[-1]
+    starts = [i for i, line in enumerate(lines) if line.lower().startswith(("error:", "×"))]
+    reason = " ".join(lines[starts[-1] if starts else -1:]) or f"exit code {proc.returncode}"
     raise EnvError(f"{spec.label}: {what} failed: {' '.join(reason.split())}")
 
 
