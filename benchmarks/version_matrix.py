@@ -145,10 +145,15 @@ def compare(results: dict, specs: list[envs.EngineSpec]) -> tuple[list[dict], di
     return rows, diffs
 
 
-def _markdown(builds: list[dict], rows: list[dict], diffs: dict, specs, samples: int) -> str:
+def _where(row: dict) -> str:
+    return f"{row['robot']} {row['quantity']}" if row["max_rel"] > 0 else "identical everywhere"
+
+
+def _markdown(builds: list[dict], rows: list[dict], diffs: dict, specs, samples: int, command: list[str]) -> str:
     out = ["# Engine versions side by side", "",
            f"Default catalog ({len(DEFAULT_ROBOTS)} robots) × {', '.join(MODES)}, {samples} sampled states, "
-           f"seed 0; Python {sys.version.split()[0]}. `python -m benchmarks.version_matrix` wrote this.", "",
+           f"seed 0; Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Written by "
+           f"`python -m benchmarks.version_matrix {' '.join(command)}`.", "",
            "## Environments", "",
            "| spec | tool | engine version | build, s (once, from the marker) | this run's first call, s | second call, s |",
            "| --- | --- | --- | --- | --- | --- |"]
@@ -164,7 +169,7 @@ def _markdown(builds: list[dict], rows: list[dict], diffs: dict, specs, samples:
         mine = [r for r in rows if r["a"] == spec and r["b"] == "reference" and r["mode"] == mode]
         if mine:
             worst = max(mine, key=lambda r: r["max_rel"])
-            out.append(f"| {spec} | {mode} | {worst['max_rel']:.3g} | {worst['robot']} {worst['quantity']} | "
+            out.append(f"| {spec} | {mode} | {worst['max_rel']:.3g} | {_where(worst)} | "
                        f"{sum(not r['passed'] for r in mine)} of {len(mine)} |")
     out += ["", "## Between versions of one engine (largest difference per pair and mode)", "",
             "| pair | mode | worst max rel | where | rows over tolerance |", "| --- | --- | --- | --- | --- |"]
@@ -172,7 +177,7 @@ def _markdown(builds: list[dict], rows: list[dict], diffs: dict, specs, samples:
         mine = [r for r in rows if (r["a"], r["b"], r["mode"]) == (a, b, mode)]
         if mine:
             worst = max(mine, key=lambda r: r["max_rel"])
-            out.append(f"| {a} vs {b} | {mode} | {worst['max_rel']:.3g} | {worst['robot']} {worst['quantity']} | "
+            out.append(f"| {a} vs {b} | {mode} | {worst['max_rel']:.3g} | {_where(worst)} | "
                        f"{sum(not r['passed'] for r in mine)} of {len(mine)} |")
     out += ["", "## Every difference between versions of one engine (relative, over the exact tolerance)", ""]
     out += [f"- {robot} ({mode}) {what}: {'; '.join(pairs)}" for (robot, mode, what), pairs in diffs.items()] or ["none"]
@@ -211,10 +216,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows, diffs = compare(results, specs)
     with open(out / "version_matrix.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=["robot", "mode", "quantity", "a", "b", "max_abs", "max_rel", "passed"])
         writer.writeheader()
         writer.writerows(rows)
-    (out / "version_matrix.md").write_text(_markdown(builds, rows, diffs, specs, args.samples))
+    (out / "version_matrix.md").write_text(_markdown(builds, rows, diffs, specs, args.samples, sys.argv[1:] if argv is None else argv))
     print(out / "version_matrix.md")
     return 0
 
