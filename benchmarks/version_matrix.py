@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from harness import envs
-from harness.quantities import EXACT, QUANTITIES, errors
+from harness.quantities import DOUBLE_PRECISION, QUANTITIES, errors
+from harness.results import TaskResult
 from models.catalog import DEFAULT_ROBOTS, get
 
 SPECS = ["mujoco==3.3.7", "mujoco==4.0.1", "mujoco==4.1.0", "pinocchio==3.9.0", "pinocchio==4.1.0"]
@@ -41,8 +42,8 @@ def worker_task(robot, engine: str, mode: str, samples: int, seed: int = 0) -> d
 
 
 def run_worker(python, task: dict, stem: Path, timeout: float = 600.0) -> dict:
-    """Run one worker task with the interpreter ``python``: its JSON report, with ``arrays`` (the
-    sampled values) added, or ``{"fatal": reason}``."""
+    """Run one worker task with the interpreter ``python``: its :class:`~harness.results.TaskResult`
+    as a dict (``arrays``: the sampled values), or ``{"failure": reason}``."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     Path(f"{stem}.task.json").write_text(json.dumps(task))
     Path(f"{stem}.json").unlink(missing_ok=True)
@@ -51,13 +52,11 @@ def run_worker(python, task: dict, stem: Path, timeout: float = 600.0) -> dict:
         proc = subprocess.run([str(python), "-m", "harness.worker", f"{stem}.task.json"], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return {"fatal": f"timed out after {timeout:.0f} s"}
+        return {"failure": f"timed out after {timeout:.0f} s"}
     if not Path(f"{stem}.json").is_file():
         last = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
-        return {"fatal": f"the worker crashed: {last}"}
-    report = json.loads(Path(f"{stem}.json").read_text())
-    report["arrays"] = dict(np.load(f"{stem}.npz"))
-    return report
+        return {"failure": f"the worker crashed: {last}"}
+    return vars(TaskResult.read(stem))
 
 
 def build_envs(specs: list[envs.EngineSpec], cache_dir) -> list[dict]:
@@ -82,7 +81,7 @@ def build_envs(specs: list[envs.EngineSpec], cache_dir) -> list[dict]:
 
 
 def _status(result: dict) -> str:
-    return result.get("fatal") or result.get("load_error") or "loaded"
+    return result.get("failure") or "loaded"
 
 
 def _max_rel(name: str, a: dict, b: dict, ref: dict | None) -> tuple[float, float] | None:
@@ -99,7 +98,7 @@ def _body_difference(a: dict, b: dict) -> str | None:
     pa, pb = a.get("body_parameters", {}), b.get("body_parameters", {})
     if set(pa) != set(pb):
         return f"bodies differ: {sorted(set(pa) ^ set(pb))[:4]}"
-    worst = (EXACT, None)
+    worst = (DOUBLE_PRECISION, None)
     for body, key in itertools.product(pa, ("mass", "com", "inertia")):
         x, y = np.asarray(pa[body][key]), np.asarray(pb[body][key])
         rel = float(np.max(np.abs(x - y)) / max(np.max(np.abs(x)), np.max(np.abs(y)), 1e-300))

@@ -5,7 +5,8 @@ Layers, each importing only from the layers before it (``tests/test_layers.py`` 
 0. ``errors``, ``urdf_prep``, ``timing``: helpers every layer may use, adapters included;
 1. ``engines``: one adapter per engine, the only code that imports an engine package;
 2. ``quantities``, ``sampling``, ``results``: what is compared and how its error is measured; the
-   sampled states; one task's result, which writes and reads its own files;
+   sampled states; one task's result, which writes and reads its own files; ``envs``: one environment
+   per pinned engine version (``mujoco==4.1.0``), whose interpreter runs that version's workers;
 3. ``diagnose``, ``diagnosis``, ``worker``, ``executor``, ``runner``: tasks in worker processes, the
    comparison of their results, and the findings that explain a difference;
 4. ``identities``, ``simulate``, ``loops``: the experiments, returning data;
@@ -14,6 +15,6 @@ Layers, each importing only from the layers before it (``tests/test_layers.py`` 
 """
 
 # module (the first part of its name under harness) -> layer; the import-direction test reads it
-LAYERS = {"errors": 0, "urdf_prep": 0, "timing": 0, "engines": 1, "quantities": 2, "sampling": 2, "results": 2,
+LAYERS = {"errors": 0, "urdf_prep": 0, "timing": 0, "engines": 1, "quantities": 2, "sampling": 2, "results": 2, "envs": 2,
           "diagnose": 3, "diagnosis": 3, "worker": 3, "executor": 3, "runner": 3, "identities": 4, "simulate": 4,
           "loops": 4, "report": 5, "cli": 6}

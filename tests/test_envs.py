@@ -115,7 +115,7 @@ def test_pinned_env_is_built_once_reused_and_matches_the_running_engine(tmp_path
     task = worker_task(robot, "mujoco", "aligned", samples=3)
     pinned = run_worker(env / "bin" / "python", task, tmp_path / "runs" / "pinned", timeout=300)
     here = run_worker(sys.executable, task, tmp_path / "runs" / "here", timeout=300)
-    assert pinned.get("version") == here.get("version") == version, pinned.get("fatal") or pinned.get("load_error")
+    assert pinned.get("version") == here.get("version") == version, pinned.get("failure")
     assert set(pinned["arrays"]) == set(here["arrays"]) == set(QUANTITIES)
     for name, quantity in QUANTITIES.items():
         _, rel = errors(name, pinned["arrays"][name], here["arrays"][name])
