@@ -95,7 +95,7 @@ def _max_rel(name: str, a: dict, b: dict, ref: dict | None) -> tuple[float, floa
 def _body_difference(a: dict, b: dict) -> str | None:
     """The largest relative difference (over the exact tolerance) between two versions' imported body
     parameters, in words."""
-    pa, pb = a.get("body_parameters", {}), b.get("body_parameters", {})
+    pa, pb = a.get("body_parameters") or {}, b.get("body_parameters") or {}
     if set(pa) != set(pb):
         return f"bodies differ: {sorted(set(pa) ^ set(pb))[:4]}"
     worst = (DOUBLE_PRECISION, None)
