@@ -24,6 +24,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import numpy as np
+from packaging.version import Version
 
 from reference.integrators import record
 from reference.spatial import fused_inertia
@@ -35,6 +36,15 @@ import mujoco  # noqa: E402  (the adapter imports only its own engine)
 # simulate()'s integrators: m.opt.integrator for mj_step
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "rk4": mujoco.mjtIntegrator.mjINT_RK4}
+# the mass matrix: mj_crb, then mj_fullM(m, d, dst) from MuJoCo 3.10 on; before 3.10 mj_crb fills only
+# the sparse d.M, mj_makeM (CRB, then the legacy d.qM) and mj_fullM(m, dst, d.qM) give the dense one
+if Version(mujoco.__version__) < Version("3.10"):
+    composite_rigid_body = mujoco.mj_makeM
+
+    def full_mass_matrix(m, d, dst):
+        mujoco.mj_fullM(m, dst, d.qM)
+else:
+    composite_rigid_body, full_mass_matrix = mujoco.mj_crb, mujoco.mj_fullM
 # mj_step's checks: a bad qpos, qvel or qacc makes MuJoCo reset the state (and warn) instead of failing
 BAD_STATE = {"position": mujoco.mjtWarning.mjWARN_BADQPOS, "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
              "acceleration": mujoco.mjtWarning.mjWARN_BADQACC}
@@ -67,12 +77,12 @@ def _spec_inertia(body):
         return 0.0, np.zeros(3), np.zeros((3, 3))
     full = np.asarray(body.fullinertia)
     if np.isnan(full[0]):
-        I = np.diag(body.inertia)
-    else:
-        ixx, iyy, izz, ixy, ixz, iyz = full
-        I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    R = _rotation(body.iquat)
-    return body.mass, np.array(body.ipos), R @ I @ R.T
+        R = _rotation(body.iquat)
+        return body.mass, np.array(body.ipos), R @ np.diag(body.inertia) @ R.T
+    # fullinertia is in the body's axes and the compiler ignores iquat then (MuJoCo < 4's URDF importer
+    # also writes the principal axes into iquat; 4.x leaves it the identity)
+    ixx, iyy, izz, ixy, ixz, iyz = full
+    return body.mass, np.array(body.ipos), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
 
 
 def _set_spec_inertia(body, mass, com, I):
@@ -86,6 +96,8 @@ class MujocoEngine(Engine):
     name = "mujoco"
     known_traits = {"damping": "as loaded, the URDF's damping (in forward dynamics, not in the bias)", "friction": "as loaded, the URDF's friction loss (in forward dynamics, not in the bias)", "armature": "as loaded, armature from the URDF (in forward dynamics)"}
     integrators = tuple(INTEGRATORS)
+    # the versions this adapter is tested on (harness.envs refuses others; benchmarks/version_matrix.py)
+    supported_versions = ">=3.3.7,<4.2"
 
     @staticmethod
     def version() -> str:
@@ -281,8 +293,8 @@ class MujocoEngine(Engine):
     # -- quantities
     def mass_matrix(self, q):
         R = self._positions(q)
-        mujoco.mj_crb(self.mm, self.md)
-        mujoco.mj_fullM(self.mm, self.md, self._M)
+        composite_rigid_body(self.mm, self.md)
+        full_mass_matrix(self.mm, self.md, self._M)
         M = self._M[self._M_perm]
         if R is not None:
             M[:, :3] = M[:, :3] @ R
@@ -352,8 +364,8 @@ class MujocoEngine(Engine):
 
         def mass_matrix():
             positions()
-            mujoco.mj_crb(m, d)
-            mujoco.mj_fullM(m, d, M)
+            composite_rigid_body(m, d)
+            full_mass_matrix(m, d, M)
             return M
 
         def rne(velocities, accelerations=None):
@@ -389,7 +401,7 @@ class MujocoEngine(Engine):
         self._set(q, v)
         mujoco.mj_kinematics(self.mm, self.md)
         mujoco.mj_comPos(self.mm, self.md)
-        mujoco.mj_crb(self.mm, self.md)
+        composite_rigid_body(self.mm, self.md)
         mujoco.mj_energyVel(self.mm, self.md)
         return float(self.md.energy[1])
 
