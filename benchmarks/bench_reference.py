@@ -51,8 +51,6 @@ def _each(call, n: int) -> None:
 
 
 def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
-    import pinocchio as pin
-
     from harness import engines
 
     robot = get(name)
@@ -60,22 +58,13 @@ def bench_robot(name: str, batch: int, rounds: int = ROUNDS) -> list[dict]:
         warnings.simplefilter("ignore")
         model = rd.load_urdf(robot.path, robot.floating_base)
         engine = engines.load("pinocchio", robot.path, robot.floating_base, robot=name)
-    pm, pd = engine.pm, engine.pd
     rng = np.random.default_rng(0)
     q = rd.random_configuration(model, rng, batch)
     v, a = rng.normal(size=(2, batch, model.nv))
-    pq, pv = map(np.array, zip(*map(engine.to_engine_state, q, v)))
-    pa = np.array([engine.to_engine_state(qi, ai)[1] for qi, ai in zip(q, a)])
-    pool = pin.ModelPool(pm, 1)
-    cols = [np.asfortranarray(x.T) for x in (pq, pv, pa)]  # (nq or nv, B): the parallel calls' layout
-    cases = {
-        "crba": (lambda B: rd.crba(model, q[:B]), lambda i: pin.crba(pm, pd, pq[i]), None),
-        "rnea": (lambda B: rd.rnea(model, q[:B], v[:B], a[:B]), lambda i: pin.rnea(pm, pd, pq[i], pv[i], pa[i]),
-                 lambda: pin.rneaInParallel(1, pool, *cols)),
-        "forward_dynamics": (lambda B: rd.forward_dynamics(model, q[:B], v[:B], a[:B]),
-                             lambda i: pin.aba(pm, pd, pq[i], pv[i], pa[i]),
-                             lambda: pin.abaInParallel(1, pool, *cols)),
-    }
+    per_state, parallel = engine.batch_calls(q, v, a, threads=1)
+    reference = {"crba": lambda B: rd.crba(model, q[:B]), "rnea": lambda B: rd.rnea(model, q[:B], v[:B], a[:B]),
+                 "forward_dynamics": lambda B: rd.forward_dynamics(model, q[:B], v[:B], a[:B])}
+    cases = {name: (reference[name], per_state[name], parallel.get(name)) for name in reference}
     rows = []
     for algo, (ref, pin_call, parallel) in cases.items():
         ref(1), ref(batch), pin_call(0), parallel and parallel()  # warm-up

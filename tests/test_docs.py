@@ -19,7 +19,8 @@ def _section(markdown: str, title: str) -> str:
 
 
 def test_readme_python_snippet_runs_as_pasted(tmp_path):
-    snippets = re.findall(r"```python\n(.*?)```", README, re.S)
+    # the snippet after "From Python"; the CI section's pytest example is another python block
+    snippets = re.findall(r"From Python[^\n]*\n\n```python\n(.*?)```", README, re.S)
     assert len(snippets) == 1
     script = tmp_path / "snippet.py"
     script.write_text(snippets[0])

@@ -130,6 +130,24 @@ class PinocchioEngine(Engine):
         """Pinocchio's own ``(q, v)``: its joint order, (cos θ, sin θ) for a continuous joint."""
         return self._q(q), self._v(v)
 
+    def batch_calls(self, q, v, a, threads: int = 1) -> tuple[dict, dict]:
+        """For a benchmark over a batch of states ``q`` (B, nq), ``v``, ``a`` (B, nv) in the project's
+        convention, converted once here: ``(per_state, parallel)``. ``per_state[name](i)`` is Pinocchio's
+        own call on state i (``crba``, ``rnea``, ``aba`` as ``forward_dynamics``, raw results);
+        ``parallel[name]()`` is ``rneaInParallel`` / ``abaInParallel`` over the whole batch on ``threads``
+        threads of a ``ModelPool``: the fastest Pinocchio offers from Python."""
+        pq, pv = map(np.array, zip(*map(self.to_engine_state, q, v)))
+        pa = np.array([self._v(ai) for ai in a])
+        pm, pd = self.pm, self.pd
+        pool = pin.ModelPool(pm, threads)
+        cols = [np.asfortranarray(x.T) for x in (pq, pv, pa)]  # (nq or nv, B): the parallel calls' layout
+        per_state = {"crba": lambda i: pin.crba(pm, pd, pq[i]),
+                     "rnea": lambda i: pin.rnea(pm, pd, pq[i], pv[i], pa[i]),
+                     "forward_dynamics": lambda i: pin.aba(pm, pd, pq[i], pv[i], pa[i])}
+        parallel = {"rnea": lambda: pin.rneaInParallel(threads, pool, *cols),
+                    "forward_dynamics": lambda: pin.abaInParallel(threads, pool, *cols)}
+        return per_state, parallel
+
     # -- kinematic loops
     closure_options = {"default": "constraintDynamics, CONTACT_3D, LOCAL_WORLD_ALIGNED"}
 
