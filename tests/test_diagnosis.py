@@ -280,3 +280,32 @@ def test_an_engine_that_produced_nothing_keeps_its_reason():
     d = diagnose_engine(model, robot.path, "x", states, ref, {}, status=("failed", "the worker crashed"))
     assert (d.verdict, d.reason, d.findings, d.expected) == ("failed", "the worker crashed", [], False)
     assert d.to_json()["verdict"] == "failed"
+
+
+def _urdf_damping(path) -> dict[str, float]:
+    return {j.get("name"): float(j.find("dynamics").get("damping", 0)) for j in etree.parse(str(path)).iter("joint")
+            if j.find("dynamics") is not None}
+
+
+def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mimic_force():
+    """DART as loaded on panda: each joint's URDF damping, implicit with the skeleton's time step
+    ((M + dt D) q̈ = τ - b - D q̇), and the mimic finger's applied force ignored (its MIMIC actuator),
+    identified from DART's forward dynamics alone and proven: nothing left unexplained."""
+    if not _installed("dart"):
+        pytest.skip("dart is not installed")
+    r = robot_setup("panda")[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load("dart", r.path, r.floating_base, "as_loaded", "panda")
+    d = diagnose(engine, "panda")
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    damping = {f.joint: f for f in d.findings if f.kind == "damping"}
+    urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
+    assert set(damping) == set(urdf)
+    dt = engine.sk.getTimeStep()
+    for joint, f in damping.items():
+        assert f.parameter == "damping (implicit)" and f.engine_value == pytest.approx(urdf[joint], rel=1e-6)
+        assert f"implicit with time step {dt:.6g} s" in f.message
+    ignored = [(f.joint, f.engine_value) for f in d.findings if f.kind == "ignored_force"]
+    mimic = [j.get("name") for j in etree.parse(str(r.path)).iter("joint") if j.find("mimic") is not None]
+    assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)

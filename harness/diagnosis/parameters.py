@@ -12,6 +12,7 @@ identifies are fitted (least squares by SVD, minimum norm).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import replace
 
@@ -22,7 +23,7 @@ from harness.quantities import rotation_angle
 from reference.spatial import axis_angle_matrix, inertia_parts, motion_transform, skew, spatial_inertia
 
 from .findings import Finding, digits, relative, vector
-from .prove import Cause, predict, quantity_errors, within
+from .prove import Cause, predict, quantity_errors, v_permutation, within
 
 ROWS = ("mass_matrix", "gravity", "bias", "inverse_dynamics")
 DENSITY = 1000.0  # kg/m³: the solid sphere Drake replaces an inertia with
@@ -496,28 +497,63 @@ def _level_com(model, links, b, level):
     return m, c
 
 
+FORWARD_TERMS = ("damping", "friction", "armature", "ignored_force")
+
+
 def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None) -> list[Finding]:
-    """Damping and friction that appear in the engine's forward dynamics alone (its bias and inverse
-    dynamics agree): q̈ = M⁻¹(τ - b - D q̇ - F sign(q̇)) is linear in D and F, so one least-squares fit
-    over every joint's two columns; the terms it needs, as findings, or [] when they do not reproduce
-    the engine."""
-    if "forward_dynamics" not in eng:
+    """Damping, friction, armature and an ignored share c of the applied force that appear in the
+    engine's forward dynamics alone (its bias and inverse dynamics agree): (1 - c) τ - b - D q̇ -
+    F sign(q̇) = (M + A) q̈ is linear in D, F, A and c given the engine's q̈, and each joint's row is its own least-squares fit over the states. A joint with both D
+    and A has implicit damping (DART: damping force -D (q̇ + dt q̈), dt = A / D). The terms it needs, as
+    findings, or [] when they do not reproduce the engine."""
+    if "forward_dynamics" not in eng or cause.world_velocity:
         return []
     model = cause.model
-    fd = lambda c: predict(c, states, ["forward_dynamics"], leaf_links)["forward_dynamics"].ravel()  # noqa: E731
-    base = fd(cause)
-    keys = [(kind, int(k)) for kind in ("damping", "friction") for k in model.scalar_v]
-    A = np.stack([fd(cause.forward_term(kind, k, 1.0)) - base for kind, k in keys], axis=1)
-    x, *_ = np.linalg.lstsq(A, np.asarray(eng["forward_dynamics"], float).ravel() - base, rcond=1e-12)
-    kept = [(key, float(v)) for key, v in zip(keys, x) if abs(v) > 1e-9 * max(1.0, np.abs(x).max())]
-    trial = cause
-    for (kind, k), v in kept:
-        trial = trial.forward_term(kind, k, v)
+    P = v_permutation(model, cause.perm)
+    pred = predict(cause, states, ["mass_matrix", "bias"], leaf_links)
+    a_e, tau = np.asarray(eng["forward_dynamics"], float), np.asarray(states["tau"], float)
+    r = np.einsum("bij,bj->bi", pred["mass_matrix"], a_e) + pred["bias"] - tau  # engine layout
+    a, v, res, tau_ref = (np.empty_like(x) for x in (a_e, a_e, r, r))
+    a[:, P], v[:, P], res[:, P], tau_ref[:, P] = a_e, np.asarray(states["v"], float), r, tau  # reference layout
+    trial, kept = cause, []
+    for k in (int(k) for k in model.scalar_v):
+        A = -np.stack([v[:, k], np.sign(v[:, k]), a[:, k], tau_ref[:, k]], axis=1)
+        x, *_ = np.linalg.lstsq(A, res[:, k], rcond=1e-12)
+        x = np.where(np.abs(x) > 1e-9 * max(1.0, np.abs(x).max()), x, 0.0)
+        terms = tuple((kind, k, float(val)) for kind, val in zip(FORWARD_TERMS, x) if val)
+        for term in terms:
+            trial = trial.forward_term(*term)
+        if terms:
+            kept.append(terms)
     errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
     if not kept or not within(errs):
         return []
-    return [_joint_finding(model, kind, k, v, " (in forward dynamics only)",
-                           apply=lambda c, kind=kind, k=k, v=v: c.forward_term(kind, k, v)) for (kind, k), v in kept]
+    return [f for terms in kept for f in _forward_findings(model, terms)]
+
+
+def _forward_findings(model, terms) -> list[Finding]:
+    """The findings for one joint's forward-only terms: implicit damping where damping and armature
+    come together, each term alone otherwise."""
+    apply = lambda ts: lambda c: functools.reduce(lambda c, t: c.forward_term(*t), ts, c)  # noqa: E731
+    got = {kind: (k, val) for kind, k, val in terms}
+    if "damping" in got and "armature" in got and got["damping"][1] > 0 and got["armature"][1] > 0:
+        (k, D), (_, A) = got.pop("damping"), got.pop("armature")
+        f = _joint_finding(model, "damping", k, D, f", implicit with time step {A / D:.6g} s: the damping force "
+                           "is -D (q̇ + dt q̈) (in forward dynamics only)",
+                           apply=apply(tuple(t for t in terms if t[0] in ("damping", "armature"))))
+        f.parameter = "damping (implicit)"
+        out = [f]
+    else:
+        out = []
+    if "ignored_force" in got:
+        k, c = got.pop("ignored_force")
+        joint = next(j.name for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+        out.append(Finding("ignored_force", f"joint {joint!r}: forward dynamics ignores {c:.6g} of the force applied "
+                           "to it (1: all of it, as a passive or mimic-actuated joint does)", joint=joint,
+                           parameter="applied force share ignored", engine_value=c, reference_value=0.0,
+                           apply=apply((("ignored_force", k, c),))))
+    return out + [_joint_finding(model, kind, k, val, " (in forward dynamics only)", apply=apply(((kind, k, val),)))
+                  for kind, (k, val) in got.items()]
 
 
 def _fit(A: np.ndarray, r: np.ndarray):

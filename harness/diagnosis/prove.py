@@ -28,14 +28,16 @@ class Cause:
     perm: tuple | None = None  # engine column c (a scalar joint, in project order) moves joint perm[c]
     world_velocity: bool = False  # the free flyer's linear velocity (and its dual force) in world axes
     no_velocity_terms: bool = False  # bias = gravity: Coriolis and centrifugal terms dropped
-    forward_only: tuple = ()  # ((kind, k, value), ...): damping or friction in forward dynamics alone
+    forward_only: tuple = ()  # ((kind, k, value), ...): damping, friction, armature or a share of the
+    # applied force ignored ("ignored_force": DART's MIMIC actuator) in forward dynamics alone
 
     def with_(self, **changes) -> "Cause":
         return replace(self, **changes)
 
     def forward_term(self, kind: str, k: int, value: float) -> "Cause":
-        """This cause with ``damping``/``friction`` of coordinate ``k`` in forward dynamics only (MuJoCo's
-        and DART's as-loaded URDF damping: not in the bias or inverse dynamics)."""
+        """This cause with ``damping``/``friction``/``armature`` of coordinate ``k`` in forward dynamics
+        only (MuJoCo's and DART's as-loaded URDF damping: not in the bias or inverse dynamics; DART's
+        implicit damping D is damping D with armature dt·D)."""
         rest = tuple(t for t in self.forward_only if t[:2] != (kind, k))
         return replace(self, forward_only=rest + ((kind, k, value),))
 
@@ -122,10 +124,13 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
         elif name == "inverse_dynamics":
             out[name] = back(np.einsum("bij,bj->bi", Ma, ae) + b)
         elif name == "forward_dynamics":
-            f = te - b
+            f, Mf = te - b, Ma.copy()
             for kind, k, value in cause.forward_only:
-                f[:, k] -= value * (ve[:, k] if kind == "damping" else np.sign(ve[:, k]))
-            acc = np.linalg.solve(Ma, f[..., None])[..., 0]  # a cause left out may make M indefinite
+                if kind == "armature":
+                    Mf[:, k, k] += value
+                else:
+                    f[:, k] -= value * {"damping": ve, "friction": np.sign(ve), "ignored_force": te}[kind][:, k]
+            acc = np.linalg.solve(Mf, f[..., None])[..., 0]  # a cause left out may make M indefinite
             if T is not None:
                 R, w = _base_frame(m, qe, ve)
                 acc = acc.copy()

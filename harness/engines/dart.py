@@ -34,7 +34,7 @@ JOINT_TYPES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "floa
 
 class DartEngine(Engine):
     name = "dart"
-    known_traits = {"default_inertia": "as loaded, DartLoader gives a link without <inertial> 1 kg and unit inertia", "damping": "as loaded, DoFs keep the URDF's damping (in forward dynamics)", "friction": "as loaded, DoFs keep the URDF's friction (in forward dynamics)"}
+    known_traits = {"default_inertia": "as loaded, DartLoader gives a link without <inertial> 1 kg and unit inertia", "damping": "as loaded, DoFs keep the URDF's damping (in forward dynamics, implicit with the skeleton's time step: -D (q̇ + dt q̈))", "friction": "as loaded, DoFs keep the URDF's friction (in forward dynamics)", "ignored_force": "as loaded, DartLoader gives a <mimic> joint a MIMIC actuator: forward dynamics ignores the force applied to it"}
     integrators = ("step",)
     # the versions this adapter is tested on (harness.envs refuses others)
     supported_versions = ">=6.20,<6.21"

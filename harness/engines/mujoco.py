@@ -12,7 +12,8 @@ zeroed and constraints (limits, contacts) disabled. MuJoCo refuses singular or n
 inertias even where the links welded together form a valid body (HyQ's 1e-6 placeholders); then each
 body's links' inertias are summed onto its first link, which leaves the dynamics unchanged (a note
 says so). A moving body without mass or inertia is refused by MuJoCo; that is reported, not fixed.
-``<mimic>`` is ignored by MuJoCo. Gravity is set explicitly from :data:`~harness.engines.base.GRAVITY`.
+As loaded, a ``<mimic>`` becomes a joint equality constraint (soft, acting in forward dynamics only;
+aligned mode disables constraints). Gravity is set explicitly from :data:`~harness.engines.base.GRAVITY`.
 A loop closure is a ``connect`` equality between the two links' bodies (the compiler puts body 2's
 anchor where body 1's is at qpos0: reset to its origin), a soft constraint by design: solimp's
 impedance is clamped to 0.9999 and solref's time constant to 2 dt, so even the stiffest setting
@@ -235,7 +236,9 @@ class MujocoEngine(Engine):
                 self.notes.append(f"{what} from the URDF on {np.count_nonzero(values)} dofs (in forward "
                                   "dynamics, not in the bias)")
         if self.model.mimic:
-            self.notes.append(f"MuJoCo ignores the {len(self.model.mimic)} <mimic> couplings")
+            joint_eq = int(np.count_nonzero(m.eq_type == mujoco.mjtEq.mjEQ_JOINT))
+            self.notes.append(f"MuJoCo imports the {len(self.model.mimic)} <mimic> coupling(s) as {joint_eq} joint "
+                              "equality constraint(s): soft (solref/solimp), in forward dynamics only")
 
     # -- conversions at the boundary (T = diag(R, I): a rotation, so T⁻ᵀ = T)
     def _to_mj(self, x, R):
