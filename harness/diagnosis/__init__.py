@@ -64,6 +64,7 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
     links = urdf_links(urdf_path)
     findings: list[Finding] = []
     cause = Cause(model)
+    leftover: dict[str, float] = {}  # the generalized force forward dynamics has and no finding is, per joint
 
     def add(f):
         nonlocal cause
@@ -90,7 +91,8 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         findings += found
     if "forward_dynamics" in eng and not within(quantity_errors(predict(cause, states, ["forward_dynamics"], leaf),
                                                                  eng, M_ref)):
-        for f in identify_forward_terms(cause, states, eng, leaf, M_ref):
+        found, leftover = identify_forward_terms(cause, states, eng, leaf, M_ref)
+        for f in found:
             add(f)
     # the proof: every finding applied to the reference, run again; each finding's size is what
     # removing it alone changes
@@ -103,10 +105,14 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
     said = f" (the adapter's notes: {'; '.join(notes)})" if notes else ""
+    where = ("; the engine's generalized force M q̈ - τ + b that no finding accounts for lies on " +
+             ", ".join(f"{j} (up to {f:.3g})" for j, f in sorted(leftover.items(), key=lambda t: -t[1])) +
+             " alone") if leftover else ""
     for k in names:
         if residual[k] > tol[k]:
             findings.append(Finding("unknown", f"{k}: {residual[k]:.3g} left unexplained (tolerance {tol[k]:g}; "
-                                    f"{before[k]:.3g} before the findings){said}", parameter=k,
+                                    f"{before[k]:.3g} before the findings)"
+                                    f"{where if k == 'forward_dynamics' else ''}{said}", parameter=k,
                                     size=residual[k]))
     findings.sort(key=lambda f: -f.size)  # largest first, what is left unexplained among them
     quantities = {k: {"error": before[k], "tolerance": tol[k],

@@ -19,7 +19,7 @@ from dataclasses import replace
 import numpy as np
 from lxml import etree
 
-from harness.quantities import rotation_angle
+from harness.quantities import QUANTITIES, rotation_angle
 from reference.spatial import axis_angle_matrix, inertia_parts, motion_transform, skew, spatial_inertia
 
 from .findings import Finding, digits, relative, vector
@@ -500,14 +500,18 @@ def _level_com(model, links, b, level):
 FORWARD_TERMS = ("damping", "friction", "armature", "ignored_force")
 
 
-def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None) -> list[Finding]:
+def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None):
     """Damping, friction, armature and an ignored share c of the applied force that appear in the
     engine's forward dynamics alone (its bias and inverse dynamics agree): (1 - c) τ - b - D q̇ -
-    F sign(q̇) = (M + A) q̈ is linear in D, F, A and c given the engine's q̈, and each joint's row is its own least-squares fit over the states. A joint with both D
-    and A has implicit damping (DART: damping force -D (q̇ + dt q̈), dt = A / D). The terms it needs, as
-    findings, or [] when they do not reproduce the engine."""
+    F sign(q̇) = (M + A) q̈ is linear in D, F, A and c given the engine's q̈, and each joint's row of
+    it is its own least-squares fit over the states. A joint with both D and A has implicit damping
+    (DART: damping force -D (q̇ + dt q̈), dt = A / D). Returns ``(findings, leftover)``: the terms of
+    the rows these terms reproduce exactly, and for every other velocity coordinate (named
+    ``joint`` or ``joint[i]``) the largest generalized force left on it, the engine's force that no
+    such term is (a constraint's, say); with nothing left over, the findings are proven on the
+    engine's forward dynamics, or ``([], {})`` when they do not reproduce it."""
     if "forward_dynamics" not in eng or cause.world_velocity:
-        return []
+        return [], {}
     model = cause.model
     P = v_permutation(model, cause.perm)
     pred = predict(cause, states, ["mass_matrix", "bias"], leaf_links)
@@ -515,20 +519,27 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
     r = np.einsum("bij,bj->bi", pred["mass_matrix"], a_e) + pred["bias"] - tau  # engine layout
     a, v, res, tau_ref = (np.empty_like(x) for x in (a_e, a_e, r, r))
     a[:, P], v[:, P], res[:, P], tau_ref[:, P] = a_e, np.asarray(states["v"], float), r, tau  # reference layout
-    trial, kept = cause, []
-    for k in (int(k) for k in model.scalar_v):
+    scalar = {int(k) for k in model.scalar_v}
+    trial, kept, leftover = cause, [], {}
+    for k in range(model.nv):
         A = -np.stack([v[:, k], np.sign(v[:, k]), a[:, k], tau_ref[:, k]], axis=1)
-        x, *_ = np.linalg.lstsq(A, res[:, k], rcond=1e-12)
+        x = np.linalg.lstsq(A, res[:, k], rcond=1e-12)[0] if k in scalar else np.zeros(A.shape[1])
         x = np.where(np.abs(x) > 1e-9 * max(1.0, np.abs(x).max()), x, 0.0)
+        left = np.abs(res[:, k] - A @ x).max()
+        if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(tau_ref[:, k]).max()):
+            joint = next(j for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+            leftover[joint.name if joint.nv == 1 else f"{joint.name}[{k - joint.v_index}]"] = float(left)
+            continue
         terms = tuple((kind, k, float(val)) for kind, val in zip(FORWARD_TERMS, x) if val)
         for term in terms:
             trial = trial.forward_term(*term)
         if terms:
             kept.append(terms)
+    found = [f for terms in kept for f in _forward_findings(model, terms)]
+    if leftover:
+        return found, leftover
     errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
-    if not kept or not within(errs):
-        return []
-    return [f for terms in kept for f in _forward_findings(model, terms)]
+    return (found, {}) if kept and within(errs) else ([], {})
 
 
 def _forward_findings(model, terms) -> list[Finding]:
