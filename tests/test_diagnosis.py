@@ -309,3 +309,27 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     ignored = [(f.joint, f.engine_value) for f in d.findings if f.kind == "ignored_force"]
     mimic = [j.get("name") for j in etree.parse(str(r.path)).iter("joint") if j.find("mimic") is not None]
     assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():
+    """MuJoCo as loaded on panda: the finger <mimic> is a joint equality, so the fingers' leftover
+    force is one force per state along q̇_j - m q̇_i plus each finger's own URDF damping (2 equations a
+    state, one unknown a state and 6 in all: a force off the coupling would not fit); the arm's
+    damping is named per joint; nothing is left unexplained."""
+    if not _installed("mujoco"):
+        pytest.skip("mujoco is not installed")
+    r = robot_setup("panda")[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load("mujoco", r.path, r.floating_base, "as_loaded", "panda")
+    d = diagnose(engine, "panda")
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    pairs = [(j.get("name"), j.find("mimic").get("joint")) for j in etree.parse(str(r.path)).iter("joint")
+             if j.find("mimic") is not None]
+    mimic, fingers = [p[0] for p in pairs], {name for p in pairs for name in p}
+    coupled = [f for f in d.findings if f.kind == "mimic_constraint"]
+    assert [f.joint for f in coupled] == mimic and coupled[0].engine_value > 0
+    urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
+    assert all(f"damping {urdf[j]:.6g} on {j}" in coupled[0].message for j in fingers)
+    assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(
+        {j: v for j, v in urdf.items() if j not in fingers}, rel=1e-6)

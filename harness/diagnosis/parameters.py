@@ -536,10 +536,53 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
         if terms:
             kept.append(terms)
     found = [f for terms in kept for f in _forward_findings(model, terms)]
+    for mimic in model.mimic:
+        f = _mimic_constraint(model, mimic, leftover, v, a, res)
+        if f is not None:
+            found.append(f)
+            trial = f.apply(trial)
     if leftover:
         return found, leftover
     errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
     return (found, {}) if kept and within(errs) else ([], {})
+
+
+def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None:
+    """A ``<mimic>`` coupling q_j = m q_i + offset enforced as a constraint in forward dynamics alone
+    (MuJoCo's joint equality): the two joints' leftover forces are their own damping, friction and
+    armature plus one force λ per state along the coupling, λ on j and -m λ on i. One least-squares fit
+    (2 equations per state, 6 + one unknown per state); the finding when it reproduces both rows
+    exactly (taking them off ``leftover``), else None."""
+    index = {j.name: j.v_index for j in model.joints if j.nv == 1}
+    i, j = index.get(mimic.mimicked), index.get(mimic.joint)
+    if i is None or j is None or mimic.mimicked not in leftover or mimic.joint not in leftover:
+        return None
+    B, m = len(res), mimic.multiplier
+    cols = []
+    for k in (i, j):
+        for x in (v[:, k], np.sign(v[:, k]), a[:, k]):
+            col = np.zeros((B, 2))
+            col[:, 0 if k == i else 1] = -x
+            cols.append(col.ravel())
+    lam = np.zeros((2 * B, B))  # rows: state s, joint i then j
+    lam[2 * np.arange(B), np.arange(B)], lam[2 * np.arange(B) + 1, np.arange(B)] = -m, 1.0
+    A = np.column_stack([*cols, lam])
+    y = np.stack([res[:, i], res[:, j]], axis=1).ravel()
+    x = np.linalg.lstsq(A, y, rcond=1e-12)[0]
+    left = np.abs(y - A @ x).max()
+    if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(y).max()):
+        return None
+    terms = [(kind, k, float(val)) for (k, kind), val in zip(((k, kind) for k in (i, j) for kind in FORWARD_TERMS[:3]),
+                                                              x[:6]) if abs(val) > 1e-9 * max(1.0, np.abs(x[:6]).max())]
+    force = x[6:]
+    terms += [("force", i, -m * force), ("force", j, force)]
+    del leftover[mimic.mimicked], leftover[mimic.joint]
+    own = "; ".join(f"{kind} {val:.6g} on {mimic.mimicked if k == i else mimic.joint}" for kind, k, val in terms[:-2])
+    return Finding("mimic_constraint", f"joint {mimic.joint!r} mimics {mimic.mimicked!r} (multiplier {m:g}) through a "
+                   f"constraint in forward dynamics: a force along q̇_j - {m:g} q̇_i, fitted per state, up to "
+                   f"{np.abs(force).max():.3g}{f' (and {own})' if own else ''}", joint=mimic.joint,
+                   parameter="constraint force (max |λ|)", engine_value=float(np.abs(force).max()),
+                   reference_value=0.0, apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
 
 
 def _forward_findings(model, terms) -> list[Finding]:

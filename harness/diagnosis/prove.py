@@ -29,7 +29,8 @@ class Cause:
     world_velocity: bool = False  # the free flyer's linear velocity (and its dual force) in world axes
     no_velocity_terms: bool = False  # bias = gravity: Coriolis and centrifugal terms dropped
     forward_only: tuple = ()  # ((kind, k, value), ...): damping, friction, armature or a share of the
-    # applied force ignored ("ignored_force": DART's MIMIC actuator) in forward dynamics alone
+    # applied force ignored ("ignored_force": DART's MIMIC actuator) or a constraint's force ("force",
+    # value: one per state) in forward dynamics alone
 
     def with_(self, **changes) -> "Cause":
         return replace(self, **changes)
@@ -37,7 +38,7 @@ class Cause:
     def forward_term(self, kind: str, k: int, value: float) -> "Cause":
         """This cause with ``damping``/``friction``/``armature`` of coordinate ``k`` in forward dynamics
         only (MuJoCo's and DART's as-loaded URDF damping: not in the bias or inverse dynamics; DART's
-        implicit damping D is damping D with armature dt·D)."""
+        implicit damping D is damping D with armature dt·D; ``force``: a value per state, added)."""
         rest = tuple(t for t in self.forward_only if t[:2] != (kind, k))
         return replace(self, forward_only=rest + ((kind, k, value),))
 
@@ -128,6 +129,8 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
             for kind, k, value in cause.forward_only:
                 if kind == "armature":
                     Mf[:, k, k] += value
+                elif kind == "force":  # a constraint's force, one value per state
+                    f[:, k] += value
                 else:
                     f[:, k] -= value * {"damping": ve, "friction": np.sign(ve), "ignored_force": te}[kind][:, k]
             acc = np.linalg.solve(Mf, f[..., None])[..., 0]  # a cause left out may make M indefinite
