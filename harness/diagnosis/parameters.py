@@ -12,17 +12,18 @@ identifies are fitted (least squares by SVD, minimum norm).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import replace
 
 import numpy as np
 from lxml import etree
 
-from harness.quantities import rotation_angle
+from harness.quantities import QUANTITIES, rotation_angle
 from reference.spatial import axis_angle_matrix, inertia_parts, motion_transform, skew, spatial_inertia
 
 from .findings import Finding, digits, relative, vector
-from .prove import Cause, predict, quantity_errors, within
+from .prove import Cause, predict, quantity_errors, v_permutation, within
 
 ROWS = ("mass_matrix", "gravity", "bias", "inverse_dynamics")
 DENSITY = 1000.0  # kg/m³: the solid sphere Drake replaces an inertia with
@@ -496,28 +497,117 @@ def _level_com(model, links, b, level):
     return m, c
 
 
-def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None) -> list[Finding]:
-    """Damping and friction that appear in the engine's forward dynamics alone (its bias and inverse
-    dynamics agree): q̈ = M⁻¹(τ - b - D q̇ - F sign(q̇)) is linear in D and F, so one least-squares fit
-    over every joint's two columns; the terms it needs, as findings, or [] when they do not reproduce
-    the engine."""
-    if "forward_dynamics" not in eng:
-        return []
+FORWARD_TERMS = ("damping", "friction", "armature", "ignored_force")
+
+
+def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None):
+    """Damping, friction, armature and an ignored share c of the applied force that appear in the
+    engine's forward dynamics alone (its bias and inverse dynamics agree): (1 - c) τ - b - D q̇ -
+    F sign(q̇) = (M + A) q̈ is linear in D, F, A and c given the engine's q̈, and each joint's row of
+    it is its own least-squares fit over the states. A joint with both D and A has implicit damping
+    (DART: damping force -D (q̇ + dt q̈), dt = A / D). Returns ``(findings, leftover)``: the terms of
+    the rows these terms reproduce exactly, and for every other velocity coordinate (named
+    ``joint`` or ``joint[i]``) the largest generalized force left on it, the engine's force that no
+    such term is (a constraint's, say); with nothing left over, the findings are proven on the
+    engine's forward dynamics, or ``([], {})`` when they do not reproduce it."""
+    if "forward_dynamics" not in eng or cause.world_velocity:
+        return [], {}
     model = cause.model
-    fd = lambda c: predict(c, states, ["forward_dynamics"], leaf_links)["forward_dynamics"].ravel()  # noqa: E731
-    base = fd(cause)
-    keys = [(kind, int(k)) for kind in ("damping", "friction") for k in model.scalar_v]
-    A = np.stack([fd(cause.forward_term(kind, k, 1.0)) - base for kind, k in keys], axis=1)
-    x, *_ = np.linalg.lstsq(A, np.asarray(eng["forward_dynamics"], float).ravel() - base, rcond=1e-12)
-    kept = [(key, float(v)) for key, v in zip(keys, x) if abs(v) > 1e-9 * max(1.0, np.abs(x).max())]
-    trial = cause
-    for (kind, k), v in kept:
-        trial = trial.forward_term(kind, k, v)
+    P = v_permutation(model, cause.perm)
+    pred = predict(cause, states, ["mass_matrix", "bias"], leaf_links)
+    a_e, tau = np.asarray(eng["forward_dynamics"], float), np.asarray(states["tau"], float)
+    r = np.einsum("bij,bj->bi", pred["mass_matrix"], a_e) + pred["bias"] - tau  # engine layout
+    a, v, res, tau_ref = (np.empty_like(x) for x in (a_e, a_e, r, r))
+    a[:, P], v[:, P], res[:, P], tau_ref[:, P] = a_e, np.asarray(states["v"], float), r, tau  # reference layout
+    scalar = {int(k) for k in model.scalar_v}
+    trial, kept, leftover = cause, [], {}
+    for k in range(model.nv):
+        A = -np.stack([v[:, k], np.sign(v[:, k]), a[:, k], tau_ref[:, k]], axis=1)
+        x = np.linalg.lstsq(A, res[:, k], rcond=1e-12)[0] if k in scalar else np.zeros(A.shape[1])
+        x = np.where(np.abs(x) > 1e-9 * max(1.0, np.abs(x).max()), x, 0.0)
+        left = np.abs(res[:, k] - A @ x).max()
+        if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(tau_ref[:, k]).max()):
+            joint = next(j for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+            leftover[joint.name if joint.nv == 1 else f"{joint.name}[{k - joint.v_index}]"] = float(left)
+            continue
+        terms = tuple((kind, k, float(val)) for kind, val in zip(FORWARD_TERMS, x) if val)
+        for term in terms:
+            trial = trial.forward_term(*term)
+        if terms:
+            kept.append(terms)
+    found = [f for terms in kept for f in _forward_findings(model, terms)]
+    for mimic in model.mimic:
+        f = _mimic_constraint(model, mimic, leftover, v, a, res)
+        if f is not None:
+            found.append(f)
+            trial = f.apply(trial)
+    if leftover:
+        return found, leftover
     errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
-    if not kept or not within(errs):
-        return []
-    return [_joint_finding(model, kind, k, v, " (in forward dynamics only)",
-                           apply=lambda c, kind=kind, k=k, v=v: c.forward_term(kind, k, v)) for (kind, k), v in kept]
+    return (found, {}) if kept and within(errs) else ([], {})
+
+
+def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None:
+    """A ``<mimic>`` coupling q_j = m q_i + offset enforced as a constraint in forward dynamics alone
+    (MuJoCo's joint equality): the two joints' leftover forces are their own damping, friction and
+    armature plus one force λ per state along the coupling, λ on j and -m λ on i. One least-squares fit
+    (2 equations per state, 6 + one unknown per state); the finding when it reproduces both rows
+    exactly (taking them off ``leftover``), else None."""
+    index = {j.name: j.v_index for j in model.joints if j.nv == 1}
+    i, j = index.get(mimic.mimicked), index.get(mimic.joint)
+    if i is None or j is None or mimic.mimicked not in leftover or mimic.joint not in leftover:
+        return None
+    B, m = len(res), mimic.multiplier
+    cols = []
+    for k in (i, j):
+        for x in (v[:, k], np.sign(v[:, k]), a[:, k]):
+            col = np.zeros((B, 2))
+            col[:, 0 if k == i else 1] = -x
+            cols.append(col.ravel())
+    lam = np.zeros((2 * B, B))  # rows: state s, joint i then j
+    lam[2 * np.arange(B), np.arange(B)], lam[2 * np.arange(B) + 1, np.arange(B)] = -m, 1.0
+    A = np.column_stack([*cols, lam])
+    y = np.stack([res[:, i], res[:, j]], axis=1).ravel()
+    x = np.linalg.lstsq(A, y, rcond=1e-12)[0]
+    left = np.abs(y - A @ x).max()
+    if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(y).max()):
+        return None
+    terms = [(kind, k, float(val)) for (k, kind), val in zip(((k, kind) for k in (i, j) for kind in FORWARD_TERMS[:3]),
+                                                              x[:6]) if abs(val) > 1e-9 * max(1.0, np.abs(x[:6]).max())]
+    force = x[6:]
+    terms += [("force", i, -m * force), ("force", j, force)]
+    del leftover[mimic.mimicked], leftover[mimic.joint]
+    own = "; ".join(f"{kind} {val:.6g} on {mimic.mimicked if k == i else mimic.joint}" for kind, k, val in terms[:-2])
+    return Finding("mimic_constraint", f"joint {mimic.joint!r} mimics {mimic.mimicked!r} (multiplier {m:g}) through a "
+                   f"constraint in forward dynamics: a force along q̇_j - {m:g} q̇_i, fitted per state, up to "
+                   f"{np.abs(force).max():.3g}{f' (and {own})' if own else ''}", joint=mimic.joint,
+                   parameter="constraint force (max |λ|)", engine_value=float(np.abs(force).max()),
+                   reference_value=0.0, apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
+
+
+def _forward_findings(model, terms) -> list[Finding]:
+    """The findings for one joint's forward-only terms: implicit damping where damping and armature
+    come together, each term alone otherwise."""
+    apply = lambda ts: lambda c: functools.reduce(lambda c, t: c.forward_term(*t), ts, c)  # noqa: E731
+    got = {kind: (k, val) for kind, k, val in terms}
+    if "damping" in got and "armature" in got and got["damping"][1] > 0 and got["armature"][1] > 0:
+        (k, D), (_, A) = got.pop("damping"), got.pop("armature")
+        f = _joint_finding(model, "damping", k, D, f", implicit with time step {A / D:.6g} s: the damping force "
+                           "is -D (q̇ + dt q̈) (in forward dynamics only)",
+                           apply=apply(tuple(t for t in terms if t[0] in ("damping", "armature"))))
+        f.parameter = "damping (implicit)"
+        out = [f]
+    else:
+        out = []
+    if "ignored_force" in got:
+        k, c = got.pop("ignored_force")
+        joint = next(j.name for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+        out.append(Finding("ignored_force", f"joint {joint!r}: forward dynamics ignores {c:.6g} of the force applied "
+                           "to it (1: all of it, as a passive or mimic-actuated joint does)", joint=joint,
+                           parameter="applied force share ignored", engine_value=c, reference_value=0.0,
+                           apply=apply((("ignored_force", k, c),))))
+    return out + [_joint_finding(model, kind, k, val, " (in forward dynamics only)", apply=apply(((kind, k, val),)))
+                  for kind, (k, val) in got.items()]
 
 
 def _fit(A: np.ndarray, r: np.ndarray):
