@@ -135,6 +135,28 @@ def _report_folder(text: str) -> str:
 
 
 ENGINE_LIST = _choice_list("engine", engines.registry)
+
+
+def _engine_specs(text: str) -> list[str]:
+    """An argparse ``type``: :data:`ENGINE_LIST`, where an item may pin a version (``mujoco==4.1.0``,
+    run in its own environment); a malformed pin or a version outside the adapter's
+    ``supported_versions`` is a usage error naming that range (exit 2), before any work."""
+    from harness import envs
+
+    items = comma_list(text)
+    ENGINE_LIST(",".join(t.partition("==")[0].strip() for t in items))  # unknown names: did you mean
+    labels = []
+    for item in items:
+        try:
+            spec = envs.parse_spec(item)
+            supported = envs.supported_versions(spec.engine) if spec.version else None
+        except envs.EnvError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        if supported is not None and spec.version not in supported:
+            raise argparse.ArgumentTypeError(f"{spec.label}: version {spec.version} is outside the range the "
+                                             f"{spec.engine} adapter supports ({supported})")
+        labels.append(spec.label)
+    return labels
 MODE_LIST = _choice_list("mode", lambda: MODES)
 QUANTITY_LIST = _choice_list("quantity", lambda: QUANTITIES)
 SKIP_LIST = _choice_list("section", lambda: PHYSICS, allow_empty=True)
@@ -320,7 +342,8 @@ def cmd_report(args) -> int:
     cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
     t0 = time.perf_counter()
     judged = verdicts.judge(results)
-    sections = _physics_sections(args, cfg.engines)
+    # identities, simulation and loops run in this process: the engines of its environment, not pinned ones
+    sections = _physics_sections(args, [e for e in cfg.engines if "==" not in e])
     seconds += time.perf_counter() - t0
     report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged, args.baseline)
     code = verdicts.report_code(judged)
@@ -560,9 +583,10 @@ def _command() -> str:
     return "harness " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
-def _engines_option(p, default="every installed one"):
-    p.add_argument("--engines", type=ENGINE_LIST, metavar="LIST",
-                   help=f"comma-separated, from: {', '.join(engines.registry())} (default: {default})")
+def _engines_option(p, default="every installed one", pinned=False):
+    pin = "; name==version runs that version in its own environment (built once, cached)" if pinned else ""
+    p.add_argument("--engines", type=_engine_specs if pinned else ENGINE_LIST, metavar="LIST",
+                   help=f"comma-separated, from: {', '.join(engines.registry())}{pin} (default: {default})")
 
 
 def _robots_option(p, default: str):
@@ -577,7 +601,7 @@ def _quiet_option(p):
 
 
 def _run_options(p, samples=100, modes="aligned,as_loaded"):
-    _engines_option(p)
+    _engines_option(p, pinned=True)
     p.add_argument("--samples", type=int, default=samples, help=f"sampled states per robot (default {samples})")
     p.add_argument("--modes", type=MODE_LIST, default=modes, metavar="LIST",
                    help=f"comma-separated, from: {', '.join(MODES)} (default {modes})")

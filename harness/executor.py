@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from harness import envs
 from harness.results import write_atomic
 
 WORKER_ENV = {"PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -213,11 +214,15 @@ def run_isolated(task_json: str, timeout: float) -> tuple[str | None, bytes | No
     if not Path(task["urdf"]).is_file():
         return None, None, (f"{task['urdf']} is not on the Dask worker {socket.gethostname()}: the workers need "
                             "the robots at the same paths as the runner (a shared filesystem or the same install)")
+    try:
+        python = envs.worker_python(task["engine"])  # a pinned version: its environment, built here once
+    except envs.EnvError as exc:
+        return None, None, str(exc)
     with tempfile.TemporaryDirectory(prefix="rbd-harness-") as tmp:
         stem = Path(tmp) / "task"
         Path(f"{stem}.task.json").write_text(task_json)
         with open(f"{stem}.stderr.log", "wb") as err:
-            proc = subprocess.Popen([sys.executable, "-m", "harness.worker", f"{stem}.task.json"],
+            proc = subprocess.Popen([python, "-m", "harness.worker", f"{stem}.task.json"],
                                     stdout=subprocess.DEVNULL, stderr=err, env=dict(os.environ, **WORKER_ENV),
                                     start_new_session=True)
         try:

@@ -13,12 +13,13 @@ import hashlib
 import itertools
 import json
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from harness import urdf_prep
+from harness import envs, urdf_prep
 from harness.engines import ENGINES
 from harness.executor import Job, LocalExecutor, Outcome
 from harness.quantities import QUANTITIES
@@ -119,7 +120,36 @@ def accuracy_executor(cfg: RunConfig):
         from harness.executor import DaskExecutor
 
         return DaskExecutor(cfg.scheduler, jobs=cfg.jobs, timeout=cfg.timeout)  # jobs 0: as the cluster takes
-    return LocalExecutor(jobs=cfg.jobs, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))
+    return LocalExecutor(jobs=cfg.jobs, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir), interpreter=_interpreter)
+
+
+def _prepare_envs(labels: list[str], progress=None) -> dict[str, str]:
+    """Build (or find) the environment of every pinned label (``mujoco==4.1.0``) once, before any
+    work, a progress line for each; ``{label: reason}`` of those that could not get one (their rows
+    fail with that reason)."""
+    failed = {}
+    for label in labels:
+        spec = envs.parse_spec(label)
+        if spec.version is None:
+            continue
+        built = envs.read_marker(envs.env_dir(spec)) is not None
+        if progress is not None:
+            progress(f"{label}: {'checking' if built else 'building (once; cached for later runs)'} "
+                     f"its environment under {envs.env_dir(spec).parent}")
+        t0 = time.perf_counter()
+        try:
+            envs.ensure_env(spec.engine, spec.version)
+        except envs.EnvError as exc:
+            failed[label] = str(exc)
+        if progress is not None:
+            how = f"failed: {failed[label]}" if label in failed else "ready"
+            progress(f"{label}: environment {how} ({time.perf_counter() - t0:.1f} s)")
+    return failed
+
+
+def _interpreter(task: dict) -> str:
+    """The Python a task's worker runs in: a pinned engine's own environment, else this one's."""
+    return sys.executable if task.get("kind") == "timing" else envs.worker_python(task["engine"])
 
 
 def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
@@ -138,8 +168,14 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
         results[i] = result
         _report(progress, len(results), total, todo[i], result, seconds)
 
-    stems = [_stem(cfg, t, code) for t in todo]
-    _execute(cfg, accuracy_executor(cfg), todo, stems, lambda t: t["engine"], accuracy_done)
+    unbuilt = _prepare_envs(cfg.engines, progress)
+    for i, task in enumerate(todo):
+        if task["engine"] in unbuilt:
+            accuracy_done(i, TaskResult(task, failure=unbuilt[task["engine"]]), 0.0)
+    ready = [i for i, t in enumerate(todo) if t["engine"] not in unbuilt]
+    stems = [_stem(cfg, todo[i], code) for i in ready]
+    _execute(cfg, accuracy_executor(cfg), [todo[i] for i in ready], stems, lambda t: t["engine"],
+             lambda j, result, seconds: accuracy_done(ready[j], result, seconds))
     out = [results[i] for i in range(len(todo))]
     if timed:
         timing = LocalExecutor(jobs=1, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))  # alone: honest timings
@@ -151,9 +187,14 @@ def _run_timings(cfg: RunConfig, executor, robots: list, out: list[TaskResult], 
     """One timing task per robot over the engines whose aligned task produced results; each engine's
     timings go onto its aligned :class:`TaskResult`."""
     aligned = {(r.task["robot"], r.engine): r for r in out if r.task["mode"] == "aligned" and not r.failure}
+    for (_, engine), r in aligned.items():
+        if envs.parse_spec(engine).version:
+            r.notes.append(f"not timed: {engine} runs in its own environment, and the timings interleave the "
+                           "engines of one process (their ratios need one process)")
     tasks = [{"kind": "timing", "robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
               "engine": "timing", "mode": "aligned", "seed": cfg.seed,
-              "engines": [e for e in cfg.engines if (robot.name, e) in aligned]} for robot in robots]
+              "engines": [e for e in cfg.engines if (robot.name, e) in aligned and not envs.parse_spec(e).version]}
+             for robot in robots]
 
     def timing_done(i, result, seconds):
         _report(progress, total - len(robots) + i + 1, total, tasks[i], result, seconds)
@@ -178,6 +219,10 @@ def _report(progress, done, total, task, result, seconds):
     progress(f"[{done}/{total}] {task['robot']} × {task['engine']} ({task['mode']}){resumed}: {text[:160]}")
 
 
+def _order(order: list[str], engine: str) -> int:
+    return order.index(engine) if engine in order else len(order)
+
+
 def compare(results: list[TaskResult], quantities=None) -> list[dict]:
     """One row per robot × mode × quantity (of ``quantities``, default all) × engine pair that both
     computed it (the worst-pair table; the verdicts are per engine: :func:`harness.verdicts.judge`)."""
@@ -190,7 +235,7 @@ def compare(results: list[TaskResult], quantities=None) -> list[dict]:
     for robot, mode in robots_modes:
         loaded = [k[2] for k in by_key if k[:2] == (robot, mode)]
         order = list(ENGINES)  # the built-in engines in their registry's order, then plugins as given
-        present = sorted(loaded, key=lambda e: order.index(e) if e in order else len(order))
+        present = sorted(loaded, key=lambda e: _order(order, envs.parse_spec(e).engine))
         ref = by_key.get((robot, mode, "reference"))  # its mass matrix weighs forward-dynamics errors
         for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):

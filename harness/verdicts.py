@@ -22,6 +22,7 @@ import numpy as np
 import reference as rd
 from harness.diagnosis import EngineDiagnosis, diagnose_engine
 from harness.engines import engine_class
+from harness.envs import parse_spec
 from harness.results import TaskResult
 from harness.sampling import sample_states
 
@@ -57,7 +58,7 @@ class Verdict:
 def known_traits(engine: str) -> dict:
     """The adapter's ``known_traits`` (finding kind -> why it is expected of that engine)."""
     try:
-        return dict(getattr(engine_class(engine), "known_traits", {}) or {})
+        return dict(getattr(engine_class(parse_spec(engine).engine), "known_traits", {}) or {})
     except ImportError:
         return {}
 

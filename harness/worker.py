@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import reference as rd
-from harness import engines
+from harness import engines, envs
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
 from harness.results import TaskResult
@@ -181,12 +181,13 @@ def run_task(task: dict) -> TaskResult:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            engine = engines.load(task["engine"], task["urdf"], task["floating_base"], task["mode"], task["robot"])
+            spec = envs.parse_spec(task["engine"])  # a pinned label runs in its version's environment
+            engine = engines.load(spec.engine, task["urdf"], task["floating_base"], task["mode"], task["robot"])
     except Exception as exc:  # noqa: BLE001 - any failure to load is the row's result
         result.failure = one_line(exc)
         return result
     result.load_seconds = time.perf_counter() - t0
-    result.version = engine.version()
+    result.version = engine.version()  # the version really loaded (a pinned label's: its environment's)
     result.leaf_links = links
     for name in task["quantities"]:
         try:

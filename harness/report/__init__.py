@@ -25,6 +25,7 @@ import pandas as pd
 
 from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
+from harness.envs import parse_spec
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
 from harness.report.files import atomic, write_text
@@ -319,11 +320,15 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
         parts += _timing_sections(timings, robots, cfg.modes[0])
+    pinned = [e for e in meta["engine_versions"] if parse_spec(e).version]
+    if timings and pinned:
+        parts.append(f"Not timed: {', '.join(pinned)}: a pinned version runs in its own environment, and the "
+                     "timings interleave the engines of one process (ratios within one run, one process).")
     for section in sections:
         parts.append(f"## {section.title}\n{section.markdown}")
     parts.append("## What each adapter converts\nEach item silently breaks a naive comparison; the adapter "
                  "handles it at its boundary (`harness/engines/<engine>.py`).")
-    for engine in meta["engine_versions"]:
+    for engine in dict.fromkeys(parse_spec(e).engine for e in meta["engine_versions"]):  # one per adapter
         parts.append(f"**{engine}**: " + " ".join(adapter_converts(engine)))
     parts.append("## Tolerances\n" + md_table(pd.DataFrame(
         [[q.name, f"{q.tolerance:g} {q.unit}", q.reason] for q in QUANTITIES.values()],
