@@ -144,7 +144,7 @@ def _engine_specs(text: str) -> list[str]:
     from harness import envs
 
     items = comma_list(text)
-    ENGINE_LIST(",".join(t.partition("==")[0].strip() for t in items))  # unknown names: did you mean
+    ENGINE_LIST(",".join(re.split("[<>=!~]", t)[0].strip() for t in items))  # unknown names: did you mean
     labels = []
     for item in items:
         try:

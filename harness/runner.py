@@ -123,27 +123,27 @@ def accuracy_executor(cfg: RunConfig):
     return LocalExecutor(jobs=cfg.jobs, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir), interpreter=_interpreter)
 
 
-def _prepare_envs(labels: list[str], progress=None) -> dict[str, str]:
-    """Build (or find) the environment of every pinned label (``mujoco==4.1.0``) once, before any
-    work, a progress line for each; ``{label: reason}`` of those that could not get one (their rows
-    fail with that reason)."""
+def _prepare_envs(labels: list[str]) -> dict[str, str]:
+    """Find or build the environment of every pinned label (``mujoco==4.1.0``) once, before any work
+    (a build: a line on stderr before it and one with its time after); ``{label: reason}`` of those
+    that could not get one (their rows fail with that reason)."""
     failed = {}
     for label in labels:
         spec = envs.parse_spec(label)
         if spec.version is None:
             continue
-        built = envs.read_marker(envs.env_dir(spec)) is not None
-        if progress is not None:
-            progress(f"{label}: {'checking' if built else 'building (once; cached for later runs)'} "
-                     f"its environment under {envs.env_dir(spec).parent}")
+        building = envs.read_marker(envs.env_dir(spec)) is None
+        if building:
+            print(f"{label}: building its environment under {envs.env_dir(spec)} (once; later runs reuse it)",
+                  file=sys.stderr)
         t0 = time.perf_counter()
         try:
             envs.ensure_env(spec.engine, spec.version)
         except envs.EnvError as exc:
-            failed[label] = str(exc)
-        if progress is not None:
-            how = f"failed: {failed[label]}" if label in failed else "ready"
-            progress(f"{label}: environment {how} ({time.perf_counter() - t0:.1f} s)")
+            failed[label] = f"no environment: {exc}"
+        if building:
+            print(f"{label}: {'failed' if label in failed else 'built'} in {time.perf_counter() - t0:.0f} s"
+                  + (f": {failed[label]}" if label in failed else ""), file=sys.stderr)
     return failed
 
 
@@ -168,7 +168,7 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
         results[i] = result
         _report(progress, len(results), total, todo[i], result, seconds)
 
-    unbuilt = _prepare_envs(cfg.engines, progress)
+    unbuilt = _prepare_envs(cfg.engines)
     for i, task in enumerate(todo):
         if task["engine"] in unbuilt:
             accuracy_done(i, TaskResult(task, failure=unbuilt[task["engine"]]), 0.0)

@@ -27,7 +27,8 @@ from harness.results import TaskResult
 from harness.sampling import sample_states
 
 # what the runner writes as the failure of a worker that never finished (a crash or a hang)
-_WORKER_FAILURES = ("the worker process crashed", "timed out after")
+# failures of the run, not refusals of the engine (a pinned version's environment could not be built: harness.runner)
+_WORKER_FAILURES = ("the worker process crashed", "timed out after", "no environment: ")
 
 
 @dataclass
