@@ -51,7 +51,7 @@ def test_compare_runs_a_pinned_version_beside_the_installed_one_with_labelled_ro
     assert {f"reference/{label}", "reference/mujoco", f"{label}/mujoco"} <= pairs
     assert all(row[-1] == "✓" for row in rows if label in row[3])
     # the pinned task's worker ran in its environment: the version it really loaded is the pin's
-    [result] = runs.glob(f"double_pendulum__{label}__aligned__*.json")
+    [result] = [p for p in runs.glob(f"double_pendulum__{label}__aligned__*.json") if ".task." not in p.name]
     assert json.loads(result.read_text())["version"] == PINNED
     assert envs.read_marker(envs.env_dir(envs.parse_spec(label), tmp_path / "envs"))["engine_version"] == PINNED
 
