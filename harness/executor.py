@@ -217,7 +217,7 @@ def run_isolated(task_json: str, timeout: float) -> tuple[str | None, bytes | No
     try:
         python = envs.worker_python(task["engine"])  # a pinned version: its environment, built here once
     except envs.EnvError as exc:
-        return None, None, str(exc)
+        return None, None, f"no environment: {exc}"  # as harness.runner writes it
     with tempfile.TemporaryDirectory(prefix="rbd-harness-") as tmp:
         stem = Path(tmp) / "task"
         Path(f"{stem}.task.json").write_text(task_json)

@@ -26,8 +26,8 @@ from harness.envs import parse_spec
 from harness.results import TaskResult
 from harness.sampling import sample_states
 
-# what the runner writes as the failure of a worker that never finished (a crash or a hang)
-# failures of the run, not refusals of the engine (a pinned version's environment could not be built: harness.runner)
+# what the runner writes as the failure of a worker that never finished (a crash or a hang) or never
+# started (a pinned version without an environment): failures of the run, not refusals of the engine
 _WORKER_FAILURES = ("the worker process crashed", "timed out after", "no environment: ")
 
 
