@@ -22,11 +22,13 @@ import numpy as np
 import reference as rd
 from harness.diagnosis import EngineDiagnosis, diagnose_engine
 from harness.engines import engine_class
+from harness.envs import parse_spec
 from harness.results import TaskResult
 from harness.sampling import sample_states
 
-# what the runner writes as the failure of a worker that never finished (a crash or a hang)
-_WORKER_FAILURES = ("the worker process crashed", "timed out after")
+# what the runner writes as the failure of a worker that never finished (a crash or a hang) or never
+# started (a pinned version without an environment): failures of the run, not refusals of the engine
+_WORKER_FAILURES = ("the worker process crashed", "timed out after", "no environment: ")
 
 
 @dataclass
@@ -57,7 +59,7 @@ class Verdict:
 def known_traits(engine: str) -> dict:
     """The adapter's ``known_traits`` (finding kind -> why it is expected of that engine)."""
     try:
-        return dict(getattr(engine_class(engine), "known_traits", {}) or {})
+        return dict(getattr(engine_class(parse_spec(engine).engine), "known_traits", {}) or {})
     except ImportError:
         return {}
 
