@@ -195,7 +195,7 @@ def _differences(ref: tuple, eng: tuple, mass_scale: float, precision: float) ->
 
 
 def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, note: str = "",
-                  precision: float = 1e-12) -> list[Finding]:
+                  precision: float = 1e-12, zeroed_search: bool = True) -> list[Finding]:
     """Findings for body ``b`` whose engine parameters are ``eng = (mass, com, inertia about com)``.
 
     Every check is made (mass, centre of mass, inertia), one finding per parameter that differs, each
@@ -240,7 +240,8 @@ def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, not
         options.append(((len(diff), level is None, diff.get("inertia", 0.0), rank),
                         level, diff, ref, mine, where, label, inertia))
     _, level, diff, (m0, c0, I0), (m1, c1, I1), where, label, inertia = min(options, key=lambda o: o[0])
-    if inertia is not None and inertia.kind == "inertia" and set(diff) == {"inertia"} and len(massive) > 1:
+    if zeroed_search and inertia is not None and inertia.kind == "inertia" and set(diff) == {"inertia"} \
+            and len(massive) > 1:
         both = _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision)
         if both:
             return both
@@ -269,7 +270,10 @@ def _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision)
             continue
         zeroed = dict(links, **{link: dict(links[link], inertia=np.zeros((3, 3)))})
         cause = set_part(Cause(model), links, b, link, inertia=np.zeros((3, 3)))
-        rest = classify_body(cause.model, zeroed, b, inertia_parts(S_e), total_mass, note, precision)
+        # one zeroed link, then the rest classified as it is: searching every subset of zeroed links
+        # again at each level grows as n! (a body of a dozen massive links never finished)
+        rest = classify_body(cause.model, zeroed, b, inertia_parts(S_e), total_mass, note, precision,
+                             zeroed_search=False)
         if all(f.kind not in ("inertia", "mass", "com") for f in rest):
             w = np.linalg.eigvalsh(links[link]["inertia"])
             first = Finding("inertia_zeroed", f"link {link!r} (body {model.joints[b].child_link!r}) inertia: the "
