@@ -327,8 +327,9 @@ def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
             result = simulate.run_simulation(engines=chosen, progress=progress)
         sections.append(report.write_simulation(result, out))
     if "loops" not in skip:
-        with _engines_logged(args, _loop_steps(chosen), "loops") as progress:
-            result = loops.run_loops(chosen, progress=progress)
+        closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
+        with _engines_logged(args, _loop_steps(closing), "loops") as progress:
+            result = loops.run_loops(closing, progress=progress)
         sections.append(report.write_loops(result, out))
     return sections
 
