@@ -115,7 +115,8 @@ def test_timing_moved_beyond_its_spread(tmp_path):
     t = pd.read_csv(edited / "timings.csv")
     row = t.index[(t["engine"] == "mujoco") & (t["robot"] == "panda") & (t["path"] == "native")
                   & (t["quantity"] == "mass_matrix")][0]
-    t.loc[row, ["median_us", "q1_us", "q3_us", "min_us", "ratio_to_pinocchio"]] *= 100
+    scaled = ["median_us", "q1_us", "q3_us", "min_us", "ratio_to_pinocchio", "ratio_lo", "ratio_hi"]
+    t.loc[row, [c for c in scaled if c in t.columns]] *= 100  # the interval too, where the run measured one
     t.to_csv(edited / "timings.csv", index=False)
     p = harness("diff", ROOT / "reports" / "baseline", edited, "--json")
     changes = json.loads(p.stdout)["changes"]
