@@ -22,3 +22,18 @@ def assert_close(actual, expected, tol: float, what: str, scale: float | None = 
         where = np.unravel_index(int(np.nanargmax(diff)), diff.shape)
         raise AssertionError(f"{what}: error {err:.2e} > tolerance {tol:g}; worst at {tuple(int(i) for i in where)}: "
                              f"{float(actual[where]):.6e} vs expected {float(expected[where]):.6e}")
+
+
+# quantity -> f(engine, q, v, a): the same call on an engine adapter and on the reference's
+ENGINE_CALLS = {
+    "mass_matrix": lambda e, q, v, a: e.mass_matrix(q),
+    "bias": lambda e, q, v, a: e.bias(q, v),
+    "gravity": lambda e, q, v, a: e.gravity(q),
+    "inverse_dynamics": lambda e, q, v, a: e.inverse_dynamics(q, v, a),
+    "link_poses": lambda e, q, v, a: np.array([e.link_poses(q)[link] for link in e.link_names]),
+    "jacobian_world": lambda e, q, v, a: np.array([e.jacobian(q, link, "world") for link in e.link_names]),
+    "jacobian_local": lambda e, q, v, a: np.array([e.jacobian(q, link, "local") for link in e.link_names]),
+    "kinetic_energy": lambda e, q, v, a: e.kinetic_energy(q, v),
+    "potential_energy": lambda e, q, v, a: e.potential_energy(q),
+    "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
+}

@@ -20,7 +20,7 @@ from harness.engines import EngineError  # noqa: E402
 from harness.sampling import sample_states  # noqa: E402
 from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
-from tests.helpers import assert_close  # noqa: E402
+from tests.helpers import ENGINE_CALLS, assert_close  # noqa: E402
 
 # fixed-base arms (ur5's root link is named "world"), floating-base legged robots (bolt's feet: zero
 # mass, non-zero inertia; anymal_c: a massless root link and inertias Drake's parser replaces)
@@ -48,18 +48,7 @@ def states(model, seed=0):
         yield rd.random_configuration(model, rng), rng.normal(size=model.nv), rng.normal(size=model.nv)
 
 
-QUANTITIES = {
-    "mass_matrix": lambda e, q, v, a: e.mass_matrix(q),
-    "bias": lambda e, q, v, a: e.bias(q, v),
-    "gravity": lambda e, q, v, a: e.gravity(q),
-    "inverse_dynamics": lambda e, q, v, a: e.inverse_dynamics(q, v, a),
-    "link_poses": lambda e, q, v, a: np.array([e.link_poses(q)[link] for link in e.link_names]),
-    "jacobian_world": lambda e, q, v, a: np.array([e.jacobian(q, link, "world") for link in e.link_names]),
-    "jacobian_local": lambda e, q, v, a: np.array([e.jacobian(q, link, "local") for link in e.link_names]),
-    "kinetic_energy": lambda e, q, v, a: e.kinetic_energy(q, v),
-    "potential_energy": lambda e, q, v, a: e.potential_energy(q),
-    "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
-}
+QUANTITIES = ENGINE_CALLS
 
 
 @pytest.mark.parametrize("quantity", QUANTITIES)

@@ -18,7 +18,7 @@ from harness import engines  # noqa: E402
 from harness.sampling import sample_states  # noqa: E402
 from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
-from tests.helpers import assert_close  # noqa: E402
+from tests.helpers import ENGINE_CALLS, assert_close  # noqa: E402
 
 # fixed-base arms (ur5's root link "world" is a frame of base_link in iDynTree), floating-base legged
 # robots (bolt's feet; anymal_c's massless root link "base", a frame of its inertia link)
@@ -44,16 +44,8 @@ def states(model, seed=0):
         yield rd.random_configuration(model, rng), rng.normal(size=model.nv), rng.normal(size=model.nv)
 
 
-QUANTITIES = {
-    "mass_matrix": lambda e, q, v, a: e.mass_matrix(q),
-    "bias": lambda e, q, v, a: e.bias(q, v),
-    "gravity": lambda e, q, v, a: e.gravity(q),
-    "inverse_dynamics": lambda e, q, v, a: e.inverse_dynamics(q, v, a),
-    "link_poses": lambda e, q, v, a: np.array([e.link_poses(q)[link] for link in e.link_names]),
-    "jacobian_world": lambda e, q, v, a: np.array([e.jacobian(q, link, "world") for link in e.link_names]),
-    "jacobian_local": lambda e, q, v, a: np.array([e.jacobian(q, link, "local") for link in e.link_names]),
-    "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
-}
+# iDynTree has no energy calls
+QUANTITIES = {k: f for k, f in ENGINE_CALLS.items() if k not in ("kinetic_energy", "potential_energy")}
 
 
 @pytest.mark.parametrize("quantity", QUANTITIES)
