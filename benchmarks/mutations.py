@@ -54,15 +54,15 @@ class Edit(NamedTuple):
 # name -> one edit of the reference's source
 REFERENCE_MUTATIONS = {
     "dropped Coriolis term": Edit("reference/dynamics.py",
-                                  "return D.times(xdd) + cross_force_bl(xd, D.times(xd))",
-                                  "return D.times(xdd)"),
+                                  "f[i, r, b] = a_n[r] + wn[r] + vf[r]\n                f[i, 3 + r, b] = a_f[r] + wf[r]",
+                                  "f[i, r, b] = a_n[r]\n                f[i, 3 + r, b] = a_f[r]"),
     "flipped gravity": Edit("reference/model.py", "GRAVITY = np.array([0.0, 0.0, -9.81])",
                             "GRAVITY = np.array([0.0, 0.0, 9.81])"),
     "a body's inertia ×1.01": Edit("reference/model.py", "        self.nq = sum(j.nq for j in self.joints)\n",
                                    "        self.nq = sum(j.nq for j in self.joints)\n"
                                    "        self.body_inertia = self.body_inertia.copy()\n"
                                    "        self.body_inertia[-1:] *= 1.01\n"),
-    "transposed joint rotations": Edit("reference/kinematics.py", "theta = qT[qi]\n", "theta = -qT[qi]\n"),
+    "transposed joint rotations": Edit("reference/kinematics.py", "theta = q[q0, b]\n", "theta = -q[q0, b]\n"),
     "swapped joints (children in reverse order)": Edit("reference/urdf.py",
                                                        "children.setdefault(j.parent, []).append(j)\n",
                                                        "children.setdefault(j.parent, []).insert(0, j)\n"),

@@ -7,7 +7,7 @@ environment under the cache folder (``$RBD_HARNESS_ENV_CACHE``, default
 ``~/.cache/rbd-harness/envs``; one folder ``<engine>-<version>-py<XY>`` per spec and Python) with a
 standard tool (``uv venv`` + ``uv pip`` when ``uv`` is on the PATH, else ``python -m venv`` + pip).
 It holds the engine's package at that version, the worker's runtime dependencies with the project's
-own version ranges (``numpy``, ``scipy``, ``yourdfpy``, ``lxml``, ``packaging``), and the project itself as a
+own version ranges (``numpy``, ``scipy``, ``numba``, ``yourdfpy``, ``lxml``, ``packaging``), and the project itself as a
 ``.pth`` file pointing at this checkout, so a worker runs the parent's code
 (``<env python> -m harness.worker TASK.json``). The environment's marker file, written last, records
 the spec, the requirements (the dependency hash) and the installed versions: a later call with the
@@ -46,7 +46,7 @@ CACHE_VAR = "RBD_HARNESS_ENV_CACHE"
 PROJECT = "rbd-harness"
 # what ``python -m harness.worker`` imports besides the engine (the project's runtime dependencies
 # the worker needs; matplotlib is the report's)
-WORKER_DEPS = ("numpy", "scipy", "yourdfpy", "lxml", "packaging")
+WORKER_DEPS = ("numpy", "scipy", "numba", "yourdfpy", "lxml", "packaging")
 MARKER = "rbd-harness-env.json"
 PTH = "rbd_harness_checkout.pth"
 ROOT = Path(__file__).resolve().parent.parent  # the checkout: harness/, reference/, models/

@@ -11,20 +11,24 @@ after its step; the algorithms are the passes in a row:
 - :func:`forward_dynamics` = CRBA and RNEA (q̈ = 0) → Cholesky (slide 11: "once M and c are
   computed, q̈ = M⁻¹ (τ - c)"), the tree's sparse one (*RBDA* §6.5: :func:`ltl_factorization`).
 
-**Why the world frame, why numpy.** In world coordinates every recursion is a plain sum over the
-tree (``ẋ_i = ẋ_λ(i) + s_i q̇_i``, ``D^comp_λ(i) += D^comp_i``, ``f_λ(i) += f_i``): no transform
-inside a loop, so each loop step is one numpy addition over all the bodies of one tree level and
-the whole batch (:mod:`reference.tree`), and everything else (motion subspaces, inertias,
-Newton–Euler) runs over every body at once. Arrays are batch-last (``(n, 6, B)``, see
-:mod:`reference.spatial`), so each of those operations runs over B contiguous numbers; products are
-einsums and matmuls (no broadcast temporaries), and freed memory is reused rather than faulted in
-afresh (:func:`reference.spatial.keep_freed_memory`). numba (the issue's prototype of RNEA as plain
-loops: 0.37× Pinocchio on panda) was not taken: it would be a second implementation of every pass,
-and ``import numba`` alone costs what numpy and scipy together cost (0.16 s of CPU, measured here)
-in every worker process of the CLI. Timings against Pinocchio, measured in rounds: ``harness bench``.
-At B = 1024 the passes are bound by memory traffic, not by Python: every array of a batch is larger
-than a core's L2 cache (talos_reduced: a rotation per body 2.4 MB, M 11.8 MB), so forward dynamics
-never builds the dense M: CRBA's entries, packed column by column along the tree
+**Why the world frame.** In world coordinates every recursion is a plain sum over the tree
+(``ẋ_i = ẋ_λ(i) + s_i q̇_i``, ``D^comp_λ(i) += D^comp_i``, ``f_λ(i) += f_i``): no transform inside a
+recursion, and everything else (motion subspaces, inertias, Newton–Euler) is per body.
+
+**Why loops compiled by numba.** Each pass is written as the book writes it, a loop over the bodies
+(parents first, ``parent[i] < i``, or leaves first) and, innermost, over the states of a batch;
+``@njit(cache=True)`` compiles it to machine code, and one body's vectors at one state are tuples
+(:mod:`reference.spatial`, "one state, as tuples"), so the loop over states runs several states per
+instruction. Arrays stay batch-last (``(n, 6, B)``). The same passes written as numpy operations over
+whole arrays (the previous version of this module) were bound by memory traffic: every pass built
+batch-sized temporaries. Measured by ``harness bench`` at B = 1024 (reference per state / one
+Pinocchio call per state, interleaved rounds; numpy → numba): panda crba 1.02 → 0.43, rnea 1.00 → 0.32,
+forward dynamics 0.86 → 0.26; talos_reduced 1.59 → 0.66, 1.60 → 0.49, 1.46 → 0.42; one state
+(B = 1) costs 10–45 µs instead of 210–910 µs. The price: ``import numba`` (about 0.15 s per process)
+and a one-time compilation of the loops (about 10 s, cached in ``__pycache__``; ``./dev`` does it
+when it builds the environment).
+
+Forward dynamics never builds the dense M: CRBA's entries, packed column by column along the tree
 (:attr:`reference.tree.Tree.packed`, 369 numbers a state on talos_reduced instead of 1444), are
 factorized and solved in place.
 
@@ -38,12 +42,13 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
+
+from numba import njit
 
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspaces
 from .model import Model
-from .spatial import cross_force_bl, cross_motion_bl, inertia_times_bl, parallel_axis
+from .spatial import add3, cross3, inertia_times3, inertia_times_bl, mat3, rotate3, vec3
 
 
 class WorldInertia(NamedTuple):
@@ -57,19 +62,32 @@ class WorldInertia(NamedTuple):
         """``D_i x_i`` for motion vectors ``x (n, 6, B)``."""
         return inertia_times_bl(self.mass[:, None, None], self.h, self.I_O, x)
 
-    def take(self, index) -> WorldInertia:
-        """The inertias of the bodies ``index`` (a slice or an index array)."""
-        return WorldInertia(self.mass[index], self.h[index], self.I_O[index])
-
 
 def body_inertias(model: Model, R: np.ndarray, p: np.ndarray) -> WorldInertia:
     """Each body's ``D_i`` about the world origin, world axes: ``I_O = R I_C Rᵀ + m (|c|² 1 - c cᵀ)``
-    (parallel-axis theorem), ``h = m c``, c the body's centre of mass in world."""
-    c = body_com_world(model, R, p)
-    R_I = np.swapaxes(model.body_inertia_com, 1, 2)[:, None] @ R  # [n, i, l, b] = Σ_k R_ik I_kl (a matmul over k)
-    I_O = np.einsum("nilb,njlb->nijb", R_I, R)  # (R I_C) Rᵀ
-    I_O += parallel_axis(model.body_mass, c, batch_last=True)
-    return WorldInertia(model.body_mass, model.body_mass[:, None, None] * c, I_O)
+    (parallel-axis theorem), ``h = m c``, c = p + R c_body the body's centre of mass in world."""
+    return WorldInertia(model.body_mass, *_body_inertias_loop(model.body_mass, model.body_com, model.body_inertia_com, R, p))
+
+
+@njit(cache=True, error_model="numpy")
+def _body_inertias_loop(mass, com, I_C, R, p):
+    n, B = mass.size, R.shape[-1]
+    h, I_O = np.empty((n, 3, B)), np.empty((n, 3, 3, B))
+    for i in range(n):
+        m, com_i = mass[i], (com[i, 0], com[i, 1], com[i, 2])
+        I_Ci = ((I_C[i, 0, 0], I_C[i, 0, 1], I_C[i, 0, 2]), (I_C[i, 1, 0], I_C[i, 1, 1], I_C[i, 1, 2]),
+                (I_C[i, 2, 0], I_C[i, 2, 1], I_C[i, 2, 2]))
+        for b in range(B):
+            R_i = mat3(R, i, b)
+            c = add3(vec3(p, i, b), rotate3(R_i, com_i))
+            cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+            for r in range(3):
+                h[i, r, b] = m * c[r]
+                RI_r = rotate3(I_Ci, R_i[r])  # row r of R I_C (I_C is symmetric)
+                for k in range(3):
+                    I_O[i, r, k, b] = (RI_r[0] * R_i[k][0] + RI_r[1] * R_i[k][1] + RI_r[2] * R_i[k][2]
+                                       + m * ((cc if r == k else 0.0) - c[r] * c[k]))
+    return h, I_O
 
 
 def tree_state(model: Model, q: np.ndarray):
@@ -78,55 +96,110 @@ def tree_state(model: Model, q: np.ndarray):
     return motion_subspaces(model, R, p), body_inertias(model, R, p)
 
 
-def _per_body(model: Model, x: np.ndarray) -> np.ndarray:
-    """``Σ_{c of body i} x_c`` for every body: a free joint's six coordinates summed, ``(n, ...)``."""
-    if model.nv == model.n_bodies:  # one coordinate per body
-        return x
-    out = np.zeros((model.n_bodies,) + x.shape[1:])
-    for bodies, coords in model.tree.columns:
-        out[bodies] += x[coords]
-    return out
-
-
 # ------------------------------------------------------------------ RNEA, pass by pass
-# states batch-last here: q̇, q̈ and τ are (nv, B)
-
-
-def joint_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """``v_J,i = s_i q̇_i``: each body's velocity relative to its parent, ``(n, 6, B)``."""
-    return _per_body(model, s * qd[:, None, :])
+# states batch-last here: q̇, q̈ and τ are (nv, B). Each pass is a loop over the bodies (parents
+# before children: ``parent[i] < i``) and, innermost, over the states.
 
 
 def spatial_velocities(model: Model, s: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """Forward pass (1a): ``ẋ_i = ẋ_λ(i) + s_i q̇_i`` (seed slide 11), ``ẋ (n, 6, B)``."""
-    return model.tree.sum_over_supports(joint_velocities(model, s, qd))
+    tree = model.tree
+    return _spatial_velocities_loop(tree.parent, tree.dof_start, tree.dofs, s, qd)
+
+
+@njit(cache=True, error_model="numpy")
+def _spatial_velocities_loop(parent, dof_start, dofs, s, qd):
+    n, B = parent.size, qd.shape[1]
+    xd = np.zeros((n, 6, B))
+    for i in range(n):
+        if parent[i] >= 0:
+            xd[i] = xd[parent[i]]
+        for c in range(dof_start[i], dof_start[i] + dofs[i]):
+            for x in range(6):
+                for b in range(B):
+                    xd[i, x, b] += s[c, x, b] * qd[c, b]
+    return xd
 
 
 def spatial_accelerations(model: Model, s: np.ndarray, xd: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                           gravity: np.ndarray) -> np.ndarray:
     """Forward pass (1b): ``ẍ_i = ẍ_λ(i) + ṡ_i q̇_i + s_i q̈_i`` (slide 11) with ``ṡ_i = ẋ_i × s_i``,
-    so ``ṡ_i q̇_i = ẋ_i × v_J,i``, and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``;
+    so ``ṡ_i q̇_i = ẋ_i × (s_i q̇_i)``, and ``ẍ_0 = -g`` (gravity as a base acceleration), ``ẍ (n, 6, B)``;
     ``qdd`` None: q̈ = 0 (the bias)."""
-    xdd = cross_motion_bl(xd, joint_velocities(model, s, qd))
-    if qdd is not None:
-        xdd += _per_body(model, s * qdd[:, None, :])
-    if model.n_bodies:
-        xdd[model.tree.levels[0].bodies, 3:] -= np.asarray(gravity, float)[:, None]
-    return model.tree.sum_over_supports(xdd)
+    tree = model.tree
+    qdd = np.zeros_like(qd) if qdd is None else qdd
+    return _spatial_accelerations_loop(tree.parent, tree.dof_start, tree.dofs, s, xd, qd, qdd,
+                                       np.asarray(gravity, dtype=float))
+
+
+@njit(cache=True, error_model="numpy")
+def _spatial_accelerations_loop(parent, dof_start, dofs, s, xd, qd, qdd, gravity):
+    n, B = parent.size, qd.shape[1]
+    xdd = np.empty((n, 6, B))
+    v_J = np.empty((6, B))  # s_i q̇_i, the body's velocity relative to its parent
+    for i in range(n):
+        if parent[i] >= 0:
+            xdd[i] = xdd[parent[i]]
+        else:
+            for x in range(6):
+                xdd[i, x] = 0.0 if x < 3 else -gravity[x - 3]
+        v_J[:] = 0.0
+        for c in range(dof_start[i], dof_start[i] + dofs[i]):
+            for x in range(6):
+                for b in range(B):
+                    v_J[x, b] += s[c, x, b] * qd[c, b]
+                    xdd[i, x, b] += s[c, x, b] * qdd[c, b]
+        for b in range(B):  # ẋ_i × v_J = [ω × ω_J; v × ω_J + ω × v_J]
+            w0, w1, w2, v0, v1, v2 = xd[i, 0, b], xd[i, 1, b], xd[i, 2, b], xd[i, 3, b], xd[i, 4, b], xd[i, 5, b]
+            a0, a1, a2, u0, u1, u2 = v_J[0, b], v_J[1, b], v_J[2, b], v_J[3, b], v_J[4, b], v_J[5, b]
+            xdd[i, 0, b] += w1 * a2 - w2 * a1
+            xdd[i, 1, b] += w2 * a0 - w0 * a2
+            xdd[i, 2, b] += w0 * a1 - w1 * a0
+            xdd[i, 3, b] += v1 * a2 - v2 * a1 + w1 * u2 - w2 * u1
+            xdd[i, 4, b] += v2 * a0 - v0 * a2 + w2 * u0 - w0 * u2
+            xdd[i, 5, b] += v0 * a1 - v1 * a0 + w0 * u1 - w1 * u0
+    return xdd
 
 
 def newton_euler(D: WorldInertia, xd: np.ndarray, xdd: np.ndarray) -> np.ndarray:
-    """Each body's own force (2a): ``f_i = D_i ẍ_i + ẋ_i ×* D_i ẋ_i`` (slide 11; Newton–Euler, slide 4)."""
-    return D.times(xdd) + cross_force_bl(xd, D.times(xd))
+    """Each body's own force (2a): ``f_i = D_i ẍ_i + ẋ_i ×* D_i ẋ_i`` (slide 11; Newton–Euler, slide 4),
+    with ``D x = [I_O ω + h × v; m v - h × ω]`` and ``x ×* y = [ω × n + v × f; ω × f]``."""
+    return _newton_euler_loop(D.mass, D.h, D.I_O, xd, xdd)
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_euler_loop(mass, h, I_O, xd, xdd):
+    n, B = mass.size, xd.shape[-1]
+    f = np.empty((n, 6, B))
+    for i in range(n):
+        for b in range(B):
+            m, h_i, I_i = mass[i], vec3(h, i, b), mat3(I_O, i, b)
+            w, v = vec3(xd, i, b), vec3(xd, i, b, 3)
+            n_, f_ = inertia_times3(m, h_i, I_i, w, v)  # D ẋ
+            a_n, a_f = inertia_times3(m, h_i, I_i, vec3(xdd, i, b), vec3(xdd, i, b, 3))  # D ẍ
+            wn, vf, wf = cross3(w, n_), cross3(v, f_), cross3(w, f_)  # ẋ ×* D ẋ = [ω × n + v × f; ω × f]
+            for r in range(3):
+                f[i, r, b] = a_n[r] + wn[r] + vf[r]
+                f[i, 3 + r, b] = a_f[r] + wf[r]
+    return f
 
 
 def joint_forces(model: Model, s: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Backward pass (2b) and (3): ``f_i += Σ_{j ∈ children(i)} f_j`` (leaves first), then
     ``τ_c = s_cᵀ f_body(c)`` (slide 11), ``τ (nv, B)``. Sums into ``f``."""
-    f = model.tree.sum_over_subtrees(f)
-    tau = np.empty((model.nv, f.shape[-1]))
-    for bodies, coords in model.tree.columns:
-        tau[coords] = np.einsum("cxb,cxb->cb", s[coords], f[bodies])
+    return _joint_forces_loop(model.tree.parent, model.tree.dof_body, s, f)
+
+
+@njit(cache=True, error_model="numpy")
+def _joint_forces_loop(parent, dof_body, s, f):
+    for i in range(parent.size - 1, -1, -1):
+        if parent[i] >= 0:
+            f[parent[i]] += f[i]
+    tau = np.zeros((dof_body.size, f.shape[-1]))
+    for c in range(dof_body.size):
+        for x in range(6):
+            for b in range(f.shape[-1]):
+                tau[c, b] += s[c, x, b] * f[dof_body[c], x, b]
     return tau
 
 
@@ -178,9 +251,18 @@ def gravity(model: Model, q: np.ndarray) -> np.ndarray:
 
 def composite_inertias(model: Model, D: WorldInertia) -> WorldInertia:
     """Backward pass (1): ``D^comp_i = D_i + Σ_{j ∈ children(i)} D^comp_j`` (slide 11), leaves first."""
-    tree = model.tree
-    return WorldInertia(tree.sum_over_subtrees(D.mass.copy()), tree.sum_over_subtrees(D.h.copy()),
-                        tree.sum_over_subtrees(D.I_O.copy()))
+    return WorldInertia(*_composite_inertias_loop(model.tree.parent, D.mass.copy(), D.h.copy(), D.I_O.copy()))
+
+
+@njit(cache=True, error_model="numpy")
+def _composite_inertias_loop(parent, mass, h, I_O):
+    for i in range(parent.size - 1, -1, -1):
+        k = parent[i]
+        if k >= 0:
+            mass[k] += mass[i]
+            h[k] += h[i]
+            I_O[k] += I_O[i]
+    return mass, h, I_O
 
 
 def mass_matrix_packed(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
@@ -188,23 +270,29 @@ def mass_matrix_packed(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.
     of M's sparsity pattern packed column by column (``tree.packed``), ``(entries, B)``.
 
     *RBDA* Table 6.2's inner loop: ``F_d = D^comp_body(d) s_d``, then walk from d towards the root
-    along ``dof_parent`` — here every coordinate's walk at once, one step per loop iteration (world
-    coordinates: F needs no transform on the way); step t writes entry ``start[d] + t``."""
+    along ``dof_parent`` (world coordinates: F needs no transform on the way); step t writes entry
+    ``start[d] + t``."""
     tree = model.tree
-    start = tree.packed[0]
-    F = np.empty_like(s)
-    for bodies, coords in tree.columns:
-        F[coords] = D_comp.take(bodies).times(s[coords])
-    P = np.empty((tree.packed[1].size, s.shape[-1]))
-    d = np.arange(model.nv)
-    P[start] = np.einsum("dxb,dxb->db", s, F)
-    c, t = tree.dof_parent, 1
-    while True:
-        d, c = d[c >= 0], c[c >= 0]
-        if not d.size:
-            break
-        P[start[d] + t] = np.einsum("dxb,dxb->db", s[c], F[d])
-        c, t = tree.dof_parent[c], t + 1
+    return _mass_matrix_packed_loop(tree.dof_body, tree.dof_parent, tree.packed[0], tree.packed[1].size, s,
+                                    D_comp.mass, D_comp.h, D_comp.I_O)
+
+
+@njit(cache=True, error_model="numpy")
+def _mass_matrix_packed_loop(dof_body, dof_parent, start, entries, s, mass, h, I_O):
+    nv, B = dof_body.size, s.shape[-1]
+    P, F = np.empty((entries, B)), np.empty((6, B))
+    for d in range(nv):
+        i = dof_body[d]
+        for b in range(B):  # F_d = D^comp_i s_d
+            n_, f_ = inertia_times3(mass[i], vec3(h, i, b), mat3(I_O, i, b), vec3(s, d, b), vec3(s, d, b, 3))
+            for r in range(3):
+                F[r, b], F[3 + r, b] = n_[r], f_[r]
+        c, e = d, start[d]
+        while c >= 0:  # M_cd = s_cᵀ F_d for c = d, λ(d), λ(λ(d)), …
+            for b in range(B):
+                P[e, b] = (s[c, 0, b] * F[0, b] + s[c, 1, b] * F[1, b] + s[c, 2, b] * F[2, b]
+                           + s[c, 3, b] * F[3, b] + s[c, 4, b] * F[4, b] + s[c, 5, b] * F[5, b])
+            c, e = dof_parent[c], e + 1
     return P
 
 
@@ -212,10 +300,22 @@ def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray
     """M full and symmetric, ``(B, nv, nv)``: :func:`mass_matrix_packed` with ``M_dc = M_cd``, zero
     where neither coordinate supports the other."""
     _, row, col = model.tree.packed
-    P = mass_matrix_packed(model, s, D_comp)
-    M = np.zeros((model.nv, model.nv, s.shape[-1]))
-    M[row, col] = M[col, row] = P
-    return np.moveaxis(M, -1, 0)
+    return _unpacked(row, col, model.nv, mass_matrix_packed(model, s, D_comp))
+
+
+@njit(cache=True, error_model="numpy")
+def _unpacked(row, col, nv, P, block=8):
+    """The dense ``(B, nv, nv)`` M of the packed P, ``block`` states at a time (one cache line of P's
+    rows, and those states' M still in cache while they are filled)."""
+    B = P.shape[1]
+    M = np.empty((B, nv, nv))
+    for b0 in range(0, B, block):
+        b1 = min(b0 + block, B)
+        M[b0:b1] = 0.0
+        for e in range(row.size):
+            for b in range(b0, b1):
+                M[b, row[e], col[e]] = M[b, col[e], row[e]] = P[e, b]
+    return M
 
 
 def crba_passes(model: Model, s, D: WorldInertia) -> np.ndarray:
@@ -234,63 +334,63 @@ def ltl_factorization(model: Model, H: np.ndarray) -> np.ndarray:
     """``M = Lᵀ L`` with L lower triangular and as sparse as M (*RBDA* Table 6.3, the LTL
     factorization: a Cholesky factorization in reverse order, which creates no fill-in on a tree):
     for k from the last coordinate up, ``L_kk = √H_kk``, ``L_ki = H_ki / L_kk`` and
-    ``H_ij -= L_ki L_kj`` for i, j in ``dof_ancestors[k]`` (``tree.ltl_updates``). ``H`` is M packed
+    ``H_ij -= L_ki L_kj`` for i, j on the path above k. ``H`` is M packed
     (:func:`mass_matrix_packed`), ``(entries, B)``, and becomes L in place: column k of the packed
     pattern holds ``L_kk`` then row k of L, ``L_k,λ(k)``, ``L_k,λ(λ(k))``, ….
     Raises LinAlgError, naming the joint, if M is not positive definite."""
-    start = model.tree.packed[0]
-    with np.errstate(invalid="ignore", divide="ignore"):  # a non-positive pivot: found below, named
-        for k in reversed(range(model.nv)):
-            H[start[k]] = pivot = np.sqrt(H[start[k]])
-            x, y, entry = model.tree.ltl_updates[k]
-            if entry.size:
-                row = H[start[k] + 1:start[k] + 1 + model.tree.dof_ancestors[k].size]
-                row /= pivot
-                H[entry] -= row[x] * row[y]
+    tree = model.tree
+    start = tree.packed[0]
+    _ltl_factorization_loop(start, tree.packed[1], tree.packed_sizes, H)
     bad = np.flatnonzero(~np.all(H[start] > 0, axis=-1))  # the factorization's first failure: the last
     if bad.size:
-        joint = model.joints[model.tree.dof_body[bad[-1]]].name
+        joint = model.joints[tree.dof_body[bad[-1]]].name
         raise np.linalg.LinAlgError(f"M(q) is not positive definite (joint {joint!r} moves no inertia)")
+    return H
+
+
+@njit(cache=True, error_model="numpy")
+def _ltl_factorization_loop(start, row, sizes, H):
+    B = H.shape[1]
+    for k in range(start.size - 1, -1, -1):
+        e, above = start[k], sizes[k] - 1  # H_kk, then the coordinates above k: row[e + 1 + x], x < above
+        for b in range(B):
+            H[e, b] = np.sqrt(H[e, b])  # L_kk (NaN where not positive: named by the caller)
+        for x in range(1, above + 1):
+            for b in range(B):
+                H[e + x, b] /= H[e, b]  # L_ki
+        for x in range(above):  # H_ij -= L_ki L_kj, j = the x-th coordinate above k, i the y-th (y ≥ x)
+            column_j = start[row[e + 1 + x]]
+            for y in range(x, above):
+                for b in range(B):
+                    H[column_j + y - x, b] -= H[e + 1 + x, b] * H[e + 1 + y, b]
     return H
 
 
 def ltl_solve(model: Model, L: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``M⁻¹ y`` from :func:`ltl_factorization`'s packed ``L (entries, B)`` (*RBDA* Table 6.4):
     ``x = L⁻ᵀ y`` from the last coordinate up, then ``x = L⁻¹ x`` from the root down. ``y (B, nv)``."""
-    x = np.array(y, dtype=float).T
-    start, ancestors = model.tree.packed[0], model.tree.dof_ancestors
-    rows = [L[start[i] + 1:start[i] + 1 + ancestors[i].size] for i in range(model.nv)]  # row i of L, views
-    for i in reversed(range(model.nv)):
-        x[i] /= L[start[i]]
-        x[ancestors[i]] -= rows[i] * x[i]
-    for i in range(model.nv):
-        x[i] -= np.einsum("jb,jb->b", rows[i], x[ancestors[i]])
-        x[i] /= L[start[i]]
-    return x.T
+    tree = model.tree
+    return _ltl_solve_loop(tree.packed[0], tree.packed[1], tree.packed_sizes, L, np.array(y, dtype=float).T.copy()).T
 
 
-# below this many states LAPACK's dense Cholesky, state by state, beats the sparse one's Python loop
-# over coordinates. Measured, forward dynamics, sparse against dense: talos_reduced 1.46 against
-# 0.79 ms at B = 1, 1.99 against 1.54 ms at B = 32; panda 0.47 against 0.34 ms at B = 1, 0.60
-# against 0.70 ms at B = 32. At B = 1024 the sparse one takes half the time of numpy's batched
-# dense Cholesky alone.
-SPARSE_CHOLESKY_MIN_BATCH = 64
-
-
-def spd_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``M⁻¹ y`` for ``M (B, nv, nv)`` positive definite, ``y (B, nv)``, by a Cholesky factorization:
-    the tree's sparse ``M = Lᵀ L`` for a batch (:func:`ltl_factorization`), LAPACK's dense ``L Lᵀ``
-    for a few states (:data:`SPARSE_CHOLESKY_MIN_BATCH`). Raises LinAlgError naming the joint whose
-    pivot is not positive."""
-    _, row, col = model.tree.packed
-    if len(M) >= SPARSE_CHOLESKY_MIN_BATCH:
-        return ltl_solve(model, ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col]), y)
-    try:
-        return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
-                                                check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
-    except np.linalg.LinAlgError:
-        ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col])  # names the joint
-        raise
+@njit(cache=True, error_model="numpy")
+def _ltl_solve_loop(start, row, sizes, L, x):
+    nv, B = x.shape
+    for i in range(nv - 1, -1, -1):  # x = L⁻ᵀ x: x_i /= L_ii, then x_j -= L_ij x_i for j above i
+        e = start[i]
+        for b in range(B):
+            x[i, b] /= L[e, b]
+        for t in range(1, sizes[i]):
+            for b in range(B):
+                x[row[e + t], b] -= L[e + t, b] * x[i, b]
+    for i in range(nv):  # x = L⁻¹ x: x_i -= Σ_j L_ij x_j over j above i, then x_i /= L_ii
+        e = start[i]
+        for t in range(1, sizes[i]):
+            for b in range(B):
+                x[i, b] -= L[e + t, b] * x[row[e + t], b]
+        for b in range(B):
+            x[i, b] /= L[e, b]
+    return x
 
 
 @batched
@@ -302,12 +402,11 @@ def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
 
 @batched
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by Cholesky (:func:`spd_solve`;
-    for a batch the sparse factorization runs on M as CRBA packs it, never a dense M)."""
+    """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by the tree's sparse Cholesky
+    factorization of M as CRBA packs it (:func:`ltl_factorization`, :func:`ltl_solve`; never a dense M).
+    Raises LinAlgError naming the joint whose pivot is not positive."""
     s, D = tree_state(model, q)
     b = rnea_passes(model, s, D, qd, None, model.gravity)
-    if len(q) < SPARSE_CHOLESKY_MIN_BATCH:
-        return spd_solve(model, crba_passes(model, s, D), tau - b)
     L = ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D)))
     return ltl_solve(model, L, tau - b)
 

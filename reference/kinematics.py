@@ -1,10 +1,10 @@
 """Forward kinematics by the seed's forward recursion (seed slide 3), Jacobians, centre of mass.
 
-``T_world_n = T_world_parent(n) · T_parent(n)_n(q_(n))``: every joint's placement in its parent
-(:func:`joint_placements`, all bodies at once), then the world poses one tree level at a time
-(:func:`body_frames`). A revolute joint about the unit axis ``a`` (in the joint frame) rotates by
-Rodrigues' formula, ``R_parent_body = R_parent_joint (1 + sin θ a~ + (1 - cos θ) a~²)``, the three
-constant products precomputed; a free joint's quaternion (x, y, z, w) is turned into its matrix.
+``T_world_n = T_world_parent(n) · T_parent(n)_n(q_(n))``: each joint's placement in its parent, then
+its world pose from its parent's, root first (:func:`body_frames`). A revolute joint about the unit
+axis ``a`` (in the joint frame) rotates by Rodrigues' formula,
+``R_parent_body = R_parent_joint (1 + sin θ a~ + (1 - cos θ) a~²)``, the three constant products
+precomputed; a free joint's quaternion (x, y, z, w) is turned into its matrix.
 Spatial vectors angular first (CONVENTIONS.md).
 
 Internal arrays are **body-major and batch-last** (:mod:`reference.spatial`, "batch-last arrays"):
@@ -16,49 +16,74 @@ from __future__ import annotations
 
 import numpy as np
 
+from numba import njit
+
 from .batch import batched
-from .model import Model
-from .spatial import cross_bl, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, quat_to_matrix, rotate_bl
-from .tree import as_index
-
-
-def joint_placements(model: Model, q: np.ndarray):
-    """Pose of every body in its parent body's frame: ``(R_p_b (n, 3, 3, B), p_p_b (n, 3, B))``.
-
-    ``T_parent_body = T_parent_joint · T_joint(q)``: a rotation about the axis (revolute), a
-    translation along it (prismatic) or the free joint's (p, quaternion) taken from q directly.
-    """
-    B, n = q.shape[0], model.n_bodies
-    qT = q.T
-    R_pj, p_pj = model.T_parent_joint[:, :3, :3, None], model.T_parent_joint[:, :3, 3, None]
-    R = np.empty((n, 3, 3, B))
-    p = np.empty((n, 3, B))
-    R[:], p[:] = R_pj, p_pj
-    idx, qi = model.revolute
-    if idx.size:  # R_parent_joint (1 + sin θ a~ + (1 - cos θ) a~²)
-        theta = qT[qi]
-        coefficients = np.stack([np.ones_like(theta), np.sin(theta), 1.0 - np.cos(theta)], axis=1)  # (k, 3, B)
-        R[as_index(idx)] = (model.rodrigues_terms[idx] @ coefficients).reshape(idx.size, 3, 3, B)
-    idx, qi = model.prismatic
-    if idx.size:
-        p[idx] += rotate_bl(R_pj[idx], model.axes[idx, :, None]) * qT[qi][:, None, :]
-    for body, q0 in zip(*model.floating):
-        quat = q[:, q0 + 3:q0 + 7]
-        R_joint = np.ascontiguousarray(np.moveaxis(quat_to_matrix(quat / np.linalg.norm(quat, axis=-1, keepdims=True)),
-                                                   0, -1))  # contiguous: einsum on the strided view takes 15×
-        p[body] += rotate_bl(R_pj[body], qT[q0:q0 + 3])
-        R[body] = matmul_bl(R_pj[body], R_joint)
-    return R, p
+from .model import PRISMATIC, REVOLUTE, Model
+from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, rotate3,
+                      rotate_bl, vec3)
 
 
 def body_frames(model: Model, q: np.ndarray):
     """World rotation and origin of every body, ``(R (n, 3, 3, B), p (n, 3, B))``, by the forward
-    recursion ``R_w_b = R_w_λ R_λ_b``, ``p_w_b = p_w_λ + R_w_λ p_λ_b`` over the tree levels."""
-    R, p = joint_placements(model, q)
-    for level in model.tree.levels[1:]:
-        R_parent = R[level.parents]
-        p[level.bodies] = p[level.parents] + rotate_bl(R_parent, p[level.bodies])
-        R[level.bodies] = matmul_bl(R_parent, R[level.bodies])
+    recursion ``R_w_b = R_w_λ R_λ_b``, ``p_w_b = p_w_λ + R_w_λ p_λ_b``, root first
+    (:func:`_body_frames_loop`)."""
+    return _body_frames_loop(model.parents, model.joint_kind, model.q_start, model.T_parent_joint,
+                             model.rodrigues_terms, model.axes, np.ascontiguousarray(q.T))
+
+
+@njit(cache=True, error_model="numpy")
+def _body_frames_loop(parent, kind, q_start, T_parent_joint, rodrigues, axes, q):
+    """:func:`body_frames` as loops over bodies (root first) and states, ``q (nq, B)``.
+
+    The pose of body i in its parent, ``T_λ_i = T_λ_joint · T_joint(q_i)``: a revolute joint about
+    the unit axis a rotates by Rodrigues' formula, ``R_λ_i = R_λ_joint (1 + sin θ a~ + (1 - cos θ) a~²)``
+    (the three constant products precomputed: ``rodrigues[i, 3 r + c]``); a prismatic one moves
+    ``p_λ_i = p_λ_joint + R_λ_joint a q_i``; a free joint's (p, quaternion x, y, z, w) come from q."""
+    n, B = parent.size, q.shape[1]
+    R, p = np.empty((n, 3, 3, B)), np.empty((n, 3, B))
+    R_l, p_l = np.empty((3, 3, B)), np.empty((3, B))  # T_λ_i of the body at hand
+    for i in range(n):
+        k, q0 = parent[i], q_start[i]
+        for r in range(3):
+            for b in range(B):
+                p_l[r, b] = T_parent_joint[i, r, 3]
+        if kind[i] == REVOLUTE:
+            for b in range(B):
+                theta = q[q0, b]
+                sin, one_minus_cos = np.sin(theta), 1.0 - np.cos(theta)
+                for e in range(9):
+                    R_l[e // 3, e % 3, b] = rodrigues[i, e, 0] + rodrigues[i, e, 1] * sin + rodrigues[i, e, 2] * one_minus_cos
+        elif kind[i] == PRISMATIC:
+            for r in range(3):
+                a_r = T_parent_joint[i, r, 0] * axes[i, 0] + T_parent_joint[i, r, 1] * axes[i, 1] + T_parent_joint[i, r, 2] * axes[i, 2]
+                for b in range(B):
+                    p_l[r, b] += a_r * q[q0, b]
+                for c in range(3):
+                    for b in range(B):
+                        R_l[r, c, b] = T_parent_joint[i, r, c]
+        else:  # the free joint: R_λ_joint · R(quaternion), p_λ_joint + R_λ_joint p
+            for b in range(B):
+                x, y, z, w = q[q0 + 3, b], q[q0 + 4, b], q[q0 + 5, b], q[q0 + 6, b]
+                norm2 = x * x + y * y + z * z + w * w
+                Rq = ((1 - 2 * (y * y + z * z) / norm2, 2 * (x * y - z * w) / norm2, 2 * (x * z + y * w) / norm2),
+                      (2 * (x * y + z * w) / norm2, 1 - 2 * (x * x + z * z) / norm2, 2 * (y * z - x * w) / norm2),
+                      (2 * (x * z - y * w) / norm2, 2 * (y * z + x * w) / norm2, 1 - 2 * (x * x + y * y) / norm2))
+                for r in range(3):
+                    p_l[r, b] += (T_parent_joint[i, r, 0] * q[q0, b] + T_parent_joint[i, r, 1] * q[q0 + 1, b]
+                                  + T_parent_joint[i, r, 2] * q[q0 + 2, b])
+                    for c in range(3):
+                        R_l[r, c, b] = (T_parent_joint[i, r, 0] * Rq[0][c] + T_parent_joint[i, r, 1] * Rq[1][c]
+                                        + T_parent_joint[i, r, 2] * Rq[2][c])
+        if k < 0:
+            R[i], p[i] = R_l, p_l
+            continue
+        for r in range(3):  # R_w_i = R_w_λ R_λ_i, p_w_i = p_w_λ + R_w_λ p_λ_i
+            for b in range(B):
+                p[i, r, b] = p[k, r, b] + R[k, r, 0, b] * p_l[0, b] + R[k, r, 1, b] * p_l[1, b] + R[k, r, 2, b] * p_l[2, b]
+            for c in range(3):
+                for b in range(B):
+                    R[i, r, c, b] = R[k, r, 0, b] * R_l[0, c, b] + R[k, r, 1, b] * R_l[1, c, b] + R[k, r, 2, b] * R_l[2, c, b]
     return R, p
 
 
@@ -88,11 +113,21 @@ def motion_subspaces(model: Model, R: np.ndarray, p: np.ndarray) -> np.ndarray:
     ``s = X_world_body S``: the angular part rotates, ``ω_w = R S_ω``, and the linear part is the
     velocity of the point at the world origin, ``v_O = R S_v + p × ω_w`` (seed slide 4).
     """
-    s = np.empty((model.nv, 6, R.shape[-1]))
-    for bodies, coords in model.tree.columns:
-        R_b, S = R[bodies], model.S_body[coords, :, None]
-        s[coords, :3] = w = rotate_bl(R_b, S[:, :3])
-        s[coords, 3:] = rotate_bl(R_b, S[:, 3:]) + cross_bl(p[bodies], w)
+    return _motion_subspaces_loop(model.tree.dof_body, model.S_body, R, p)
+
+
+@njit(cache=True, error_model="numpy")
+def _motion_subspaces_loop(dof_body, S_body, R, p):
+    nv, B = dof_body.size, R.shape[-1]
+    s = np.empty((nv, 6, B))
+    for c in range(nv):
+        i, S_w, S_v = dof_body[c], (S_body[c, 0], S_body[c, 1], S_body[c, 2]), (S_body[c, 3], S_body[c, 4], S_body[c, 5])
+        for b in range(B):
+            R_i = mat3(R, i, b)
+            w = rotate3(R_i, S_w)
+            v = add3(rotate3(R_i, S_v), cross3(vec3(p, i, b), w))
+            for r in range(3):
+                s[c, r, b], s[c, 3 + r, b] = w[r], v[r]
     return s
 
 

@@ -19,6 +19,7 @@ from .spatial import inertia_parts, skew
 from .tree import Tree
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+REVOLUTE, PRISMATIC, FLOATING = 0, 1, 2  # Model.joint_kind: how each joint moves its body (for the loops)
 
 
 @dataclass(frozen=True)
@@ -101,11 +102,9 @@ class Model:
         # R_parent_joint (1, a~, a~²) of every joint, (n, 9, 3): Rodrigues' formula for a revolute one
         R_pj, A = self.T_parent_joint[:, :3, :3], skew(self.axes)
         self.rodrigues_terms = np.stack([R_pj, R_pj @ A, R_pj @ A @ A], axis=-1).reshape(n, 9, 3)
-        # joints by type: (bodies, q indices) of the revolute and prismatic ones, free joints
-        q_index = np.array([j.q_index for j in self.joints], dtype=int)
-        for jtype in ("revolute", "prismatic", "floating"):
-            idx = np.array([i for i, j in enumerate(self.joints) if j.type == jtype], dtype=int)
-            setattr(self, jtype, (idx, q_index[idx]))
+        #: REVOLUTE, PRISMATIC or FLOATING per joint, and its first q coordinate
+        self.joint_kind = np.array([("revolute", "prismatic", "floating").index(j.type) for j in self.joints], dtype=int)
+        self.q_start = np.array([j.q_index for j in self.joints], dtype=int)
         self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
 
     @property

@@ -17,6 +17,7 @@ import ctypes
 import ctypes.util
 
 import numpy as np
+from numba import njit
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -298,14 +299,54 @@ def cross_motion_bl(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.concatenate([cross_bl(wa, wb), cross_bl(va, wb) + cross_bl(wa, vb)], axis=-2)
 
 
-def cross_force_bl(a: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """``a ×* f = crf(a) f`` for a motion a and a force f ``(..., 6, B)``: ``[ω × n + v × f; ω × f]``."""
-    wa, va, n, fl = a[..., :3, :], a[..., 3:, :], f[..., :3, :], f[..., 3:, :]
-    return np.concatenate([cross_bl(wa, n) + cross_bl(va, fl), cross_bl(wa, fl)], axis=-2)
-
-
 def inertia_times_bl(mass, h: np.ndarray, I_O: np.ndarray, m_vec: np.ndarray) -> np.ndarray:
     """:func:`inertia_times` batch last: ``[I_O ω + h × v; m v - h × ω]``, ``mass (..., 1, 1)``
     (or per state), ``h (..., 3, B)``, ``I_O (..., 3, 3, B)``, ``m_vec (..., 6, B)``."""
     w, v = m_vec[..., :3, :], m_vec[..., 3:, :]
     return np.concatenate([rotate_bl(I_O, w) + cross_bl(h, v), mass * v - cross_bl(h, w)], axis=-2)
+
+
+# ---------------------------------------------------------------- one state, as tuples (inside the loops)
+#
+# The passes of :mod:`reference.kinematics` and :mod:`reference.dynamics` are loops compiled by numba
+# (``@njit``), innermost over the states. Inside them a 3-vector of one body at one state is a tuple
+# (``vec3(p, i, b)``), a 3 × 3 matrix a tuple of its rows: plain values the compiler keeps in
+# registers, so the loop over the states runs several states per instruction (SIMD).
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def vec3(a, i, b, k=0):
+    """``a[i, k:k+3, b]`` as a tuple (one body's 3-vector at state b)."""
+    return a[i, k, b], a[i, k + 1, b], a[i, k + 2, b]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def mat3(A, i, b):
+    """``A[i, :, :, b]`` as a tuple of rows."""
+    return ((A[i, 0, 0, b], A[i, 0, 1, b], A[i, 0, 2, b]), (A[i, 1, 0, b], A[i, 1, 1, b], A[i, 1, 2, b]),
+            (A[i, 2, 0, b], A[i, 2, 1, b], A[i, 2, 2, b]))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def cross3(a, b):
+    """``a × b`` of two tuples."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rotate3(A, x):
+    """``A x`` for a matrix given as rows."""
+    return (A[0][0] * x[0] + A[0][1] * x[1] + A[0][2] * x[2], A[1][0] * x[0] + A[1][1] * x[1] + A[1][2] * x[2],
+            A[2][0] * x[0] + A[2][1] * x[1] + A[2][2] * x[2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def add3(a, b):
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def inertia_times3(m, h, I_O, w, v):
+    """:func:`inertia_times` at one state: ``D (ω, v) = (I_O ω + h × v, m v - h × ω)``, two tuples."""
+    hw = cross3(h, w)
+    return add3(rotate3(I_O, w), cross3(h, v)), (m * v[0] - hw[0], m * v[1] - hw[1], m * v[2] - hw[2])

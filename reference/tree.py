@@ -2,14 +2,11 @@
 Algorithms* (RBDA), §4.1.2: the parent array λ, supports κ, subtrees ν).
 
 Bodies are numbered so that ``parent[i] < i`` (the project's depth-first joint order), the world
-is ``-1``. Every table here is O(n) or O(nv): the recursions of :mod:`reference.dynamics` walk
-``parent`` one tree level at a time (all bodies of one depth at once, over the whole batch), so a
-5000-link chain needs no n × n table. The two sums every pass is built from:
-
-- :meth:`Tree.sum_over_supports`: ``x_i ← Σ_{k ∈ κ(i)} x_k`` (root first: ``x_i += x_λ(i)``),
-  what the forward passes do (velocities, accelerations, forward kinematics);
-- :meth:`Tree.sum_over_subtrees`: ``x_i ← Σ_{k ∈ ν(i)} x_k`` (leaves first: ``x_λ(i) += x_i``),
-  what the backward passes do (composite inertias, joint forces).
+is ``-1``. Every table here is O(n) or O(nv), so a 5000-link chain needs no n × n table: the
+passes of :mod:`reference.dynamics` loop over the bodies in that order (a forward pass, root first:
+``x_i = x_λ(i) + …``, sums over the supports κ(i)) or in reverse (a backward pass, leaves first:
+``x_λ(i) += x_i``, sums over the subtrees ν(i)); :meth:`Tree.sum_over_subtrees` is the backward sum
+in numpy, one tree level at a time.
 
 A joint with several velocity coordinates (the free joint) is, for the coordinate tables, a chain
 of one-coordinate joints with massless bodies in between (RBDA §4.4): ``dof_parent`` is that
@@ -71,11 +68,6 @@ class Tree:
         body_first = self.dof_body[first]
         last_of_parent = np.array([self.last_dof(self.parent[i]) for i in body_first], dtype=int)
         self.dof_parent[first] = last_of_parent
-        #: ``(bodies, coordinates)`` pairs that cover every coordinate once, ``coordinates[k]`` one of
-        #: ``bodies[k]``'s (the j-th of every joint with as many coordinates): per-coordinate work
-        #: then reads each body's arrays through a slice, without gathering them per coordinate
-        self.columns = [(as_index(bodies), as_index(self.dof_start[bodies] + j))
-                        for k in np.unique(self.dofs) for bodies in [np.flatnonzero(self.dofs == k)] for j in range(k)]
 
     def _level(self, bodies: np.ndarray) -> Level:
         parents = self.parent[bodies]
@@ -126,17 +118,10 @@ class Tree:
         return start, row, np.repeat(np.arange(sizes.size), sizes)
 
     @cached_property
-    def ltl_updates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """``ltl_updates[k] = (x, y, entry)``: every pair of positions ``y ≥ x`` in ``dof_ancestors[k]``
-        and the packed entry (:attr:`packed`) of ``H_ij``, ``i = dof_ancestors[k][y]``,
-        ``j = dof_ancestors[k][x]`` (i on the path from j up: the entry y - x up in column j), which
-        step k of the LTL factorization updates (*RBDA* Table 6.3). Built on first use, O(Σ depth²)."""
+    def packed_sizes(self) -> np.ndarray:
+        """Entries of each column of :attr:`packed`: 1 + the coordinates above it."""
         start = self.packed[0]
-        out = []
-        for ancestors in self.dof_ancestors:
-            x, y = np.triu_indices(ancestors.size)
-            out.append((x, y, start[ancestors[x]] + y - x))
-        return out
+        return np.diff(np.append(start, self.packed[1].size))
 
     def supports(self) -> np.ndarray:
         """``supports[i, c]``: coordinate c is in κ(i), it moves body i. Dense (n × nv): for the
@@ -146,12 +131,6 @@ class Tree:
             out[i] = False if self.parent[i] < 0 else out[self.parent[i]]
             out[i, self.dof_start[i]:self.dof_start[i] + self.dofs[i]] = True
         return out
-
-    def sum_over_supports(self, x: np.ndarray) -> np.ndarray:
-        """In place, root first: ``x_i += x_λ(i)``, so ``x_i`` becomes ``Σ_{k ∈ κ(i)} x_k``."""
-        for level in self.levels[1:]:
-            x[level.bodies] += x[level.parents]
-        return x
 
     def sum_over_subtrees(self, x: np.ndarray) -> np.ndarray:
         """In place, leaves first: ``x_λ(i) += x_i``, so ``x_i`` becomes ``Σ_{k ∈ ν(i)} x_k``."""

@@ -10,6 +10,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+import scipy.linalg
 from scipy.spatial.transform import Rotation
 
 import reference as rd
@@ -301,22 +302,22 @@ def test_forward_dynamics_names_the_joint_that_moves_no_inertia(rng):
     """M singular: the sparse Cholesky factorization stops at the pivot of the joint that carries nothing."""
     model = _serial_chain(4)
     model = dataclasses.replace(model, body_inertia=np.concatenate([model.body_inertia[:3], np.zeros((1, 6, 6))]))
-    for B in (1, dynamics.SPARSE_CHOLESKY_MIN_BATCH):  # the dense and the sparse factorization
+    for B in (1, 64):  # one state and a batch
         q, v = rng.uniform(-1, 1, size=(2, B, model.nv))
         with pytest.raises(np.linalg.LinAlgError, match="joint 'j3'"):
             rd.forward_dynamics(model, q, v, v)
 
 
-def test_sparse_and_dense_cholesky_agree(rng):
-    """Forward dynamics of a batch (sparse M = LᵀL) and of its states one by one (LAPACK's L Lᵀ)."""
+def test_sparse_cholesky_agrees_with_lapacks_dense_one(rng):
+    """Forward dynamics by the tree's sparse M = LᵀL against LAPACK's dense L Lᵀ on CRBA's full M."""
     model = catalog_model("talos_reduced")
-    B = dynamics.SPARSE_CHOLESKY_MIN_BATCH
+    B = 16
     q = rd.random_configuration(model, rng, B)
     v, tau = rng.normal(size=(2, B, model.nv))
-    batch = rd.forward_dynamics(model, q, v, tau)
-    for i in (0, B - 1):
-        single = rd.forward_dynamics(model, q[i], v[i], tau[i])
-        assert np.abs(batch[i] - single).max() <= ROUNDING * max(1.0, np.abs(single).max())
+    M, b = rd.crba(model, q), rd.bias(model, q, v)
+    dense = np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi), yi) for Mi, yi in zip(M, tau - b)])
+    sparse = rd.forward_dynamics(model, q, v, tau)
+    assert np.abs(sparse - dense).max() <= ROUNDING * max(1.0, np.abs(dense).max())
 
 
 def test_packed_mass_matrix_is_the_pattern_of_m_and_its_factor_gives_m_back(model, rng):

@@ -1,0 +1,73 @@
+"""Do the timings repeat? Two identical ``harness report`` runs back to back, their ratios compared.
+
+``python -m benchmarks.repeatability [--robots panda,talos_reduced] [--runs 2]``: each run is a
+separate ``harness report`` (aligned mode, no identities/simulate/loops sections) with its own empty
+cache, so every timing is measured again in new processes. For every (robot, engine, path,
+quantity) timed in both runs, the change of ``ratio_to_pinocchio`` between the first run and each
+later one; printed: how many ratios moved less than ±10 % (issue 12's target: ≥ 90 %), the median
+and 90th-percentile change, and the ratios that moved most. ``--json FILE`` writes the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+KEYS = ["robot", "engine", "path", "quantity"]
+WITHIN = 0.10
+
+
+def run_report(robots: str, out: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "harness.cli", "report", "--robots", robots, "--modes", "aligned",
+                    "--skip", "identities,simulate,loops", "--out", str(out / "report"), "--cache", str(out / "cache"),
+                    "--quiet"], check=False, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def compare(first: pd.DataFrame, later: pd.DataFrame) -> pd.DataFrame:
+    """Per timed call in both: the two ratios and ``change = later / first - 1``."""
+    ratio = "ratio_to_pinocchio"
+    both = first[KEYS + [ratio]].merge(later[KEYS + [ratio]], on=KEYS, suffixes=("_1", "_2")).dropna()
+    both = both[both["engine"] != "pinocchio"]  # its own ratio is 1 by definition
+    both["change"] = both[f"{ratio}_2"] / both[f"{ratio}_1"] - 1
+    return both
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", default="panda,talos_reduced")
+    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--json", metavar="FILE")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as folder:
+        frames, seconds = [], []
+        for i in range(args.runs):
+            out = Path(folder) / f"run{i}"
+            seconds.append(run_report(args.robots, out))
+            frames.append(pd.read_csv(out / "report" / "timings.csv"))
+    rows = []
+    for i, later in enumerate(frames[1:], start=2):
+        both = compare(frames[0], later)
+        change = both["change"].abs()
+        rows.append({"runs": f"1 vs {i}", "ratios": len(both), "within_10pct": float((change <= WITHIN).mean()),
+                     "median_change": float(change.median()), "p90_change": float(change.quantile(0.9))})
+        worst = both.reindex(change.sort_values(ascending=False).index).head(8)
+        print(f"run 1 vs run {i}: the ratios that moved most\n{worst.to_string(index=False)}\n")
+    table = pd.DataFrame(rows)
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
+    print("seconds per run:", ", ".join(f"{s:.0f}" for s in seconds))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"robots": args.robots, "seconds": seconds, "comparisons": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
