@@ -48,7 +48,7 @@ from numba import njit
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspaces
 from .model import Model
-from .spatial import add3, cross3, inertia_times3, inertia_times_bl, mat3, rotate3, vec3
+from .spatial import add3, cross3, inertia_times3, inertia_times_bl, mat3, parallel_axis3, rotate3, vec3
 
 
 class WorldInertia(NamedTuple):
@@ -80,13 +80,12 @@ def _body_inertias_loop(mass, com, I_C, R, p):
         for b in range(B):
             R_i = mat3(R, i, b)
             c = add3(vec3(p, i, b), rotate3(R_i, com_i))
-            cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+            shift = parallel_axis3(m, c)
             for r in range(3):
                 h[i, r, b] = m * c[r]
                 RI_r = rotate3(I_Ci, R_i[r])  # row r of R I_C (I_C is symmetric)
                 for k in range(3):
-                    I_O[i, r, k, b] = (RI_r[0] * R_i[k][0] + RI_r[1] * R_i[k][1] + RI_r[2] * R_i[k][2]
-                                       + m * ((cc if r == k else 0.0) - c[r] * c[k]))
+                    I_O[i, r, k, b] = RI_r[0] * R_i[k][0] + RI_r[1] * R_i[k][1] + RI_r[2] * R_i[k][2] + shift[r][k]
     return h, I_O
 
 

@@ -20,8 +20,8 @@ from numba import njit
 
 from .batch import batched
 from .model import PRISMATIC, REVOLUTE, Model
-from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate, rotate3,
-                      rotate_bl, vec3)
+from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate,
+                      quat_to_matrix3, rotate3, rotate_bl, vec3)
 
 
 def body_frames(model: Model, q: np.ndarray):
@@ -63,18 +63,16 @@ def _body_frames_loop(parent, kind, q_start, T_parent_joint, rodrigues, axes, q)
                     for b in range(B):
                         R_l[r, c, b] = T_parent_joint[i, r, c]
         else:  # the free joint: R_λ_joint · R(quaternion), p_λ_joint + R_λ_joint p
+            R_pj = mat3(T_parent_joint[:, :3, :3, None], i, 0)
             for b in range(B):
                 x, y, z, w = q[q0 + 3, b], q[q0 + 4, b], q[q0 + 5, b], q[q0 + 6, b]
-                norm2 = x * x + y * y + z * z + w * w
-                Rq = ((1 - 2 * (y * y + z * z) / norm2, 2 * (x * y - z * w) / norm2, 2 * (x * z + y * w) / norm2),
-                      (2 * (x * y + z * w) / norm2, 1 - 2 * (x * x + z * z) / norm2, 2 * (y * z - x * w) / norm2),
-                      (2 * (x * z - y * w) / norm2, 2 * (y * z + x * w) / norm2, 1 - 2 * (x * x + y * y) / norm2))
+                norm = np.sqrt(x * x + y * y + z * z + w * w)
+                R_j = quat_to_matrix3((x / norm, y / norm, z / norm, w / norm))
+                shift = rotate3(R_pj, (q[q0, b], q[q0 + 1, b], q[q0 + 2, b]))
                 for r in range(3):
-                    p_l[r, b] += (T_parent_joint[i, r, 0] * q[q0, b] + T_parent_joint[i, r, 1] * q[q0 + 1, b]
-                                  + T_parent_joint[i, r, 2] * q[q0 + 2, b])
+                    p_l[r, b] += shift[r]
                     for c in range(3):
-                        R_l[r, c, b] = (T_parent_joint[i, r, 0] * Rq[0][c] + T_parent_joint[i, r, 1] * Rq[1][c]
-                                        + T_parent_joint[i, r, 2] * Rq[2][c])
+                        R_l[r, c, b] = R_pj[r][0] * R_j[0][c] + R_pj[r][1] * R_j[1][c] + R_pj[r][2] * R_j[2][c]
         if k < 0:
             R[i], p[i] = R_l, p_l
             continue

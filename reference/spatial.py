@@ -78,20 +78,12 @@ def motion_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def parallel_axis(mass, com: np.ndarray, batch_last: bool = False) -> np.ndarray:
+def parallel_axis(mass, com: np.ndarray) -> np.ndarray:
     """The parallel-axis theorem's term ``m (|c|² 1 - c cᵀ) = -m c~ c~``: ``I_O = I_C + parallel_axis(m, c)``
-    moves a rotational inertia from the centre of mass C to a point O with ``c = C - O``. The one
-    place the theorem is written; components last (``com (..., 3)`` gives ``(..., 3, 3)``), or
-    ``batch_last`` (``com (..., 3, B)`` gives ``(..., 3, 3, B)``, mass ``(...)``)."""
+    moves a rotational inertia from the centre of mass C to a point O with ``c = C - O``. The place
+    the theorem is written for arrays, components last (``com (..., 3)`` gives ``(..., 3, 3)``); the
+    compiled loops use the same formula at one state, :func:`parallel_axis3` (tested against this)."""
     c = np.asarray(com, dtype=float)
-    if batch_last:
-        m = np.asarray(mass, dtype=float)[..., None, None]
-        mc = m * c
-        out = c[..., :, None, :] * -mc[..., None, :, :]  # the outer product (einsum: 1.5× the time)
-        mc2 = np.einsum("...ib,...ib->...b", c, mc)
-        for i in range(3):
-            out[..., i, i, :] += mc2
-        return out
     m = np.asarray(mass, dtype=float)[..., None, None]
     return m * (np.einsum("...i,...i->...", c, c)[..., None, None] * np.eye(3) - c[..., :, None] * c[..., None, :])
 
@@ -343,6 +335,24 @@ def rotate3(A, x):
 @njit(cache=True, error_model="numpy", inline="always")
 def add3(a, b):
     return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_to_matrix3(quat):
+    """:func:`quat_to_matrix` at one state: the rotation of the unit quaternion (x, y, z, w), as rows."""
+    x, y, z, w = quat
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def parallel_axis3(m, c):
+    """:func:`parallel_axis` at one state: ``m (|c|² 1 - c cᵀ)`` as rows."""
+    cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    return ((m * (cc - c[0] * c[0]), -m * c[0] * c[1], -m * c[0] * c[2]),
+            (-m * c[1] * c[0], m * (cc - c[1] * c[1]), -m * c[1] * c[2]),
+            (-m * c[2] * c[0], -m * c[2] * c[1], m * (cc - c[2] * c[2])))
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -75,3 +75,18 @@ def test_freed_arrays_are_reused_without_page_faults():
     for _ in range(5):
         np.ones(300_000)
     assert resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before < 100
+
+
+def test_the_loops_one_state_algebra_is_the_array_algebra(rng):
+    """The compiled loops' tuple forms (one state) against the array functions they repeat."""
+    m, c, w, v, h = rng.uniform(0.5, 2.0), *rng.normal(size=(4, 3))
+    I_O = sp.spatial_inertia(m, h / m, np.diag([0.1, 0.2, 0.3]))
+    rows = lambda A: tuple(tuple(r) for r in A)  # noqa: E731
+    np.testing.assert_allclose(np.array(sp.parallel_axis3(m, tuple(c))), sp.parallel_axis(m, c), atol=TOL)
+    np.testing.assert_allclose(np.array(sp.cross3(tuple(w), tuple(v))), np.cross(w, v), atol=TOL)
+    np.testing.assert_allclose(np.array(sp.rotate3(rows(I_O[:3, :3]), tuple(w))), I_O[:3, :3] @ w, atol=TOL)
+    quat = rng.normal(size=4)
+    quat /= np.linalg.norm(quat)
+    np.testing.assert_allclose(np.array(sp.quat_to_matrix3(tuple(quat))), sp.quat_to_matrix(quat), atol=TOL)
+    n, f = sp.inertia_times3(m, tuple(h), rows(I_O[:3, :3]), tuple(w), tuple(v))
+    np.testing.assert_allclose(np.concatenate([n, f]), I_O @ np.concatenate([w, v]), atol=TOL)
