@@ -13,6 +13,15 @@ the fastest of ``sub_blocks`` short blocks (one block for a call ten blocks long
 shared machine a block the scheduler interrupted only gets slower, so the fastest is the call's own
 cost. It stops when the 95 % confidence interval of every
 median ratio is within ±``target`` (or at a round cap or a time budget).
+
+Times are **CPU time of the process** (``time.process_time``: every thread of it, so an engine
+that computes on several threads is charged for all of them), not wall time: on a shared machine
+the wall clock also counts the moments the process waits for a core, which land on one call and
+not on the next, and do not repeat from one run to the next. Measured with two identical
+``benchmarks.repeatability`` runs (panda and talos_reduced, every engine, while other jobs loaded
+the 2-core machine): with wall time 94 % of the ratios to Pinocchio repeated within ±10 % and the
+reference's 4 ms batch calls moved up to 77 %; with CPU time see ``benchmarks/repeatability.py``'s
+last figures in the README.
 """
 
 from __future__ import annotations
@@ -25,11 +34,12 @@ import numpy as np
 
 
 def _block(fn, args, n: int) -> float:
+    """CPU seconds of this process that ``n`` calls take (see the module's docstring: why not wall time)."""
     k = len(args)
-    start = time.perf_counter()
+    start = time.process_time()
     for i in range(n):
         fn(*args[i % k])
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 def _calibrate(fn, args, block_seconds: float) -> int:
