@@ -19,9 +19,10 @@ that computes on several threads is charged for all of them), not wall time: on 
 the wall clock also counts the moments the process waits for a core, which land on one call and
 not on the next, and do not repeat from one run to the next. Measured with two identical
 ``benchmarks.repeatability`` runs (panda and talos_reduced, every engine, while other jobs loaded
-the 2-core machine): with wall time 94 % of the ratios to Pinocchio repeated within ±10 % and the
-reference's 4 ms batch calls moved up to 77 %; with CPU time see ``benchmarks/repeatability.py``'s
-last figures in the README.
+the 2-core machine, load 3 to 5): with wall time 94 % of the 170 ratios to Pinocchio repeated within
+±10 % and the reference's 4 ms batch calls moved up to 77 %; with CPU time 93-100 % (four pairs of
+runs; median change 0.8-1.6 %, largest 16 %). What still moves is mostly the baseline itself: Pinocchio's
+own time shifts a few percent from one process to the next, and every ratio of that quantity with it.
 """
 
 from __future__ import annotations
