@@ -8,7 +8,9 @@ changes is listed in the report as part of the comparison mode.
 The copies live in a private folder of this user (:data:`CACHE`, mode 0700; ``RBD_HARNESS_URDF_CACHE``
 moves it), named by the hash of their content and checked against it before each use: a copy that was
 edited, or a file, link or folder planted in its place, is named in a warning, removed and written
-again, never used.
+again, never used. ``--fresh`` (:func:`clear`) writes every copy a run uses again, atomically, rather
+than deleting the folder: another run reading the same copies at that moment sees the old file or
+the new one, never none.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import os
 import shutil
 import stat
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
@@ -41,10 +44,23 @@ def private_dir() -> Path:
     return CACHE
 
 
+REWRITE_VAR = "RBD_HARNESS_URDF_REWRITE"  # set by clear(): this process and the workers it starts rewrite every copy
+UNUSED_SECONDS = 7 * 24 * 3600  # a copy folder not written or read for this long is removed by clear()
+
+
 def clear() -> None:
-    """Remove every prepared copy (``--fresh``): the next use writes them again."""
-    if CACHE.is_dir() and not CACHE.is_symlink():
-        shutil.rmtree(CACHE)
+    """``--fresh``: every copy this process and its workers use is written again (:func:`store`),
+    and copy folders unused for :data:`UNUSED_SECONDS` are removed. Nothing a run beside this one
+    may be reading is deleted."""
+    os.environ[REWRITE_VAR] = "1"
+    if not CACHE.is_dir() or CACHE.is_symlink():
+        return
+    for folder in CACHE.iterdir():
+        try:
+            if time.time() - max(os.lstat(folder).st_mtime, os.lstat(folder).st_atime) > UNUSED_SECONDS:
+                _remove(folder)
+        except OSError:  # removed by another run meanwhile
+            pass
 
 
 def _remove(path: Path) -> None:
@@ -60,12 +76,14 @@ def store(data: bytes, name: str) -> Path:
     folder = private_dir() / hashlib.sha256(data).hexdigest()[:24]
     dst = folder / name
     try:
-        if stat.S_ISDIR(os.lstat(folder).st_mode) and stat.S_ISREG(os.lstat(dst).st_mode) and dst.read_bytes() == data:
+        if (not os.environ.get(REWRITE_VAR) and stat.S_ISDIR(os.lstat(folder).st_mode)
+                and stat.S_ISREG(os.lstat(dst).st_mode) and dst.read_bytes() == data):
             return dst
     except OSError:
         pass
     for path, what in ((folder, "folder"), (dst, "copy")):
-        if os.path.lexists(path) and (path is dst or not stat.S_ISDIR(os.lstat(path).st_mode)):
+        if os.path.lexists(path) and (path is dst or not stat.S_ISDIR(os.lstat(path).st_mode)) \
+                and not _is_copy(path, data):
             warnings.warn(f"{path}: a prepared URDF {what} that does not match its content hash (edited or "
                           "planted); removed and written again", stacklevel=2)
             _remove(path)
@@ -75,6 +93,14 @@ def store(data: bytes, name: str) -> Path:
         f.write(data)
     os.replace(tmp, dst)
     return dst
+
+
+def _is_copy(path: Path, data: bytes) -> bool:
+    """``path`` is a regular file (not a link) holding exactly ``data``: a good copy, rewritten in place."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode) and path.read_bytes() == data
+    except OSError:
+        return False
 
 
 def package_roots(extra=()) -> list[Path]:

@@ -201,13 +201,20 @@ def test_a_shared_or_foreign_cache_folder_is_refused(private_cache, tree_urdf):
         urdf_prep.prepare_urdf(tree_urdf)
 
 
-def test_fresh_rebuilds_the_prepared_copies(private_cache, tree_urdf, tmp_path):
-    urdf_prep.prepare_urdf(tree_urdf)
-    stale = private_cache / ("0" * 24)
-    stale.mkdir()
+def test_fresh_rewrites_the_prepared_copies_and_deletes_none_in_use(private_cache, tree_urdf, tmp_path, monkeypatch):
+    """--fresh writes each copy again (a new file renamed over the old: a run reading it beside this
+    one sees one or the other, never none) and removes only copy folders unused for a week."""
+    monkeypatch.delenv(urdf_prep.REWRITE_VAR, raising=False)  # and restored after the test
+    copy = urdf_prep.prepare_urdf(tree_urdf)  # the copy the Pinocchio adapter reads in aligned mode
+    before, content = os.stat(copy).st_ino, copy.read_bytes()
+    unused, recent = private_cache / ("0" * 24), private_cache / ("1" * 24)
+    unused.mkdir()
+    recent.mkdir()
+    week_ago = time.time() - urdf_prep.UNUSED_SECONDS - 60
+    os.utime(unused, (week_ago, week_ago))
     run_tasks(config(tmp_path, [robot(tree_urdf)], ["pinocchio"], modes=["aligned"], resume=False))
-    assert not stale.exists()  # removed by --fresh
-    assert list(private_cache.glob("*/tree.urdf"))  # and the engine's copy written again
+    assert copy.read_bytes() == content and os.stat(copy).st_ino != before  # written again, in place
+    assert not unused.exists() and recent.exists()
 
 
 @pytest.mark.parametrize("option, value, message", [
