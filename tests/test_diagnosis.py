@@ -311,6 +311,23 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("robot", ["double_pendulum", "z1"])
+def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
+    """Drake as loaded keeps each joint's URDF damping (its bias, inverse and forward dynamics): the
+    diagnosis names every damped joint with the URDF's value, proven, and nothing else."""
+    if not _installed("drake"):
+        pytest.skip("drake is not installed")
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load("drake", r.path, r.floating_base, "as_loaded", robot)
+    d = diagnose(engine, robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
+    assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(urdf, rel=1e-6)
+    assert {f.kind for f in d.findings} == {"damping"}
+
+
 def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():
     """MuJoCo as loaded on panda: the finger <mimic> is a joint equality, so the fingers' leftover
     force is one force per state along q̇_j - m q̇_i plus each finger's own URDF damping (2 equations a

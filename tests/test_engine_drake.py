@@ -155,8 +155,9 @@ def test_mimic_refusals_carry_drakes_message():
 
 
 def test_damping_kept_as_loaded():
-    """z1's joints have <dynamics damping>: as loaded, Drake's inverse dynamics adds D v (D from the
-    URDF), the rigid-body bias does not, and the notes list the damped joints."""
+    """z1's joints have <dynamics damping>: as loaded, Drake's inverse dynamics and bias add D v (D from
+    the URDF: M q̈ + b = τ with the plant's forces), the mass matrix is the URDF's, and the notes list
+    the damped joints."""
     loaded, ref = pair("z1", "as_loaded")
     robot = etree.parse(str(get("z1").path)).getroot()
     damping = {j.get("name"): float(j.find("dynamics").get("damping", 0)) for j in robot.iter("joint")
@@ -165,7 +166,8 @@ def test_damping_kept_as_loaded():
     assert D.any()
     q, v, a = next(states(ref.model))
     assert_close(loaded.inverse_dynamics(q, v, a) - ref.inverse_dynamics(q, v, a), D * v, RTOL, "z1 damping")
-    assert_close(loaded.bias(q, v), ref.bias(q, v), RTOL, "z1 bias")
+    assert_close(loaded.bias(q, v) - ref.bias(q, v), D * v, RTOL, "z1 bias")
+    assert_close(loaded.mass_matrix(q), ref.mass_matrix(q), RTOL, "z1 mass matrix")
     assert any("damping" in n and "joint1" in n for n in loaded.notes), loaded.notes
 
 

@@ -9,7 +9,9 @@ in *world* axes, so v_drake = T(q) v with T = diag(R, R) permuted (R the base or
 base in its own frame); coordinates are mapped by joint name (``position_start``/``velocity_start``).
 ``CalcGravityGeneralizedForces`` is the generalized force *of* gravity, the negative of the
 convention's gravity vector, and ``CalcBiasTerm`` is C(q, v) v alone; inverse dynamics takes gravity
-(and joint damping, when the plant has any) from ``CalcForceElementsContribution``; forward
+(and joint damping, when the plant has any) from ``CalcForceElementsContribution``, and so does the
+bias of a plant with damping (inverse dynamics at q̈ = 0: ``M q̈ + b = τ`` holds with the plant's own
+forces, as the convention states it); forward
 dynamics applies τ on the generalized-force input port and reads v̇ from ``EvalTimeDerivatives``.
 Fixed joints become weld joints and every URDF link stays a body of its own (fused back per
 reference body for ``body_parameters``). ``CalcPotentialEnergy`` and the centre of mass count the
@@ -96,7 +98,7 @@ class DrakeEngine(Engine):
                             "solid sphere of the link's mass at 1000 kg/m³ about the URDF centre of mass "
                             "(as loaded)",
         "mass": "Drake's parser gives a link with zero mass but non-zero rotational inertia 1 kg (as loaded)",
-        "damping": "Drake keeps the URDF's joint damping in inverse and forward dynamics (as loaded)",
+        "damping": "Drake keeps the URDF's joint damping in the bias, inverse and forward dynamics (as loaded)",
     }
 
     @staticmethod
@@ -107,6 +109,7 @@ class DrakeEngine(Engine):
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
+        self._damped = False  # the plant has joint damping (as loaded, read below)
         path = self.prepared_urdf()
         self.plant = plant = MultibodyPlant(time_step=0.0)
         messages = self._parse(path)
@@ -222,9 +225,10 @@ class DrakeEngine(Engine):
             self.notes.append(f"{friction} joint(s) have URDF friction, which Drake ignores")
         damped = [j.name for j in self.model.joints if j.type != "floating"
                   and self.plant.GetJointByName(j.name).default_damping()]
+        self._damped = bool(damped)
         if damped:
-            self.notes.append(f"{len(damped)} joint(s) keep the URDF's damping (inverse and forward dynamics "
-                              f"include it): {', '.join(damped)}")
+            self.notes.append(f"{len(damped)} joint(s) keep the URDF's damping (the bias, inverse and forward "
+                              f"dynamics include it): {', '.join(damped)}")
 
     def _imported(self, link, text):
         """What Drake made of a link it warned about (``text``, its words): its imported mass, com and
@@ -320,7 +324,10 @@ class DrakeEngine(Engine):
 
     def bias(self, q, v):
         """Tᵀ (C v − τ_gravity + M Ṫ v): Drake's C v and force of gravity; M Ṫ v where T moves with a free
-        base."""
+        base. A plant with joint damping: inverse dynamics at q̈ = 0 (its force elements: gravity and
+        the damping)."""
+        if self._damped:
+            return self.inverse_dynamics(q, v, np.zeros(self.model.nv))
         T, dTv = self._set(q, v)
         b = self.plant.CalcBiasTerm(self.context) - self.plant.CalcGravityGeneralizedForces(self.context)
         if dTv is not None:
