@@ -18,7 +18,7 @@ from lxml import etree
 import reference as rd
 from harness import engines
 from harness.diagnosis import KINDS, diagnose_engine
-from harness.diagnosis.parameters import fused_links, urdf_links
+from harness.diagnosis.parameters import fused_links, urdf_joint_dynamics, urdf_links
 from harness.quantities import QUANTITIES, evaluate
 from harness.sampling import sample_states
 
@@ -326,6 +326,43 @@ def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
     urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
     assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(urdf, rel=1e-6)
     assert {f.kind for f in d.findings} == {"damping"}
+
+
+def _mujoco_as_loaded(robot, friction_scale=1.0):
+    """MuJoCo as loaded; ``friction_scale`` ≠ 1 multiplies every joint's imported frictionloss (a fault)."""
+    from harness.engines.mujoco import MujocoEngine
+
+    class Scaled(MujocoEngine):
+        def _spec(self):
+            spec = super()._spec()
+            for joint in spec.joints:
+                joint.frictionloss *= friction_scale
+            return spec
+
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Scaled(r.path, r.floating_base, "as_loaded", robot)
+
+
+@pytest.mark.parametrize("robot", ["z1", "talos_reduced"])
+def test_mujocos_as_loaded_friction_is_a_constraint_force_within_the_urdfs_friction(robot):
+    """MuJoCo as loaded turns each joint's URDF friction into a frictionloss constraint: the force
+    left on every such joint (after its URDF damping) stays within ±friction at every state, named per
+    joint, and nothing else is left; the same engine with three times the friction is not explained so."""
+    if not _installed("mujoco"):
+        pytest.skip("mujoco is not installed")
+    d = diagnose(_mujoco_as_loaded(robot), robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    urdf = {j: v["friction"] for j, v in urdf_joint_dynamics(robot_setup(robot)[0].path).items() if v["friction"]}
+    bounded = {f.joint: f for f in d.findings if f.kind == "friction_constraint"}
+    saturated = {f.joint for f in d.findings if f.kind == "friction"}  # sliding at every state: F sign(q̇) exactly
+    assert bounded and set(bounded) | saturated == set(urdf)
+    for joint, f in bounded.items():
+        assert f.reference_value == urdf[joint] and f.engine_value <= urdf[joint] * (1 + 1e-9)
+    tripled = diagnose(_mujoco_as_loaded(robot, friction_scale=3.0), robot)
+    assert tripled.verdict == "disagree"
+    assert not any(f.kind == "friction_constraint" and f.engine_value > urdf[f.joint] for f in tripled.findings)
 
 
 def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():

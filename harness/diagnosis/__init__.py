@@ -24,7 +24,8 @@ from harness.quantities import QUANTITIES, errors
 from .coordinates import find_missing_velocity_terms, find_permutation, find_velocity_frame
 from .findings import AFFECTS, DYNAMICS, KINDS, EngineDiagnosis, Finding, vector
 from .kinematics import localize
-from .parameters import ROWS, compare_bodies, fit_gravity, identify, identify_forward_terms, urdf_links
+from .parameters import (ROWS, compare_bodies, fit_gravity, identify, identify_forward_terms, urdf_joint_dynamics,
+                         urdf_links)
 from .prove import Cause, predict, quantity_errors, within
 
 __all__ = ["KINDS", "EngineDiagnosis", "Finding", "diagnose_engine"]
@@ -91,7 +92,7 @@ def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=
         findings += found
     if "forward_dynamics" in eng and not within(quantity_errors(predict(cause, states, ["forward_dynamics"], leaf),
                                                                  eng, M_ref)):
-        found, leftover = identify_forward_terms(cause, states, eng, leaf, M_ref)
+        found, leftover = identify_forward_terms(cause, states, eng, leaf, M_ref, urdf_joint_dynamics(urdf_path))
         for f in found:
             add(f)
     # the proof: every finding applied to the reference, run again; each finding's size is what

@@ -10,7 +10,7 @@ import numpy as np
 KINDS = ("mass", "com", "inertia", "armature", "damping", "friction", "gravity", "joint_axis", "joint_origin",
          "joint_order", "velocity_frame", "missing_velocity_terms", "lost_link", "default_inertia",
          "inertia_from_geometry", "inertia_replaced", "inertia_zeroed", "inertia_diagonalized", "ignored_force",
-         "mimic_constraint", "unknown")
+         "mimic_constraint", "friction_constraint", "unknown")
 VERDICTS = ("agree", "explained", "disagree", "failed", "refused")
 
 # the quantities each kind of cause can change (a finding is explained when all of them are reproduced)
@@ -22,6 +22,7 @@ AFFECTS = {
     "damping": ("bias", "inverse_dynamics", "forward_dynamics"),
     "friction": ("bias", "inverse_dynamics", "forward_dynamics"),
     "ignored_force": ("forward_dynamics",), "mimic_constraint": ("forward_dynamics",),
+    "friction_constraint": ("forward_dynamics",),
     "gravity": ("gravity", "bias", "inverse_dynamics", "forward_dynamics", "potential_energy"),
     "missing_velocity_terms": ("bias", "inverse_dynamics", "forward_dynamics"),
     "velocity_frame": ("mass_matrix", "bias", "inverse_dynamics", "forward_dynamics", "jacobian"),

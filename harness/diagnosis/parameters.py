@@ -61,6 +61,12 @@ def urdf_links(urdf_path) -> dict[str, dict]:
     return out
 
 
+def urdf_joint_dynamics(urdf_path) -> dict[str, dict]:
+    """Per joint with a ``<dynamics>`` element: its ``damping`` and ``friction`` (0 where unset)."""
+    return {j.get("name"): {k: float(d.get(k, 0)) for k in ("damping", "friction")}
+            for j in etree.parse(str(urdf_path)).getroot().iter("joint") if (d := j.find("dynamics")) is not None}
+
+
 def fused_links(model, body: int) -> list[str]:
     """The links welded to ``body`` by fixed joints (not its own link), in URDF order."""
     own = model.joints[body].child_link
@@ -504,7 +510,7 @@ def _level_com(model, links, b, level):
 FORWARD_TERMS = ("damping", "friction", "armature", "ignored_force")
 
 
-def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None):
+def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None, joint_dynamics=None):
     """Damping, friction, armature and an ignored share c of the applied force that appear in the
     engine's forward dynamics alone (its bias and inverse dynamics agree): (1 - c) τ - b - D q̇ -
     F sign(q̇) = (M + A) q̈ is linear in D, F, A and c given the engine's q̈, and each joint's row of
@@ -513,7 +519,9 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
     the rows these terms reproduce exactly, and for every other velocity coordinate (named
     ``joint`` or ``joint[i]``) the largest generalized force left on it, the engine's force that no
     such term is (a constraint's, say); with nothing left over, the findings are proven on the
-    engine's forward dynamics, or ``([], {})`` when they do not reproduce it."""
+    engine's forward dynamics, or ``([], {})`` when they do not reproduce it. ``joint_dynamics``
+    (:func:`urdf_joint_dynamics`): the URDF's damping and friction, for the leftover forces that are
+    a friction constraint's (:func:`_friction_constraint`)."""
     if "forward_dynamics" not in eng or cause.world_velocity:
         return [], {}
     model = cause.model
@@ -530,8 +538,12 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
         x = np.linalg.lstsq(A, res[:, k], rcond=1e-12)[0] if k in scalar else np.zeros(A.shape[1])
         x = np.where(np.abs(x) > 1e-9 * max(1.0, np.abs(x).max()), x, 0.0)
         left = np.abs(res[:, k] - A @ x).max()
-        if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(tau_ref[:, k]).max()):
-            joint = next(j for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+        joint = next(j for j in model.joints if j.v_index <= k < j.v_index + j.nv)
+        urdf = (joint_dynamics or {}).get(joint.name, {})
+        if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(tau_ref[:, k]).max()) or (
+                # a sticking friction constraint's force is linear in q̇ and q̈ too: on a joint with URDF
+                # friction, terms that are not the URDF's damping are no explanation (the bound is tried below)
+                urdf.get("friction", 0) > 0 and abs(x[0] - urdf["damping"]) > 1e-6 * max(1.0, urdf["damping"])):
             leftover[joint.name if joint.nv == 1 else f"{joint.name}[{k - joint.v_index}]"] = float(left)
             continue
         terms = tuple((kind, k, float(val)) for kind, val in zip(FORWARD_TERMS, x) if val)
@@ -545,10 +557,15 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
         if f is not None:
             found.append(f)
             trial = f.apply(trial)
+    for joint in [j for j in model.joints if j.name in leftover]:
+        f = _friction_constraint(model, joint, (joint_dynamics or {}).get(joint.name), leftover, v, res)
+        if f is not None:
+            found.append(f)
+            trial = f.apply(trial)
     if leftover:
         return found, leftover
     errs = quantity_errors(predict(trial, states, ["forward_dynamics"], leaf_links), eng, ref_mass_matrix)
-    return (found, {}) if kept and within(errs) else ([], {})
+    return (found, {}) if found and within(errs) else ([], {})
 
 
 def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None:
@@ -587,6 +604,30 @@ def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None
                    f"{np.abs(force).max():.3g}{f' (and {own})' if own else ''}", joint=mimic.joint,
                    parameter="constraint force (max |λ|)", engine_value=float(np.abs(force).max()),
                    reference_value=0.0, apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
+
+
+def _friction_constraint(model, joint, urdf: dict | None, leftover: dict, v, res) -> Finding | None:
+    """The URDF's ``friction`` as a dry-friction constraint in forward dynamics alone (MuJoCo's
+    ``frictionloss``, solved with the other constraints): joint k's leftover force, after its URDF
+    damping D_k, is one force f per state with ``|f| ≤ F_k`` (the URDF's friction). The finding when
+    every state's f is within that bound (taking the joint off ``leftover``; the forces fitted per
+    state are what the proof adds), else None: a force larger than the friction is something else."""
+    if not urdf or urdf["friction"] <= 0:
+        return None
+    k, D, F = joint.v_index, urdf["damping"], urdf["friction"]
+    force = -res[:, k] - D * v[:, k]  # M q̈ + b - τ = -D q̇ - f
+    slack = QUANTITIES["forward_dynamics"].tolerance * max(1.0, F)
+    if np.abs(force).max() > F + slack:
+        return None
+    del leftover[joint.name]
+    terms = ([("damping", k, D)] if D else []) + [("force", k, -force)]
+    at_bound = int(np.sum(np.abs(force) >= F - slack))
+    return Finding("friction_constraint", f"joint {joint.name!r}: friction {F:g} N m as a constraint in forward "
+                   f"dynamics: a force fitted per state, up to {np.abs(force).max():.3g} N m, within ±{F:g} N m at "
+                   f"every state ({at_bound} of {len(force)} at the bound: sliding)"
+                   + (f", after the URDF's damping {D:g} N m s/rad" if D else ""), joint=joint.name,
+                   parameter="friction force (max |f|)", engine_value=float(np.abs(force).max()), reference_value=F,
+                   apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
 
 
 def _forward_findings(model, terms) -> list[Finding]:

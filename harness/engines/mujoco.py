@@ -95,7 +95,7 @@ def _set_spec_inertia(body, mass, com, I):
 
 class MujocoEngine(Engine):
     name = "mujoco"
-    known_traits = {"damping": "as loaded, the URDF's damping (in forward dynamics, not in the bias)", "friction": "as loaded, the URDF's friction loss (in forward dynamics, not in the bias)", "armature": "as loaded, armature from the URDF (in forward dynamics)", "mimic_constraint": "as loaded, a <mimic> is a joint equality constraint (in forward dynamics)"}
+    known_traits = {"damping": "as loaded, the URDF's damping (in forward dynamics, not in the bias)", "friction": "as loaded, the URDF's friction loss (in forward dynamics, not in the bias)", "armature": "as loaded, armature from the URDF (in forward dynamics)", "mimic_constraint": "as loaded, a <mimic> is a joint equality constraint (in forward dynamics)", "friction_constraint": "as loaded, the URDF's friction is a frictionloss: a dry-friction constraint force within ±friction, solved in forward dynamics"}
     integrators = tuple(INTEGRATORS)
     # the versions this adapter is tested on (harness.envs refuses others; benchmarks/version_matrix.py)
     supported_versions = ">=3.3.7,<4.2"
