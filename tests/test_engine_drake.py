@@ -17,6 +17,7 @@ pytest.importorskip("pydrake")
 import reference as rd  # noqa: E402
 from harness import engines, simulate  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
+from harness.engines.base import Unsupported  # noqa: E402
 from harness.sampling import sample_states  # noqa: E402
 from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
@@ -210,3 +211,14 @@ def test_time_stepping_is_the_named_scheme_on_a_fixed_base(integrator):
 
 def test_version():
     assert engines.available()["drake"] == engines.engine_class("drake").version()
+
+
+def test_forward_dynamics_with_a_coupler_constraint_is_unsupported_with_drakes_words():
+    """panda's finger <mimic> becomes a coupler constraint as loaded; Drake's continuous-time plant
+    computes no forward dynamics with it: reported as not available (Drake's reason), not a failure;
+    the other quantities are computed."""
+    loaded, ref = pair("panda", "as_loaded")
+    q, v, a = next(states(ref.model))
+    with pytest.raises(Unsupported, match="coupler constraint.*Continuous time does not support constraints"):
+        loaded.forward_dynamics(q, v, a)
+    assert loaded.mass_matrix(q).shape == (ref.model.nv, ref.model.nv)

@@ -349,6 +349,9 @@ class DrakeEngine(Engine):
         try:
             vdot = self.plant.EvalTimeDerivatives(self.context).get_generalized_velocity().CopyToVector()
         except RuntimeError as exc:  # e.g. a <mimic> coupler constraint, which continuous time refuses
+            if self.plant.num_constraints():  # Drake computes no forward dynamics for this plant: not a failure
+                raise self.unsupported(f"forward dynamics with {self.plant.num_constraints()} coupler "
+                                       f"constraint(s) (from <mimic>; Drake: {one_line(exc)})") from exc
             raise self.error(f"forward dynamics: {one_line(exc)}") from exc
         return T.T @ (vdot if dTv is None else vdot - dTv)  # T orthogonal: T⁻¹ = Tᵀ
 
