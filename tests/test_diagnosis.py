@@ -328,6 +328,24 @@ def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
     assert {f.kind for f in d.findings} == {"damping"}
 
 
+@pytest.mark.parametrize("robot", ["hyq_no_sensors", "go1"])
+def test_drakes_spheres_are_named_on_each_link_that_drake_replaced(robot):
+    """Drake as loaded replaces the rank-deficient tensors of several links (a foot welded to a lower
+    leg, the base link welded to the trunk) by solid spheres of their mass: the diagnosis finds each
+    such link from the bodies' parameters alone, the same links Drake's own warnings name."""
+    if not _installed("drake"):
+        pytest.skip("drake is not installed")
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load("drake", r.path, r.floating_base, "as_loaded", robot)
+    d = diagnose(engine, robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    warned = {n.split("'")[1] for n in engine.notes if "replaced it" in n}
+    assert warned and {f.link for f in d.findings if f.kind == "inertia_replaced"} == warned
+    assert {f.kind for f in d.findings} == {"inertia_replaced", "damping"}
+
+
 def _mujoco_as_loaded(robot, friction_scale=1.0):
     """MuJoCo as loaded; ``friction_scale`` ≠ 1 multiplies every joint's imported frictionloss (a fault)."""
     from harness.engines.mujoco import MujocoEngine

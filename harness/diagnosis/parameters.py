@@ -246,11 +246,12 @@ def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, not
         options.append(((len(diff), level is None, diff.get("inertia", 0.0), rank),
                         level, diff, ref, mine, where, label, inertia))
     _, level, diff, (m0, c0, I0), (m1, c1, I1), where, label, inertia = min(options, key=lambda o: o[0])
-    if zeroed_search and inertia is not None and inertia.kind == "inertia" and set(diff) == {"inertia"} \
-            and len(massive) > 1:
-        both = _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision)
-        if both:
-            return both
+    if zeroed_search and inertia is not None and inertia.kind in ("inertia", "inertia_diagonalized") \
+            and set(diff) == {"inertia"} and len(massive) > 1:
+        replaced = _replaced_links(model, links, b, massive, S_e, total_mass, note, precision)
+        # a recognized tensor (diagonalized) gives way only to replacements that leave nothing else
+        if replaced and (inertia.kind == "inertia" or all(f.kind in REPLACED for f in replaced)):
+            return replaced
     out: list[Finding] = []
     if "mass" in diff:
         d = digits(m1, m0)
@@ -268,26 +269,52 @@ def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, not
     return out
 
 
-def _zeroed_and_more(model, links, b, massive, S_e, total_mass, note, precision) -> list[Finding]:
-    """Two of a body's links changed: one link's tensor zeroed (PyBullet does it to a tensor breaking
-    the triangle inequality), and what is left a recognizable change of another link; [] otherwise."""
-    for link in massive:
-        if not np.any(links[link]["inertia"]):
-            continue
-        zeroed = dict(links, **{link: dict(links[link], inertia=np.zeros((3, 3)))})
-        cause = set_part(Cause(model), links, b, link, inertia=np.zeros((3, 3)))
-        # one zeroed link, then the rest classified as it is: searching every subset of zeroed links
-        # again at each level grows as n! (a body of a dozen massive links never finished)
-        rest = classify_body(cause.model, zeroed, b, inertia_parts(S_e), total_mass, note, precision,
+REPLACED = ("inertia_replaced", "inertia_zeroed")
+
+
+def _replaced_links(model, links, b, massive, S_e, total_mass, note, precision) -> list[Finding]:
+    """Some of a body's links with their tensors replaced, each by a solid sphere of the link's mass
+    (:data:`DENSITY`: Drake, for a tensor it finds invalid) or by zero (PyBullet, for one breaking the
+    triangle inequality), and what is left a recognizable change of another link (or nothing); []
+    otherwise. The links are taken one at a time, the replacement that brings the body's tensor
+    closest to the engine's first (searching every subset instead grows as n!)."""
+    name = model.joints[b].child_link
+    gap = lambda cause: np.linalg.norm(S_e - cause.model.body_inertia[b])  # noqa: E731
+    cause, current, chosen = Cause(model), dict(links), []
+    while True:
+        options = []
+        for link in massive:
+            if link in current and link not in {c[0] for c in chosen} and np.any(links[link]["inertia"]):
+                for kind, I in (("inertia_replaced", sphere(links[link]["mass"])[1] * np.eye(3)),
+                                ("inertia_zeroed", np.zeros((3, 3)))):
+                    delta = (link_inertia_in_body(model, link, dict(links[link], inertia=I))
+                             - link_inertia_in_body(model, link, links[link]))
+                    trial = set_body_inertia(cause, b, cause.model.body_inertia[b] + delta)
+                    options.append((gap(trial), link, kind, I, delta, trial))
+        if not options:
+            return []
+        g, link, kind, I, delta, trial = min(options, key=lambda o: o[0])
+        if g >= gap(cause) * (1 - 1e-9):
+            return []
+        cause, current = trial, dict(current, **{link: dict(current[link], inertia=I)})
+        chosen.append((link, kind, I, delta))
+        rest = classify_body(cause.model, current, b, inertia_parts(S_e), total_mass, note, precision,
                              zeroed_search=False)
         if all(f.kind not in ("inertia", "mass", "com") for f in rest):
-            w = np.linalg.eigvalsh(links[link]["inertia"])
-            first = Finding("inertia_zeroed", f"link {link!r} (body {model.joints[b].child_link!r}) inertia: the "
-                            f"engine's tensor is zero (URDF principal moments {vector(w, 4)} kg m²){note}", link=link,
-                            parameter="inertia", engine_value=np.zeros((3, 3)), reference_value=links[link]["inertia"],
-                            apply=lambda c, link=link: set_part(c, links, b, link, inertia=np.zeros((3, 3))))
-            return [first] + rest
-    return []
+            return [_replaced_finding(name, link, kind, I, links[link], note,
+                                      lambda c, delta=delta: set_body_inertia(c, b, c.model.body_inertia[b] + delta))
+                    for link, kind, I, delta in chosen] + rest
+
+
+def _replaced_finding(body, link, kind, I, info, note, apply) -> Finding:
+    w = vector(np.linalg.eigvalsh(info["inertia"]), 4)
+    if kind == "inertia_zeroed":
+        what = "the engine's tensor is zero"
+    else:
+        r, moment = sphere(info["mass"])
+        what = f"replaced by a solid sphere's {moment:.6g} kg m² (radius {r:.4g} m at {DENSITY:.0f} kg/m³)"
+    return Finding(kind, f"link {link!r} (body {body!r}) inertia: {what} (URDF principal moments {w} kg m²){note}",
+                   link=link, parameter="inertia", engine_value=I, reference_value=info["inertia"], apply=apply)
 
 
 def _defaulted(model, b, links, m_e, c_e, m_r, c_r) -> list[str]:
