@@ -14,7 +14,7 @@ from harness import engines  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
 from models.catalog import get  # noqa: E402
 
-from .helpers import assert_close  # noqa: E402
+from .helpers import ENGINE_CALLS, assert_close  # noqa: E402
 
 ROBOTS = ["double_pendulum_continuous", "ur5", "panda", "solo12", "hyq_no_sensors", "talos_reduced"]
 N_STATES = 5
@@ -38,29 +38,7 @@ def states(model, seed=0):
         yield (rd.random_configuration(model, rng), rng.normal(size=model.nv), rng.normal(size=model.nv))
 
 
-def poses(engine, q):
-    out = engine.link_poses(q)
-    assert list(out) == engine.link_names
-    return np.array(list(out.values()))
-
-
-def jacobians(engine, q, frame):
-    return np.array([engine.jacobian(q, link, frame) for link in engine.link_names])
-
-
-# name -> f(engine, q, v, a): the same call on both engines
-QUANTITIES = {
-    "mass_matrix": lambda e, q, v, a: e.mass_matrix(q),
-    "bias": lambda e, q, v, a: e.bias(q, v),
-    "gravity": lambda e, q, v, a: e.gravity(q),
-    "inverse_dynamics": lambda e, q, v, a: e.inverse_dynamics(q, v, a),
-    "link_poses": lambda e, q, v, a: poses(e, q),
-    "jacobian_world": lambda e, q, v, a: jacobians(e, q, "world"),
-    "jacobian_local": lambda e, q, v, a: jacobians(e, q, "local"),
-    "kinetic_energy": lambda e, q, v, a: e.kinetic_energy(q, v),
-    "potential_energy": lambda e, q, v, a: e.potential_energy(q),
-    "center_of_mass": lambda e, q, v, a: e.center_of_mass(q),
-}
+QUANTITIES = ENGINE_CALLS  # name -> f(engine, q, v, a): the same call on both engines
 
 
 @pytest.mark.parametrize("quantity", QUANTITIES)
