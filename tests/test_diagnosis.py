@@ -311,17 +311,22 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)
 
 
+def _as_loaded(name: str, robot: str):
+    """``(engine, its diagnosis, the catalog robot)`` of engine ``name`` as loaded (skipped if not installed)."""
+    if not _installed(name):
+        pytest.skip(f"{name} is not installed")
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        engine = engines.load(name, r.path, r.floating_base, "as_loaded", robot)
+    return engine, diagnose(engine, robot), r
+
+
 @pytest.mark.parametrize("robot", ["double_pendulum", "z1"])
 def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
     """Drake as loaded keeps each joint's URDF damping (its bias, inverse and forward dynamics): the
     diagnosis names every damped joint with the URDF's value, proven, and nothing else."""
-    if not _installed("drake"):
-        pytest.skip("drake is not installed")
-    r = robot_setup(robot)[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        engine = engines.load("drake", r.path, r.floating_base, "as_loaded", robot)
-    d = diagnose(engine, robot)
+    engine, d, r = _as_loaded("drake", robot)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
     assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(urdf, rel=1e-6)
@@ -333,13 +338,7 @@ def test_drakes_spheres_are_named_on_each_link_that_drake_replaced(robot):
     """Drake as loaded replaces the rank-deficient tensors of several links (a foot welded to a lower
     leg, the base link welded to the trunk) by solid spheres of their mass: the diagnosis finds each
     such link from the bodies' parameters alone, the same links Drake's own warnings name."""
-    if not _installed("drake"):
-        pytest.skip("drake is not installed")
-    r = robot_setup(robot)[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        engine = engines.load("drake", r.path, r.floating_base, "as_loaded", robot)
-    d = diagnose(engine, robot)
+    engine, d, r = _as_loaded("drake", robot)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     warned = {n.split("'")[1] for n in engine.notes if "replaced it" in n}
     assert warned and {f.link for f in d.findings if f.kind == "inertia_replaced"} == warned
