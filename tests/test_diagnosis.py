@@ -225,16 +225,21 @@ def _installed(name):
     return engines.available().get(name) is not None
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
-@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "dart", "pybullet"])
-def test_real_engines_aligned_have_no_unexplained_finding(name, robot):
+def _diagnosed(name: str, robot: str, mode: str = "as_loaded"):
+    """``(engine, its diagnosis, the catalog robot)`` of engine ``name`` (skipped if not installed)."""
     if not _installed(name):
         pytest.skip(f"{name} is not installed")
     r = robot_setup(robot)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        engine = engines.load(name, r.path, r.floating_base, "aligned", robot)
-    d = diagnose(engine, robot)
+        engine = engines.load(name, r.path, r.floating_base, mode, robot)
+    return engine, diagnose(engine, robot), r
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "dart", "pybullet"])
+def test_real_engines_aligned_have_no_unexplained_finding(name, robot):
+    _, d, _ = _diagnosed(name, robot, "aligned")
     assert d.verdict in ("agree", "explained"), [f.message for f in d.findings]
     assert d.expected
     assert all(f.explained and f.kind != "unknown" for f in d.findings)
@@ -291,13 +296,7 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     """DART as loaded on panda: each joint's URDF damping, implicit with the skeleton's time step
     ((M + dt D) q̈ = τ - b - D q̇), and the mimic finger's applied force ignored (its MIMIC actuator),
     identified from DART's forward dynamics alone and proven: nothing left unexplained."""
-    if not _installed("dart"):
-        pytest.skip("dart is not installed")
-    r = robot_setup("panda")[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        engine = engines.load("dart", r.path, r.floating_base, "as_loaded", "panda")
-    d = diagnose(engine, "panda")
+    engine, d, r = _diagnosed("dart", "panda")
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     damping = {f.joint: f for f in d.findings if f.kind == "damping"}
     urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
@@ -311,22 +310,11 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)
 
 
-def _as_loaded(name: str, robot: str):
-    """``(engine, its diagnosis, the catalog robot)`` of engine ``name`` as loaded (skipped if not installed)."""
-    if not _installed(name):
-        pytest.skip(f"{name} is not installed")
-    r = robot_setup(robot)[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        engine = engines.load(name, r.path, r.floating_base, "as_loaded", robot)
-    return engine, diagnose(engine, robot), r
-
-
 @pytest.mark.parametrize("robot", ["double_pendulum", "z1"])
 def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
     """Drake as loaded keeps each joint's URDF damping (its bias, inverse and forward dynamics): the
     diagnosis names every damped joint with the URDF's value, proven, and nothing else."""
-    engine, d, r = _as_loaded("drake", robot)
+    engine, d, r = _diagnosed("drake", robot)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
     assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(urdf, rel=1e-6)
@@ -338,7 +326,7 @@ def test_drakes_spheres_are_named_on_each_link_that_drake_replaced(robot):
     """Drake as loaded replaces the rank-deficient tensors of several links (a foot welded to a lower
     leg, the base link welded to the trunk) by solid spheres of their mass: the diagnosis finds each
     such link from the bodies' parameters alone, the same links Drake's own warnings name."""
-    engine, d, r = _as_loaded("drake", robot)
+    engine, d, r = _diagnosed("drake", robot)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     warned = {n.split("'")[1] for n in engine.notes if "replaced it" in n}
     assert warned and {f.link for f in d.findings if f.kind == "inertia_replaced"} == warned
