@@ -1,4 +1,4 @@
-"""rbd-harness reference: the seed's multi-joint kinematics and dynamics equations in numpy.
+"""rbd-harness reference: the seed's multi-joint kinematics and dynamics equations (numpy, and numba for the recursions).
 
 Conventions (joint order, free-flyer coordinates, frames, gravity): CONVENTIONS.md.
 """
