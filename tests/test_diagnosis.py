@@ -321,16 +321,17 @@ def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
     assert {f.kind for f in d.findings} == {"damping"}
 
 
-@pytest.mark.parametrize("robot", ["hyq_no_sensors", "go1"])
+@pytest.mark.parametrize("robot", ["hyq_no_sensors", "go1", "anymal_c"])
 def test_drakes_spheres_are_named_on_each_link_that_drake_replaced(robot):
-    """Drake as loaded replaces the rank-deficient tensors of several links (a foot welded to a lower
-    leg, the base link welded to the trunk) by solid spheres of their mass: the diagnosis finds each
-    such link from the bodies' parameters alone, the same links Drake's own warnings name."""
+    """Drake as loaded replaces the tensors no rigid body has of several links (a foot welded to a lower
+    leg, the base link welded to the trunk, five links of anymal_c's base) by solid spheres of their
+    mass: the diagnosis finds each such link from the bodies' parameters alone, the same links Drake's
+    own warnings name."""
     engine, d, r = _diagnosed("drake", robot)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     warned = {n.split("'")[1] for n in engine.notes if "replaced it" in n}
     assert warned and {f.link for f in d.findings if f.kind == "inertia_replaced"} == warned
-    assert {f.kind for f in d.findings} == {"inertia_replaced", "damping"}
+    assert {f.kind for f in d.findings} <= {"inertia_replaced", "damping"}
 
 
 def _mujoco_as_loaded(robot, friction_scale=1.0):

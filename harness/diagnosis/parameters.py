@@ -276,34 +276,59 @@ def _replaced_links(model, links, b, massive, S_e, total_mass, note, precision) 
     """Some of a body's links with their tensors replaced, each by a solid sphere of the link's mass
     (:data:`DENSITY`: Drake, for a tensor it finds invalid) or by zero (PyBullet, for one breaking the
     triangle inequality), and what is left a recognizable change of another link (or nothing); []
-    otherwise. The links are taken one at a time, the replacement that brings the body's tensor
-    closest to the engine's first (searching every subset instead grows as n!)."""
+    otherwise. Tried first: every link whose URDF tensor no rigid body has (the triangle inequality
+    broken), all replaced alike; then the links one at a time, the replacement that brings the body's
+    tensor closest to the engine's first (searching every subset instead grows as n!)."""
     name = model.joints[b].child_link
     gap = lambda cause: np.linalg.norm(S_e - cause.model.body_inertia[b])  # noqa: E731
-    cause, current, chosen = Cause(model), dict(links), []
-    while True:
-        options = []
-        for link in massive:
-            if link in current and link not in {c[0] for c in chosen} and np.any(links[link]["inertia"]):
-                for kind, I in (("inertia_replaced", sphere(links[link]["mass"])[1] * np.eye(3)),
-                                ("inertia_zeroed", np.zeros((3, 3)))):
-                    delta = (link_inertia_in_body(model, link, dict(links[link], inertia=I))
-                             - link_inertia_in_body(model, link, links[link]))
-                    trial = set_body_inertia(cause, b, cause.model.body_inertia[b] + delta)
-                    options.append((gap(trial), link, kind, I, delta, trial))
-        if not options:
-            return []
-        g, link, kind, I, delta, trial = min(options, key=lambda o: o[0])
-        if g >= gap(cause) * (1 - 1e-9):
-            return []
-        cause, current = trial, dict(current, **{link: dict(current[link], inertia=I)})
-        chosen.append((link, kind, I, delta))
+    candidates = {"inertia_replaced": lambda link: sphere(links[link]["mass"])[1] * np.eye(3),
+                  "inertia_zeroed": lambda link: np.zeros((3, 3))}
+
+    def replaced(chosen):  # (cause, links as the engine has them, [(link, kind, I, delta)])
+        cause, current, out = Cause(model), dict(links), []
+        for link, kind in chosen:
+            I = candidates[kind](link)
+            delta = link_inertia_in_body(model, link, dict(links[link], inertia=I)) - link_inertia_in_body(model, link, links[link])
+            cause = set_body_inertia(cause, b, cause.model.body_inertia[b] + delta)
+            current[link] = dict(current[link], inertia=I)
+            out.append((link, kind, I, delta))
+        return cause, current, out
+
+    def explained(chosen):
+        cause, current, parts = replaced(chosen)
         rest = classify_body(cause.model, current, b, inertia_parts(S_e), total_mass, note, precision,
                              zeroed_search=False)
-        if all(f.kind not in ("inertia", "mass", "com") for f in rest):
-            return [_replaced_finding(name, link, kind, I, links[link], note,
-                                      lambda c, delta=delta: set_body_inertia(c, b, c.model.body_inertia[b] + delta))
-                    for link, kind, I, delta in chosen] + rest
+        if any(f.kind in ("inertia", "mass", "com") for f in rest):
+            return []
+        return [_replaced_finding(name, link, kind, I, links[link], note,
+                                  lambda c, delta=delta: set_body_inertia(c, b, c.model.body_inertia[b] + delta))
+                for link, kind, I, delta in parts] + rest
+
+    invalid = [k for k in massive if _breaks_triangle(links[k]["inertia"])]
+    tried = [(gap(replaced(chosen)[0]), found) for kind in (candidates if invalid else ())
+             for chosen in [[(link, kind) for link in invalid]] if (found := explained(chosen))]
+    if tried:  # a light link's sphere can be as near zero as the data tell: the closer one
+        return min(tried, key=lambda t: t[0])[1]
+    chosen: list = []
+    while True:
+        done = {c[0] for c in chosen}
+        options = [(gap(replaced(chosen + [(link, kind)])[0]), link, kind) for link in massive
+                   if link not in done and np.any(links[link]["inertia"]) for kind in candidates]
+        if not options:
+            return []
+        g, link, kind = min(options)
+        if g >= gap(replaced(chosen)[0]) * (1 - 1e-9):
+            return []
+        chosen.append((link, kind))
+        found = explained(chosen)
+        if found:
+            return found
+
+
+def _breaks_triangle(I) -> bool:
+    """The principal moments of ``I`` break the triangle inequality (no rigid body has them)."""
+    w = np.linalg.eigvalsh(np.asarray(I, float))
+    return bool(w[2] > 0 and w[0] + w[1] < w[2] * (1 - 1e-9))
 
 
 def _replaced_finding(body, link, kind, I, info, note, apply) -> Finding:
