@@ -42,7 +42,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-
+import scipy.linalg
 from numba import njit
 
 from .batch import batched
@@ -392,6 +392,32 @@ def _ltl_solve_loop(start, row, sizes, L, x):
     return x
 
 
+# A tree whose M is mostly filled (a long chain) factorizes faster dense, by LAPACK, state by state.
+# Measured on serial chains, ms for one state / 16 states, sparse against dense: nv = 64: 0.19 / 0.45
+# against 0.06 / 0.64; nv = 128: 1.2 / 2.7 against 0.14 / 1.9; nv = 256: 8.6 / 23 against 0.5 / 7.4
+# (nv = 5000: 63 s against 5.8 s a state). talos_reduced (nv = 38, half of M's triangle zero) and
+# every smaller tree: sparse.
+DENSE_CHOLESKY_MIN_NV = 64
+
+
+def dense_cholesky_is_faster(model: Model) -> bool:
+    """At least :data:`DENSE_CHOLESKY_MIN_NV` coordinates and M's pattern more than half full."""
+    nv = model.nv
+    return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed[1].size > nv * (nv + 1) / 4
+
+
+def _dense_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``M⁻¹ y`` state by state by LAPACK's Cholesky factorization; a pivot that is not positive is
+    named by :func:`ltl_factorization` (the same joint the sparse factorization would stop at)."""
+    try:
+        return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
+                                                check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
+    except np.linalg.LinAlgError:
+        _, row, col = model.tree.packed
+        ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col])
+        raise
+
+
 @batched
 def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
     """``(M(q), b(q, q̇))`` from one set of body frames (what forward dynamics needs)."""
@@ -402,10 +428,13 @@ def mass_and_bias(model: Model, q: np.ndarray, qd: np.ndarray):
 @batched
 def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """``q̈ = M⁻¹ (τ - b)`` (slide 11: "once M and c are computed"), by the tree's sparse Cholesky
-    factorization of M as CRBA packs it (:func:`ltl_factorization`, :func:`ltl_solve`; never a dense M).
-    Raises LinAlgError naming the joint whose pivot is not positive."""
+    factorization of M as CRBA packs it (:func:`ltl_factorization`, :func:`ltl_solve`; no dense M), or
+    by LAPACK's dense one where M is mostly filled (:func:`dense_cholesky_is_faster`). Raises
+    LinAlgError naming the joint whose pivot is not positive."""
     s, D = tree_state(model, q)
     b = rnea_passes(model, s, D, qd, None, model.gravity)
+    if dense_cholesky_is_faster(model):
+        return _dense_solve(model, crba_passes(model, s, D), tau - b)
     L = ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D)))
     return ltl_solve(model, L, tau - b)
 

@@ -298,14 +298,28 @@ def test_a_5000_link_chain_takes_under_a_minute_and_a_gigabyte(rng):
     np.testing.assert_allclose(rd.link_poses(model, np.zeros(model.nq))["l4999"][:3, 3], [0, 0, 500.0], atol=1e-9)
 
 
-def test_forward_dynamics_names_the_joint_that_moves_no_inertia(rng):
-    """M singular: the sparse Cholesky factorization stops at the pivot of the joint that carries nothing."""
-    model = _serial_chain(4)
-    model = dataclasses.replace(model, body_inertia=np.concatenate([model.body_inertia[:3], np.zeros((1, 6, 6))]))
-    for B in (1, 64):  # one state and a batch
+@pytest.mark.parametrize("n", [4, dynamics.DENSE_CHOLESKY_MIN_NV + 6])  # the sparse and the dense path
+def test_forward_dynamics_names_the_joint_that_moves_no_inertia(rng, n):
+    """M singular: the Cholesky factorization stops at the pivot of the joint that carries nothing."""
+    model = _serial_chain(n)
+    model = dataclasses.replace(model, body_inertia=np.concatenate([model.body_inertia[:-1], np.zeros((1, 6, 6))]))
+    assert dynamics.dense_cholesky_is_faster(model) == (n > dynamics.DENSE_CHOLESKY_MIN_NV)
+    for B in (1, 8):  # one state and a batch
         q, v = rng.uniform(-1, 1, size=(2, B, model.nv))
-        with pytest.raises(np.linalg.LinAlgError, match="joint 'j3'"):
+        with pytest.raises(np.linalg.LinAlgError, match=f"joint 'j{n - 1}'"):
             rd.forward_dynamics(model, q, v, v)
+
+
+def test_forward_dynamics_of_a_long_chain_is_the_sparse_factorizations(rng):
+    """A 70-link chain (M full: LAPACK's dense Cholesky) against the tree's sparse one on the same M."""
+    model = _serial_chain(dynamics.DENSE_CHOLESKY_MIN_NV + 6)
+    q, v, tau = rng.uniform(-1, 1, size=(3, 4, model.nv))
+    s, D = dynamics.tree_state(model, q)
+    sparse = dynamics.ltl_solve(model, dynamics.ltl_factorization(
+        model, dynamics.mass_matrix_packed(model, s, dynamics.composite_inertias(model, D))), tau - rd.bias(model, q, v))
+    dense = rd.forward_dynamics(model, q, v, tau)
+    # cond(M) is about 5e6 here: measured 4e-11 apart, relative to the largest q̈
+    assert np.abs(dense - sparse).max() <= 1e-9 * np.abs(sparse).max()
 
 
 def test_sparse_cholesky_agrees_with_lapacks_dense_one(rng):
