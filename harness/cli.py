@@ -428,21 +428,28 @@ def cmd_check(args) -> int:
     cfg, results, rows, seconds = _run(args, [Robot], timing=False)
     judged = verdicts.judge(results)
     code, line = verdicts.exit_code(judged, args.strict)
+    samples, fewer = results[0].task["samples"], results[0].task.get("fewer_states")  # as many for every task
+    memory = {m: {r.engine: r.peak_rss_mb for r in results if r.task["mode"] == m} for m in args.modes}
     if args.json:
-        _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": args.samples,
+        _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": samples,
+                                "fewer_states": fewer, "peak_rss_mb": memory,
                                 "modes": args.modes, "engines": cfg.engines, "exit_code": code, "message": line,
                                 "verdicts": {m: {v.engine: v.diagnosis.to_json() for v in judged if v.mode == m}
                                              for m in args.modes}})
         if args.json == "-":
             return code
-    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {args.samples} states, "
-          f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}")
+    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {samples} states, "
+          f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}" + (f"\ncompared on {fewer}" if fewer else ""))
     print("\n".join(h.replace("**", "") for h in verdicts.headline(judged)))
     print()
     print(_engine_verdicts(judged))
     print()
     print(_verdict_table(rows))
     _print_refusals(report.failures(results), name_robot=False)
+    for mode, peaks in memory.items():
+        said = ", ".join(f"{e} {mb:.0f} MB" for e, mb in peaks.items() if mb is not None)
+        if said:
+            print(f"peak memory of each engine's worker ({mode}, resident): {said}")
     print(line, file=sys.stderr if code == 2 else sys.stdout)
     return code
 

@@ -14,16 +14,19 @@ import itertools
 import json
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+import reference as rd
 from harness import envs, urdf_prep
 from harness.engines import ENGINES
 from harness.executor import Job, LocalExecutor, Outcome
 from harness.quantities import QUANTITIES
 from harness.results import CorruptResult, TaskResult
+from harness.sampling import states_within
 
 
 @dataclass
@@ -43,13 +46,27 @@ class RunConfig:
     scheduler: str | None = None
 
 
-def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
+def _task(cfg: RunConfig, robot, engine: str, mode: str, states: tuple[int, str | None]) -> dict:
     quantities = list(cfg.quantities)
     if engine == "reference":  # what the comparisons need of the reference (M_ref for forward dynamics)
         quantities += [n for q in cfg.quantities for n in QUANTITIES[q].needs_from_reference if n not in quantities]
+    samples, fewer = states
     return {"robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
-            "engine": engine, "mode": mode, "samples": cfg.samples, "seed": cfg.seed,
-            "quantities": quantities}
+            "engine": engine, "mode": mode, "samples": samples, "seed": cfg.seed,
+            "quantities": quantities, **({"fewer_states": fewer} if fewer else {})}
+
+
+def _states(cfg: RunConfig, robot) -> tuple[int, str | None]:
+    """``(states, why fewer)`` for the tasks of ``robot``: ``cfg.samples``, or fewer for a robot whose
+    sampled values would not fit (:func:`harness.sampling.states_within`); a URDF the reference cannot
+    read: as asked (its tasks say why)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = rd.load_urdf(robot.path, robot.floating_base)
+    except Exception:  # noqa: BLE001 - the tasks report the reason
+        return cfg.samples, None
+    return states_within(model, cfg.samples)
 
 
 def _code_hash() -> bytes:
@@ -159,12 +176,15 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
     if not cfg.resume:
         urdf_prep.clear()
     code = _code_hash()
-    todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
+    states = {r.name: _states(cfg, r) for r in cfg.robots}
+    todo = [_task(cfg, r, e, m, states[r.name]) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
     results: dict[int, TaskResult] = {}
     timed = [r for r in cfg.robots if cfg.timing and "aligned" in cfg.modes]
     total = len(todo) + len(timed)
 
     def accuracy_done(i, result, seconds):
+        if todo[i].get("fewer_states"):
+            result.notes.append(f"compared on {todo[i]['fewer_states']}")
         results[i] = result
         _report(progress, len(results), total, todo[i], result, seconds)
 

@@ -34,6 +34,32 @@ def sample_states(model, n: int, seed: int) -> list[State]:
     return [State(*x) for x in zip(q, v, a, tau)]
 
 
+# a task's sampled values (every quantity at every state, float64) are kept within this: its worker holds
+# and writes them, and the parent reads every engine's. A mass matrix is nv² numbers: at nv = 5000 one
+# state's is 200 MB, so a robot that large is compared on fewer states than asked (said with the reason)
+SAMPLE_BYTES = 256 * 2**20
+
+
+def bytes_per_state(model) -> int:
+    """What one state's values of every quantity take (float64): the mass matrix, the leaf links'
+    Jacobians, every link's pose, the vectors and scalars."""
+    nv, links = model.nv, len(model.link_names)
+    return 8 * (nv * nv + 6 * nv * len(model.leaf_links) + 12 * links + 4 * nv + 6)
+
+
+def states_within(model, requested: int) -> tuple[int, str | None]:
+    """``(n, why)``: the number of states a task of ``model`` samples, ``requested`` unless one state's
+    values (:func:`bytes_per_state`) times that exceed :data:`SAMPLE_BYTES` (then as many as fit, at
+    least one), and why it is fewer (``None`` when it is not)."""
+    per = bytes_per_state(model)
+    n = max(1, min(requested, SAMPLE_BYTES // per))
+    if n >= requested:
+        return requested, None
+    return n, (f"{n} of the {requested} requested states: one state's values take {per / 2**20:.0f} MB (a mass "
+               f"matrix of {model.nv}² entries), and a task's are kept within {SAMPLE_BYTES >> 20} MB "
+               "(harness.sampling.SAMPLE_BYTES)")
+
+
 def stacked(states: list[State]) -> State:
     """The states as one batch: each field stacked, ``(B, n)``."""
     return State(*(np.array([getattr(s, f) for s in states]) for f in ("q", "v", "a", "tau")))

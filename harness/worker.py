@@ -11,13 +11,19 @@ imported body parameters); the JSON is written last, so its presence means the t
 Two kinds of task: one robot × engine × mode (:func:`run_task`, accuracy), and one robot × every engine
 (:func:`run_timing`): the engines timed interleaved in rounds (:func:`harness.timing.time_rounds`),
 each quantity through the engine's native call and, where it converts anything, through the adapter.
+
+Each task runs in a thread with a :data:`STACK_BYTES` stack (engines' recursive URDF readers overflow
+the main thread's 8 MB on deep trees: Pinocchio's segfaults on a 5000-link chain), and its result
+carries the worker's peak resident memory during it (``peak_rss_mb``, from ``/proc/self/status``).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import resource
 import sys
+import threading
 import time
 import traceback
 import warnings
@@ -38,6 +44,12 @@ TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
 TIMING_BUDGET = 4.0  # seconds of rounds per robot at most (the report states where it stopped short of ±3 %)
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
+# a task's thread stack: Pinocchio's URDF reader recurses once per link and overflows the main thread's
+# 8 MB at a 5000-link chain (signal 11); 256 MB was measured to suffice there. Only the pages used are resident.
+STACK_BYTES = 512 * 2**20
+# the reference evaluates a quantity for every state at once only while the results take at most this
+# (its batch temporaries are a few times that; a 5000-link chain's mass matrix is 200 MB per state)
+BATCH_BYTES = 64 * 2**20
 # the quantities whose computation is one call of the engine at a state: the reference takes them as a batch
 BATCHED = ("mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "kinetic_energy",
            "potential_energy", "center_of_mass")
@@ -159,7 +171,7 @@ def _evaluate(engine, name: str, states: list, links: list[str]) -> np.ndarray:
     single-state value at the first state; else, and for every other engine, state by state)."""
     quantity = QUANTITIES[name]
     first = quantity.of(engine, states[0], links)
-    if engine.name == "reference" and name in BATCHED and len(states) > 1:
+    if engine.name == "reference" and name in BATCHED and 1 < len(states) <= BATCH_BYTES // max(first.nbytes, 1):
         try:
             values = np.asarray(quantity.compute(engine, stacked(states), links))
         except (TypeError, ValueError):  # this quantity's adapter method takes one state only
@@ -210,12 +222,47 @@ def run_task(task: dict) -> TaskResult:
     return result
 
 
-def run(task: dict) -> TaskResult:
-    """The task's result; an exception becomes its failure, with the traceback kept."""
+def _run(task: dict) -> TaskResult:
     try:
         return run_timing(task) if task.get("kind") == "timing" else run_task(task)
     except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
         return TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
+
+
+def _reset_peak_rss() -> None:
+    """Start this process's peak resident memory (VmHWM) afresh from what it holds now (Linux)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory, MB: since the last :func:`_reset_peak_rss` (VmHWM), or over
+    its life where /proc has none."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def run(task: dict) -> TaskResult:
+    """The task's result, computed in a thread with a :data:`STACK_BYTES` stack; an exception becomes its
+    failure, with the traceback kept. ``peak_rss_mb``: the worker's peak resident memory during the task."""
+    _reset_peak_rss()
+    out: list[TaskResult] = []
+    threading.stack_size(STACK_BYTES)
+    thread = threading.Thread(target=lambda: out.append(_run(task)), name="task")
+    thread.start()
+    thread.join()
+    result = out[0] if out else TaskResult(task, failure="the task's thread ended without a result")
+    result.peak_rss_mb = round(peak_rss_mb(), 1)
+    return result
 
 
 def serve() -> int:

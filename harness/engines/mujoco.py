@@ -129,8 +129,27 @@ class MujocoEngine(Engine):
         self._closures = {}  # (link_a, link_b, option, dt) -> (MjModel, MjData), see _closed
 
     # -- building the model
+    def _refuse_too_deep(self):
+        """MuJoCo's compiler refuses a tree deeper than its limit ("depth limit exceeded in signature
+        computation", at the 1024th body on mujoco 4.0.1) only after minutes of compiling a deep chain (measured:
+        3 s at 1000 links, 23 s at 2000, over 2 min at 5000); a chain of bare bodies as deep as this robot's
+        bodies compiles in under a second (0.6 s at 5000) and gets the same refusal from the engine."""
+        # moving bodies on the deepest path, and a fixed base's root link: MuJoCo makes it a body of its own
+        depth = (int(self.model.tree.depth.max()) + 1 if self.model.tree.n else 0) + (not self.floating_base)
+        probe = mujoco.MjSpec()
+        probe.compiler.fusestatic = False
+        body = probe.worldbody
+        for i in range(depth):
+            body = body.add_body(name=f"depth{i + 1}", mass=1.0, inertia=[1.0, 1.0, 1.0])
+        try:
+            probe.compile()
+        except Exception as exc:  # noqa: BLE001 - MuJoCo raises ValueError with the compiler's text
+            raise self.error(f"cannot load: the robot's kinematic tree is {depth} bodies deep, deeper than MuJoCo's "
+                             f"compiler takes ({one_line(exc)}; asked with a chain of {depth} bare bodies)") from exc
+
     def _spec(self):
         aligned = self.mode == "aligned"
+        self._refuse_too_deep()
         path = self.prepared_urdf()
         try:
             spec = mujoco.MjSpec.from_file(str(path))

@@ -53,7 +53,11 @@ class PinocchioEngine(Engine):
                 self.pm = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser's text
             raise self.error(f"cannot load: {one_line(exc)}") from exc
-        self.pd = self.pm.createData()
+        try:
+            self.pd = self.pm.createData()
+        except MemoryError as exc:  # its Data grows as nv³ (measured: 0.35 GB at nv = 200, 2.1 GB at 400, 7 GB at 600)
+            raise self.error(f"cannot load: Pinocchio's createData() ran out of memory at nv = {self.pm.nv} (its Data "
+                             "holds second-order derivative tensors of nv³ entries)") from exc
         self._map_joints()
         self._frames = {link: self.pm.getFrameId(link, pin.BODY) for link in self.link_names}
 
