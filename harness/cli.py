@@ -429,10 +429,11 @@ def cmd_check(args) -> int:
     judged = verdicts.judge(results)
     code, line = verdicts.exit_code(judged, args.strict)
     samples, fewer = results[0].task["samples"], results[0].task.get("fewer_states")  # as many for every task
-    memory = {m: {r.engine: r.peak_rss_mb for r in results if r.task["mode"] == m} for m in args.modes}
+    workers = {m: {r.engine: {"seconds": r.seconds, "peak_rss_mb": r.peak_rss_mb} for r in results
+                   if r.task["mode"] == m and r.peak_rss_mb is not None} for m in args.modes}
     if args.json:
         _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": samples,
-                                "fewer_states": fewer, "peak_rss_mb": memory,
+                                "fewer_states": fewer, "workers": workers,
                                 "modes": args.modes, "engines": cfg.engines, "exit_code": code, "message": line,
                                 "verdicts": {m: {v.engine: v.diagnosis.to_json() for v in judged if v.mode == m}
                                              for m in args.modes}})
@@ -446,10 +447,10 @@ def cmd_check(args) -> int:
     print()
     print(_verdict_table(rows))
     _print_refusals(report.failures(results), name_robot=False)
-    for mode, peaks in memory.items():
-        said = ", ".join(f"{e} {mb:.0f} MB" for e, mb in peaks.items() if mb is not None)
-        if said:
-            print(f"peak memory of each engine's worker ({mode}, resident): {said}")
+    for mode, measured in workers.items():
+        if measured:
+            print(f"workers ({mode}; a task's time, peak resident memory): "
+                  + ", ".join(f"{e} {w['seconds']:.1f} s {w['peak_rss_mb']:.0f} MB" for e, w in measured.items()))
     print(line, file=sys.stderr if code == 2 else sys.stdout)
     return code
 

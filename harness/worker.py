@@ -255,13 +255,14 @@ def run(task: dict) -> TaskResult:
     """The task's result, computed in a thread with a :data:`STACK_BYTES` stack; an exception becomes its
     failure, with the traceback kept. ``peak_rss_mb``: the worker's peak resident memory during the task."""
     _reset_peak_rss()
+    t0 = time.perf_counter()
     out: list[TaskResult] = []
     threading.stack_size(STACK_BYTES)
     thread = threading.Thread(target=lambda: out.append(_run(task)), name="task")
     thread.start()
     thread.join()
     result = out[0] if out else TaskResult(task, failure="the task's thread ended without a result")
-    result.peak_rss_mb = round(peak_rss_mb(), 1)
+    result.peak_rss_mb, result.seconds = round(peak_rss_mb(), 1), round(time.perf_counter() - t0, 3)
     return result
 
 

@@ -13,6 +13,8 @@ corrector ``Kp = β²``, ``Kd = 2α``.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from reference import integrators as schemes  # not to be confused with Engine.integrators
@@ -45,6 +47,7 @@ class PinocchioEngine(Engine):
 
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
+        self._refuse_too_large()
         path = self.prepared_urdf()
         try:
             if floating_base:
@@ -60,6 +63,17 @@ class PinocchioEngine(Engine):
                              "holds second-order derivative tensors of nv³ entries)") from exc
         self._map_joints()
         self._frames = {link: self.pm.getFrameId(link, pin.BODY) for link in self.link_names}
+
+    def _refuse_too_large(self):
+        """Pinocchio's Data holds second-order derivative tensors of nv × nv × nv doubles, allocated by
+        ``createData()``: 32 nv³ bytes fits what it was measured to take (2.1 GB resident at nv = 400,
+        7.0 GB at 600; 5.5 GB allocated at nv = 5000 before its MemoryError). Refused before loading
+        where that exceeds this machine's physical memory (building the model alone took 0.9 GB at nv = 5000)."""
+        need, have = 32 * self.model.nv**3, os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        if need > have:
+            raise self.error(f"cannot load: Pinocchio's Data at nv = {self.model.nv} would need about "
+                             f"{need / 2**30:,.0f} GB (createData allocates nv³ second-order derivative tensors), "
+                             f"more than this machine's {have / 2**30:.0f} GB")
 
     def _map_joints(self):
         self.v_perm = np.zeros(self.nv, dtype=int)  # project column c -> Pinocchio v index

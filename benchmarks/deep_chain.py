@@ -1,0 +1,78 @@
+"""`harness check` on a deep serial chain (``models.synthetic.serial_chain_urdf``, 5000 links by default):
+wall time, the time of each phase, and each engine's worker: its task's time and peak resident memory
+(what the worker measured of itself, ``harness check --json``'s ``"workers"``).
+
+    .venv/bin/python -m benchmarks.deep_chain [--links 5000] [--engines reference,pinocchio,mujoco,idyntree]
+
+The engines left out by default: DART, Drake and PyBullet, measured on the 5000-link chain (2-core VM,
+one state): DART was still loading after 4 min at 2.6 GB; Drake loads in 5 s at 2.8 GB (3.3 GB peak,
+13.6 s for the mass matrix); PyBullet loads at 1 GB, fails link poses and the mass matrix, then segfaults.
+``--engines`` takes any of them. Exits with the check's exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import reference as rd
+from models import synthetic
+
+ENGINES = "reference,pinocchio,mujoco,idyntree"
+
+
+def run(links: int, engines: str, out=sys.stdout) -> dict:
+    """Build the chain, read it, run ``harness check`` on it (fresh cache); print and return the figures."""
+    with tempfile.TemporaryDirectory(prefix="rbd-deep-") as tmp:
+        t0 = time.perf_counter()
+        path = synthetic.write(synthetic.serial_chain_urdf(links), Path(tmp) / f"chain{links}.urdf")
+        built = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rd.load_urdf(path)
+        read = time.perf_counter() - t0
+        report = Path(tmp) / "check.json"
+        cmd = [sys.executable, "-m", "harness.cli", "check", str(path), "--engines", engines, "--json", str(report),
+               "--cache", str(Path(tmp) / "cache"), "--fresh", "--quiet"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        if not report.is_file():
+            raise SystemExit(f"harness check wrote no JSON (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+        data = json.loads(report.read_text())
+    workers = data["workers"].get("aligned", {})
+    print(f"serial chain of {links} links, harness check --engines {engines}: exit {proc.returncode}, "
+          f"{wall:.1f} s wall", file=out)
+    print(f"  phases: URDF written {built:.2f} s; read by the reference {read:.2f} s; each engine's task in its worker "
+          "(two at a time):", file=out)
+    for engine, w in workers.items():
+        verdict = data["verdicts"].get("aligned", {}).get(engine, {}).get("verdict", "(the reference)")
+        print(f"    {engine:10} {w['seconds']:6.1f} s  peak {w['peak_rss_mb']:6.0f} MB  {verdict}", file=out)
+    print(f"  states compared: {data['samples']}" + (f" ({data['fewer_states']})" if data.get("fewer_states") else ""),
+          file=out)
+    print(f"  largest process of the run (the CLI or a worker): {largest:.0f} MB peak resident", file=out)
+    print(f"  {data['message']}", file=out)
+    return {"links": links, "engines": engines, "exit_code": proc.returncode, "wall_seconds": wall,
+            "write_seconds": built, "read_seconds": read, "workers": workers, "samples": data["samples"],
+            "largest_process_mb": largest, "verdicts": data["verdicts"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--links", type=int, default=5000, help="links of the chain (default 5000)")
+    ap.add_argument("--engines", default=ENGINES, help=f"engines compared (default {ENGINES})")
+    args = ap.parse_args(argv)
+    return run(args.links, args.engines)["exit_code"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
