@@ -71,14 +71,20 @@ class TaskResult:
         return [q for q, s in self.quantities.items() if s["status"] == "error"]
 
     def write(self, stem) -> None:
-        """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed)."""
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **self.arrays)
-        npz = buf.getvalue()
+        """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed).
+        The arrays go straight into the file, then are hashed from it in blocks: no copy of them in memory
+        (a 5000-link chain's mass matrix is 200 MB)."""
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
         body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
-        write_atomic(f"{stem}.npz", npz)
-        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": _checksum(body, npz)}).encode())
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
+        with os.fdopen(fd, "w+b") as f:
+            np.savez_compressed(f, **self.arrays)
+            f.seek(0)
+            digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode())  # as _checksum, block by block
+            while block := f.read(1 << 24):
+                digest.update(block)
+        os.replace(tmp, f"{stem}.npz")
+        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": digest.hexdigest()}).encode())
 
     @classmethod
     def read(cls, stem) -> TaskResult:

@@ -107,11 +107,18 @@ class Tree:
     def dof_ancestors(self) -> list[np.ndarray]:
         """``dof_ancestors[c]``: the coordinates strictly above c on its path, nearest first
         (λ(c), λ(λ(c)), …): the sparsity pattern of row c of M and of its factor (*RBDA* §6.5).
-        Built on first use (O(Σ depth): what the factorization walks anyway)."""
-        out: list[np.ndarray] = []
-        for c, p in enumerate(self.dof_parent):
-            out.append(np.concatenate([[p], out[p]]).astype(int) if p >= 0 else np.zeros(0, dtype=int))
-        return out
+        Views into :attr:`packed`'s ``row`` (no copy: a 5000-link chain has 12.5 million of them)."""
+        start, row, _ = self.packed
+        return [row[start[c] + 1:start[c] + size] for c, size in enumerate(self._column_sizes)]
+
+    @cached_property
+    def _column_sizes(self) -> np.ndarray:
+        """1 + the number of coordinates above each coordinate: the entries of its column of M's pattern."""
+        sizes = np.ones(self.dof_parent.size, dtype=int)
+        for c, p in enumerate(self.dof_parent.tolist()):
+            if p >= 0:
+                sizes[c] += sizes[p]
+        return sizes
 
     @cached_property
     def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -119,11 +126,18 @@ class Tree:
         ``start[d]`` the first entry of column d, whose entries are ``M[c, d]`` for c = d,
         λ(d), λ(λ(d)), … (``dof_ancestors``), so entry ``start[d] + t`` is the t-th coordinate up
         from d; ``row``, ``col`` the (c, d) of every entry. O(Σ depth): what M has that is not zero
-        (below the diagonal it is the transpose)."""
-        sizes = np.array([a.size + 1 for a in self.dof_ancestors], dtype=int)
+        (below the diagonal it is the transpose). ``row`` and ``col`` are int32 while they fit (half
+        the memory, and faster to index with: 100 MB instead of 200 MB on a 5000-link chain)."""
+        sizes = self._column_sizes
         start = np.cumsum(sizes) - sizes
-        row = np.concatenate([[d, *a] for d, a in enumerate(self.dof_ancestors)] or [[]]).astype(int)
-        return start, row, np.repeat(np.arange(sizes.size), sizes)
+        total = int(sizes.sum())
+        index = np.int32 if total < 2**31 else np.intp
+        row = np.empty(total, dtype=index)
+        for d, p in enumerate(self.dof_parent.tolist()):  # column d: d, then column λ(d)'s coordinates
+            row[start[d]] = d
+            if p >= 0:
+                row[start[d] + 1:start[d] + sizes[d]] = row[start[p]:start[p] + sizes[p]]
+        return start, row, np.repeat(np.arange(sizes.size, dtype=index), sizes)
 
     @cached_property
     def ltl_updates(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
