@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -29,7 +30,7 @@ ENGINES = "reference,pinocchio,mujoco,idyntree"
 
 
 def run(links: int, engines: str, out=sys.stdout) -> dict:
-    """Build the chain, read it, run ``harness check`` on it (fresh cache); print and return the figures."""
+    """Build the chain, read it, run ``harness check`` on it (nothing cached); print and return the figures."""
     with tempfile.TemporaryDirectory(prefix="rbd-deep-") as tmp:
         t0 = time.perf_counter()
         path = synthetic.write(synthetic.serial_chain_urdf(links), Path(tmp) / f"chain{links}.urdf")
@@ -41,9 +42,11 @@ def run(links: int, engines: str, out=sys.stdout) -> dict:
         read = time.perf_counter() - t0
         report = Path(tmp) / "check.json"
         cmd = [sys.executable, "-m", "harness.cli", "check", str(path), "--engines", engines, "--json", str(report),
-               "--cache", str(Path(tmp) / "cache"), "--fresh", "--quiet"]
+               "--cache", str(Path(tmp) / "cache"), "--quiet"]
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        # a fresh result cache and prepared-URDF folder: nothing from an earlier run is reused
+        env = dict(os.environ, RBD_HARNESS_URDF_CACHE=str(Path(tmp) / "urdf"))
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
         largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         if not report.is_file():

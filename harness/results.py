@@ -73,12 +73,14 @@ class TaskResult:
     def write(self, stem) -> None:
         """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed).
         The arrays go straight into the file, then are hashed from it in blocks: no copy of them in memory
-        (a 5000-link chain's mass matrix is 200 MB)."""
+        (a 5000-link chain's mass matrix is 200 MB); compressed unless they exceed 64 MB."""
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
         body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
         fd, tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
         with os.fdopen(fd, "w+b") as f:
-            np.savez_compressed(f, **self.arrays)
+            # sampled doubles hardly compress: zlib took 12 s for a 200 MB mass matrix; large ones are stored
+            big = sum(np.asarray(a).nbytes for a in self.arrays.values()) > 64 * 2**20
+            (np.savez if big else np.savez_compressed)(f, **self.arrays)
             f.seek(0)
             digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode())  # as _checksum, block by block
             while block := f.read(1 << 24):
