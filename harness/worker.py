@@ -251,17 +251,23 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run(task: dict) -> TaskResult:
-    """The task's result, computed in a thread with a :data:`STACK_BYTES` stack; an exception becomes its
-    failure, with the traceback kept. ``peak_rss_mb``: the worker's peak resident memory during the task."""
-    _reset_peak_rss()
-    t0 = time.perf_counter()
-    out: list[TaskResult] = []
+def on_deep_stack(fn, *args):
+    """``fn(*args)`` in a thread with a :data:`STACK_BYTES` stack (waited for); ``None`` if it raised."""
+    out = []
     threading.stack_size(STACK_BYTES)
-    thread = threading.Thread(target=lambda: out.append(_run(task)), name="task")
+    thread = threading.Thread(target=lambda: out.append(fn(*args)), name="task")
     thread.start()
     thread.join()
-    result = out[0] if out else TaskResult(task, failure="the task's thread ended without a result")
+    return out[0] if out else None
+
+
+def run(task: dict) -> TaskResult:
+    """The task's result, computed :func:`on_deep_stack`; an exception becomes its failure, with the
+    traceback kept. ``peak_rss_mb``, ``seconds``: the worker's peak resident memory during the task, and
+    its wall time."""
+    _reset_peak_rss()
+    t0 = time.perf_counter()
+    result = on_deep_stack(_run, task) or TaskResult(task, failure="the task's thread ended without a result")
     result.peak_rss_mb, result.seconds = round(peak_rss_mb(), 1), round(time.perf_counter() - t0, 3)
     return result
 

@@ -115,6 +115,12 @@ class PybulletEngine(Engine):
                                    physicsClientId=self.client)
         except p.error as exc:  # its only message is "Cannot load URDF file."; the importer's is printed
             raise self.error(f"cannot load: PyBullet's importer refused {self.urdf_path} ({exc})") from exc
+        try:  # a body of 128 joints or more loads, but PyBullet cannot report its state (a chain of 127: it can)
+            self._call(p.getBasePositionAndOrientation)
+        except p.error as exc:
+            n = self._call(p.getNumJoints)
+            raise self.error(f"cannot load: PyBullet loads its {n} joints but cannot report the body's state "
+                             f"(getBasePositionAndOrientation: {exc})") from exc
         return path
 
     def _weld_onto_massless_root(self, path):
