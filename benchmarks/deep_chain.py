@@ -27,6 +27,11 @@ import reference as rd
 from models import synthetic
 
 ENGINES = "reference,pinocchio,mujoco,idyntree"
+_PEAK = "cli peak MB: "
+# harness.cli.main, then the CLI process's own peak resident memory (VmHWM) as the last line on stderr
+_CLI = ("import sys; from harness.cli import main; code = main(sys.argv[1:]); "
+        "print('" + _PEAK + "' + str(next(int(l.split()[1]) / 1024 for l in open('/proc/self/status') "
+        "if l.startswith('VmHWM'))), file=sys.stderr); sys.exit(code)")
 
 
 def run(links: int, engines: str, out=sys.stdout) -> dict:
@@ -41,7 +46,7 @@ def run(links: int, engines: str, out=sys.stdout) -> dict:
             rd.load_urdf(path)
         read = time.perf_counter() - t0
         report = Path(tmp) / "check.json"
-        cmd = [sys.executable, "-m", "harness.cli", "check", str(path), "--engines", engines, "--json", str(report),
+        cmd = [sys.executable, "-c", _CLI, "check", str(path), "--engines", engines, "--json", str(report),
                "--cache", str(Path(tmp) / "cache"), "--quiet"]
         t0 = time.perf_counter()
         # a fresh result cache and prepared-URDF folder: nothing from an earlier run is reused
@@ -49,6 +54,7 @@ def run(links: int, engines: str, out=sys.stdout) -> dict:
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
         largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        cli_peak = float(proc.stderr.strip().splitlines()[-1].removeprefix(_PEAK)) if _PEAK in proc.stderr else None
         if not report.is_file():
             raise SystemExit(f"harness check wrote no JSON (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
         data = json.loads(report.read_text())
@@ -62,11 +68,12 @@ def run(links: int, engines: str, out=sys.stdout) -> dict:
         print(f"    {engine:10} {w['seconds']:6.1f} s  peak {w['peak_rss_mb']:6.0f} MB  {verdict}", file=out)
     print(f"  states compared: {data['samples']}" + (f" ({data['fewer_states']})" if data.get("fewer_states") else ""),
           file=out)
-    print(f"  largest process of the run (the CLI or a worker): {largest:.0f} MB peak resident", file=out)
+    print(f"  the CLI's own process: {cli_peak:.0f} MB peak resident (the largest of the run: {largest:.0f} MB)",
+          file=out)
     print(f"  {data['message']}", file=out)
     return {"links": links, "engines": engines, "exit_code": proc.returncode, "wall_seconds": wall,
             "write_seconds": built, "read_seconds": read, "workers": workers, "samples": data["samples"],
-            "largest_process_mb": largest, "verdicts": data["verdicts"]}
+            "cli_peak_mb": cli_peak, "largest_process_mb": largest, "verdicts": data["verdicts"]}
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import os
 import tempfile
@@ -32,8 +31,14 @@ def write_atomic(path: str, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _checksum(body: dict, npz: bytes) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode() + npz).hexdigest()
+def _checksum(body: dict, npz) -> str:
+    """SHA-256 of the JSON body, then of the open NPZ file ``npz`` from its start, block by block (its
+    arrays can be hundreds of MB: never a copy of them in memory)."""
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode())
+    npz.seek(0)
+    while block := npz.read(1 << 24):
+        digest.update(block)
+    return digest.hexdigest()
 
 
 @dataclass
@@ -81,12 +86,9 @@ class TaskResult:
             # sampled doubles hardly compress: zlib took 12 s for a 200 MB mass matrix; large ones are stored
             big = sum(np.asarray(a).nbytes for a in self.arrays.values()) > 64 * 2**20
             (np.savez if big else np.savez_compressed)(f, **self.arrays)
-            f.seek(0)
-            digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode())  # as _checksum, block by block
-            while block := f.read(1 << 24):
-                digest.update(block)
+            checksum = _checksum(body, f)
         os.replace(tmp, f"{stem}.npz")
-        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": digest.hexdigest()}).encode())
+        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": checksum}).encode())
 
     @classmethod
     def read(cls, stem) -> TaskResult:
@@ -95,14 +97,20 @@ class TaskResult:
         try:
             body = json.loads(path.read_text())
             checksum = body.pop("sha256")
-            npz = Path(f"{stem}.npz").read_bytes()
+            npz = open(f"{stem}.npz", "rb")  # hashed, then read, through one handle: the same file
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
-        if _checksum(body, npz) != checksum:
-            raise CorruptResult(f"{path}: its content does not match its checksum (truncated or altered)")
-        try:
-            with np.load(io.BytesIO(npz)) as z:
-                arrays = dict(z)
-            return cls(**body, arrays=arrays)
-        except (OSError, ValueError, TypeError) as exc:
-            raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
+        with npz:
+            try:
+                intact = _checksum(body, npz) == checksum
+            except (OSError, TypeError) as exc:
+                raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
+            if not intact:
+                raise CorruptResult(f"{path}: its content does not match its checksum (truncated or altered)")
+            try:
+                npz.seek(0)
+                with np.load(npz) as z:
+                    arrays = dict(z)
+                return cls(**body, arrays=arrays)
+            except (OSError, ValueError, TypeError) as exc:
+                raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
