@@ -116,3 +116,11 @@ def test_pybullet_refuses_a_body_whose_state_it_cannot_report(tmp_path):
     assert engines.load("pybullet", _chain(tmp_path, 127)).nv == 127
     with pytest.raises(Exception, match="PyBullet loads its 128 joints but cannot report.*GetBasePositionAndOrientation failed"):
         engines.load("pybullet", _chain(tmp_path, 128))
+
+
+@pytest.mark.skipif("dart" not in engines.available(), reason="DART is not installed")
+def test_dart_refuses_a_tree_deeper_than_it_was_measured_to_load_in_seconds(tmp_path):
+    from harness.engines.dart import DartEngine
+
+    with pytest.raises(Exception, match=f"{DartEngine.MAX_DEPTH + 1} bodies deep; DART's URDF loader was measured"):
+        engines.load("dart", _chain(tmp_path, DartEngine.MAX_DEPTH + 1))

@@ -53,8 +53,17 @@ class DartEngine(Engine):
         "damping, springs and friction zeroed, every actuator FORCE.",
     )
 
+    # DartLoader.parseSkeleton on serial chains (2-core VM): 1.7 s and 0.36 GB at 1000 links, 6.7 s and
+    # 0.96 GB at 2000, 183 s and 1.8 GB at 3000, unfinished after 4 min at 5000 (2.6 GB): refused deeper
+    MAX_DEPTH = 2000
+
     def __init__(self, urdf_path, floating_base=False, mode="aligned", robot=None):
         super().__init__(urdf_path, floating_base, mode, robot)
+        depth = int(self.model.tree.depth.max()) + 1 if self.model.tree.n else 0
+        if depth > self.MAX_DEPTH:
+            raise self.error(f"cannot load: the kinematic tree is {depth} bodies deep; DART's URDF loader was measured "
+                             f"at 6.7 s and 1 GB for a 2000-link chain, 183 s and 1.8 GB for 3000 (refused beyond "
+                             f"{self.MAX_DEPTH})")
         path = self.prepared_urdf(explicit_massless=True)
         self.sk = self._parse(path)
         self.sk.setGravity(GRAVITY)
