@@ -439,7 +439,7 @@ def cmd_check(args) -> int:
                                              for m in args.modes}})
         if args.json == "-":
             return code
-    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {samples} states, "
+    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {samples} state{'s' * (samples != 1)}, "
           f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}" + (f"\ncompared on {fewer}" if fewer else ""))
     print("\n".join(h.replace("**", "") for h in verdicts.headline(judged)))
     print()
