@@ -18,7 +18,7 @@ from lxml import etree
 import reference as rd
 from harness import engines
 from harness.diagnosis import KINDS, diagnose_engine
-from harness.diagnosis.parameters import fused_links, urdf_links
+from harness.diagnosis.parameters import fused_links, urdf_joint_dynamics, urdf_links
 from harness.quantities import QUANTITIES, evaluate
 from harness.sampling import sample_states
 
@@ -225,16 +225,21 @@ def _installed(name):
     return engines.available().get(name) is not None
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
-@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "dart", "pybullet"])
-def test_real_engines_aligned_have_no_unexplained_finding(name, robot):
+def _diagnosed(name: str, robot: str, mode: str = "as_loaded"):
+    """``(engine, its diagnosis, the catalog robot)`` of engine ``name`` (skipped if not installed)."""
     if not _installed(name):
         pytest.skip(f"{name} is not installed")
     r = robot_setup(robot)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        engine = engines.load(name, r.path, r.floating_base, "aligned", robot)
-    d = diagnose(engine, robot)
+        engine = engines.load(name, r.path, r.floating_base, mode, robot)
+    return engine, diagnose(engine, robot), r
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("name", ["pinocchio", "mujoco", "dart", "pybullet"])
+def test_real_engines_aligned_have_no_unexplained_finding(name, robot):
+    _, d, _ = _diagnosed(name, robot, "aligned")
     assert d.verdict in ("agree", "explained"), [f.message for f in d.findings]
     assert d.expected
     assert all(f.explained and f.kind != "unknown" for f in d.findings)
@@ -291,13 +296,7 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     """DART as loaded on panda: each joint's URDF damping, implicit with the skeleton's time step
     ((M + dt D) q̈ = τ - b - D q̇), and the mimic finger's applied force ignored (its MIMIC actuator),
     identified from DART's forward dynamics alone and proven: nothing left unexplained."""
-    if not _installed("dart"):
-        pytest.skip("dart is not installed")
-    r = robot_setup("panda")[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        engine = engines.load("dart", r.path, r.floating_base, "as_loaded", "panda")
-    d = diagnose(engine, "panda")
+    engine, d, r = _diagnosed("dart", "panda")
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     damping = {f.joint: f for f in d.findings if f.kind == "damping"}
     urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
@@ -309,6 +308,66 @@ def test_darts_as_loaded_forward_dynamics_is_implicit_damping_and_an_ignored_mim
     ignored = [(f.joint, f.engine_value) for f in d.findings if f.kind == "ignored_force"]
     mimic = [j.get("name") for j in etree.parse(str(r.path)).iter("joint") if j.find("mimic") is not None]
     assert [j for j, _ in ignored] == mimic and ignored[0][1] == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("robot", ["double_pendulum", "z1"])
+def test_drakes_as_loaded_damping_is_the_urdfs_on_every_damped_joint(robot):
+    """Drake as loaded keeps each joint's URDF damping (its bias, inverse and forward dynamics): the
+    diagnosis names every damped joint with the URDF's value, proven, and nothing else."""
+    engine, d, r = _diagnosed("drake", robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    urdf = {j: v for j, v in _urdf_damping(r.path).items() if v}
+    assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(urdf, rel=1e-6)
+    assert {f.kind for f in d.findings} == {"damping"}
+
+
+@pytest.mark.parametrize("robot", ["hyq_no_sensors", "go1"])
+def test_drakes_spheres_are_named_on_each_link_that_drake_replaced(robot):
+    """Drake as loaded replaces the rank-deficient tensors of several links (a foot welded to a lower
+    leg, the base link welded to the trunk) by solid spheres of their mass: the diagnosis finds each
+    such link from the bodies' parameters alone, the same links Drake's own warnings name."""
+    engine, d, r = _diagnosed("drake", robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    warned = {n.split("'")[1] for n in engine.notes if "replaced it" in n}
+    assert warned and {f.link for f in d.findings if f.kind == "inertia_replaced"} == warned
+    assert {f.kind for f in d.findings} == {"inertia_replaced", "damping"}
+
+
+def _mujoco_as_loaded(robot, friction_scale=1.0):
+    """MuJoCo as loaded; ``friction_scale`` ≠ 1 multiplies every joint's imported frictionloss (a fault)."""
+    from harness.engines.mujoco import MujocoEngine
+
+    class Scaled(MujocoEngine):
+        def _spec(self):
+            spec = super()._spec()
+            for joint in spec.joints:
+                joint.frictionloss *= friction_scale
+            return spec
+
+    r = robot_setup(robot)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Scaled(r.path, r.floating_base, "as_loaded", robot)
+
+
+@pytest.mark.parametrize("robot", ["z1", "talos_reduced"])
+def test_mujocos_as_loaded_friction_is_a_constraint_force_within_the_urdfs_friction(robot):
+    """MuJoCo as loaded turns each joint's URDF friction into a frictionloss constraint: the force
+    left on every such joint (after its URDF damping) stays within ±friction at every state, named per
+    joint, and nothing else is left; the same engine with three times the friction is not explained so."""
+    if not _installed("mujoco"):
+        pytest.skip("mujoco is not installed")
+    d = diagnose(_mujoco_as_loaded(robot), robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    urdf = {j: v["friction"] for j, v in urdf_joint_dynamics(robot_setup(robot)[0].path).items() if v["friction"]}
+    bounded = {f.joint: f for f in d.findings if f.kind == "friction_constraint"}
+    saturated = {f.joint for f in d.findings if f.kind == "friction"}  # sliding at every state: F sign(q̇) exactly
+    assert bounded and set(bounded) | saturated == set(urdf)
+    for joint, f in bounded.items():
+        assert f.reference_value == urdf[joint] and f.engine_value <= urdf[joint] * (1 + 1e-9)
+    tripled = diagnose(_mujoco_as_loaded(robot, friction_scale=3.0), robot)
+    assert tripled.verdict == "disagree"
+    assert not any(f.kind == "friction_constraint" and f.engine_value > urdf[f.joint] for f in tripled.findings)
 
 
 def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():

@@ -17,6 +17,7 @@ pytest.importorskip("pydrake")
 import reference as rd  # noqa: E402
 from harness import engines, simulate  # noqa: E402
 from harness.engines import EngineError  # noqa: E402
+from harness.engines.base import Unsupported  # noqa: E402
 from harness.sampling import sample_states  # noqa: E402
 from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
@@ -155,8 +156,9 @@ def test_mimic_refusals_carry_drakes_message():
 
 
 def test_damping_kept_as_loaded():
-    """z1's joints have <dynamics damping>: as loaded, Drake's inverse dynamics adds D v (D from the
-    URDF), the rigid-body bias does not, and the notes list the damped joints."""
+    """z1's joints have <dynamics damping>: as loaded, Drake's inverse dynamics and bias add D v (D from
+    the URDF: M q̈ + b = τ with the plant's forces), the mass matrix is the URDF's, and the notes list
+    the damped joints."""
     loaded, ref = pair("z1", "as_loaded")
     robot = etree.parse(str(get("z1").path)).getroot()
     damping = {j.get("name"): float(j.find("dynamics").get("damping", 0)) for j in robot.iter("joint")
@@ -165,7 +167,8 @@ def test_damping_kept_as_loaded():
     assert D.any()
     q, v, a = next(states(ref.model))
     assert_close(loaded.inverse_dynamics(q, v, a) - ref.inverse_dynamics(q, v, a), D * v, RTOL, "z1 damping")
-    assert_close(loaded.bias(q, v), ref.bias(q, v), RTOL, "z1 bias")
+    assert_close(loaded.bias(q, v) - ref.bias(q, v), D * v, RTOL, "z1 bias")
+    assert_close(loaded.mass_matrix(q), ref.mass_matrix(q), RTOL, "z1 mass matrix")
     assert any("damping" in n and "joint1" in n for n in loaded.notes), loaded.notes
 
 
@@ -208,3 +211,14 @@ def test_time_stepping_is_the_named_scheme_on_a_fixed_base(integrator):
 
 def test_version():
     assert engines.available()["drake"] == engines.engine_class("drake").version()
+
+
+def test_forward_dynamics_with_a_coupler_constraint_is_unsupported_with_drakes_words():
+    """panda's finger <mimic> becomes a coupler constraint as loaded; Drake's continuous-time plant
+    computes no forward dynamics with it: reported as not available (Drake's reason), not a failure;
+    the other quantities are computed."""
+    loaded, ref = pair("panda", "as_loaded")
+    q, v, a = next(states(ref.model))
+    with pytest.raises(Unsupported, match="coupler constraint.*Continuous time does not support constraints"):
+        loaded.forward_dynamics(q, v, a)
+    assert loaded.mass_matrix(q).shape == (ref.model.nv, ref.model.nv)
