@@ -101,16 +101,7 @@ class Tree:
         (λ(c), λ(λ(c)), …): the sparsity pattern of row c of M and of its factor (*RBDA* §6.5).
         Views into :attr:`packed`'s ``row`` (no copy: a 5000-link chain has 12.5 million of them)."""
         start, row, _ = self.packed
-        return [row[start[c] + 1:start[c] + size] for c, size in enumerate(self._column_sizes)]
-
-    @cached_property
-    def _column_sizes(self) -> np.ndarray:
-        """1 + the number of coordinates above each coordinate: the entries of its column of M's pattern."""
-        sizes = np.ones(self.dof_parent.size, dtype=int)
-        for c, p in enumerate(self.dof_parent.tolist()):
-            if p >= 0:
-                sizes[c] += sizes[p]
-        return sizes
+        return [row[start[c] + 1:start[c] + size] for c, size in enumerate(self.packed_sizes)]
 
     @cached_property
     def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -120,7 +111,7 @@ class Tree:
         from d; ``row``, ``col`` the (c, d) of every entry. O(Σ depth): what M has that is not zero
         (below the diagonal it is the transpose). ``row`` and ``col`` are int32 while they fit (half
         the memory, and faster to index with: 100 MB instead of 200 MB on a 5000-link chain)."""
-        sizes = self._column_sizes
+        sizes = self.packed_sizes
         start = np.cumsum(sizes) - sizes
         total = int(sizes.sum())
         index = np.int32 if total < 2**31 else np.intp
@@ -134,8 +125,11 @@ class Tree:
     @cached_property
     def packed_sizes(self) -> np.ndarray:
         """Entries of each column of :attr:`packed`: 1 + the coordinates above it."""
-        start = self.packed[0]
-        return np.diff(np.append(start, self.packed[1].size))
+        sizes = np.ones(self.dof_parent.size, dtype=int)
+        for c, p in enumerate(self.dof_parent.tolist()):
+            if p >= 0:
+                sizes[c] += sizes[p]
+        return sizes
 
     def supports(self) -> np.ndarray:
         """``supports[i, c]``: coordinate c is in κ(i), it moves body i. Dense (n × nv): for the
