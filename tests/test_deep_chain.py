@@ -104,7 +104,7 @@ def test_each_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000, engine):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="iDynTree's KinDynComputations alone allocates 574 MB at nv = 5000 (measured), "
-                                       "its model 114 MB, the adapter's mass-matrix buffer 191 MB: 1.6 GB peak")
+                                       "its model 114 MB, the adapter's mass-matrix buffer 191 MB: 1.8 GB peak")
 def test_the_idyntree_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000):
     assert chain5000["workers"]["idyntree"]["peak_rss_mb"] < GB
 
