@@ -5,8 +5,8 @@ wall time, the time of each phase, and each engine's worker: its task's time and
     .venv/bin/python -m benchmarks.deep_chain [--links 5000] [--engines reference,pinocchio,mujoco,idyntree]
 
 The engines left out by default, measured on the 5000-link chain (shared 2-core VM, one state): Drake
-agrees but its worker peaks at 3.2 GB (29 s); PyBullet refuses (no body of 128 joints or more: it cannot
-report its state; 834 MB); DART refuses (deeper than 2000 bodies; its loader took 183 s at 3000 links).
+agrees but its worker peaks at 3.3 GB (37 s); PyBullet refuses (no body of 128 joints or more: it cannot
+report its state; 976 MB); DART refuses (deeper than 2000 bodies; its loader took 183 s at 3000 links).
 ``--engines`` takes any of them. Exits with the check's exit code.
 """
 
