@@ -428,21 +428,29 @@ def cmd_check(args) -> int:
     cfg, results, rows, seconds = _run(args, [Robot], timing=False)
     judged = verdicts.judge(results)
     code, line = verdicts.exit_code(judged, args.strict)
+    samples, fewer = results[0].task["samples"], results[0].task.get("fewer_states")  # as many for every task
+    workers = {m: {r.engine: {"seconds": r.seconds, "peak_rss_mb": r.peak_rss_mb} for r in results
+                   if r.task["mode"] == m and r.peak_rss_mb is not None} for m in args.modes}
     if args.json:
-        _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": args.samples,
+        _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": samples,
+                                "fewer_states": fewer, "workers": workers,
                                 "modes": args.modes, "engines": cfg.engines, "exit_code": code, "message": line,
                                 "verdicts": {m: {v.engine: v.diagnosis.to_json() for v in judged if v.mode == m}
                                              for m in args.modes}})
         if args.json == "-":
             return code
-    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {args.samples} states, "
-          f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}")
+    print(f"{path} ({'floating' if args.floating_base else 'fixed'} base), {samples} state{'s' * (samples != 1)}, "
+          f"engines: {', '.join(cfg.engines)}, mode {','.join(args.modes)}" + (f"\ncompared on {fewer}" if fewer else ""))
     print("\n".join(h.replace("**", "") for h in verdicts.headline(judged)))
     print()
     print(_engine_verdicts(judged))
     print()
     print(_verdict_table(rows))
     _print_refusals(report.failures(results), name_robot=False)
+    for mode, measured in workers.items():
+        if measured:
+            print(f"workers ({mode}; a task's time, peak resident memory): "
+                  + ", ".join(f"{e} {w['seconds']:.1f} s {w['peak_rss_mb']:.0f} MB" for e, w in measured.items()))
     print(line, file=sys.stderr if code == 2 else sys.stdout)
     return code
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import os
 import tempfile
@@ -32,8 +31,14 @@ def write_atomic(path: str, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _checksum(body: dict, npz: bytes) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode() + npz).hexdigest()
+def _checksum(body: dict, npz) -> str:
+    """SHA-256 of the JSON body, then of the open NPZ file ``npz`` from its start, block by block (its
+    arrays can be hundreds of MB: never a copy of them in memory)."""
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode())
+    npz.seek(0)
+    while block := npz.read(1 << 24):
+        digest.update(block)
+    return digest.hexdigest()
 
 
 @dataclass
@@ -58,6 +63,8 @@ class TaskResult:
     timings_native: dict = field(default_factory=dict)
     timings_batch: dict = field(default_factory=dict)
     traceback: str | None = None
+    peak_rss_mb: float | None = None  # the worker process's peak resident memory during the task
+    seconds: float | None = None  # the task's wall time in its worker
     arrays: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     cached: bool = False  # read back from an earlier run's files, not measured by this one
 
@@ -69,14 +76,19 @@ class TaskResult:
         return [q for q, s in self.quantities.items() if s["status"] == "error"]
 
     def write(self, stem) -> None:
-        """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed)."""
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **self.arrays)
-        npz = buf.getvalue()
+        """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed).
+        The arrays go straight into the file, then are hashed from it in blocks: no copy of them in memory
+        (a 5000-link chain's mass matrix is 200 MB); compressed unless they exceed 64 MB."""
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
         body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
-        write_atomic(f"{stem}.npz", npz)
-        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": _checksum(body, npz)}).encode())
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
+        with os.fdopen(fd, "w+b") as f:
+            # sampled doubles hardly compress: zlib took 12 s for a 200 MB mass matrix; large ones are stored
+            big = sum(np.asarray(a).nbytes for a in self.arrays.values()) > 64 * 2**20
+            (np.savez if big else np.savez_compressed)(f, **self.arrays)
+            checksum = _checksum(body, f)
+        os.replace(tmp, f"{stem}.npz")
+        write_atomic(f"{stem}.json", json.dumps({**body, "sha256": checksum}).encode())
 
     @classmethod
     def read(cls, stem) -> TaskResult:
@@ -85,14 +97,20 @@ class TaskResult:
         try:
             body = json.loads(path.read_text())
             checksum = body.pop("sha256")
-            npz = Path(f"{stem}.npz").read_bytes()
+            npz = open(f"{stem}.npz", "rb")  # hashed, then read, through one handle: the same file
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
-        if _checksum(body, npz) != checksum:
-            raise CorruptResult(f"{path}: its content does not match its checksum (truncated or altered)")
-        try:
-            with np.load(io.BytesIO(npz)) as z:
-                arrays = dict(z)
-            return cls(**body, arrays=arrays)
-        except (OSError, ValueError, TypeError) as exc:
-            raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
+        with npz:
+            try:
+                intact = _checksum(body, npz) == checksum
+            except (OSError, TypeError) as exc:
+                raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
+            if not intact:
+                raise CorruptResult(f"{path}: its content does not match its checksum (truncated or altered)")
+            try:
+                npz.seek(0)
+                with np.load(npz) as z:
+                    arrays = dict(z)
+                return cls(**body, arrays=arrays)
+            except (OSError, ValueError, TypeError) as exc:
+                raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc
