@@ -36,6 +36,7 @@ from harness import engines, identities, loops, report, simulate
 from harness.engines.base import MODES, native_output
 from harness.quantities import QUANTITIES
 from harness.report.files import OutputError
+from harness.worker import TIMING_BUDGET
 
 PHYSICS = ("identities", "simulate", "loops")  # the report's sections that --skip leaves out
 
@@ -289,7 +290,9 @@ def _cluster_ready(args) -> None:
     raise SystemExit(2)
 
 
-def _run(args, robots, quantities=None, timing=True):
+def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
+    """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
+    (a dict) gets the seconds of both."""
     from harness.runner import RunConfig, compare, run_tasks
 
     _cluster_ready(args)
@@ -298,13 +301,45 @@ def _run(args, robots, quantities=None, timing=True):
                     quantities=quantities or list(QUANTITIES), samples=args.samples, seed=args.seed,
                     timing=timing, timeout=args.timeout, cache_dir=Path(args.cache), resume=not args.fresh,
                     jobs=args.jobs or (0 if args.executor == "dask" else LOCAL_JOBS), executor=args.executor,
-                    scheduler=args.scheduler)
+                    scheduler=args.scheduler, timed=_timed_robots(getattr(args, "timed", "all"), robots),
+                    timing_budget=getattr(args, "timing_budget", None))
     t0 = time.perf_counter()
+    marks = {}
+
+    def between(results):
+        marks["accuracy tasks"] = time.perf_counter() - t0
+        if before_timing is not None:
+            before_timing(results)
+        marks["timing from"] = time.perf_counter()
+
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
-    results = run_tasks(cfg, progress=progress)
+    results = run_tasks(cfg, progress=progress, before_timing=between)
     progress.close()
+    if phases is not None:
+        phases.update({"accuracy tasks": marks["accuracy tasks"], "timing": time.perf_counter() - marks["timing from"]})
     rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
+
+
+TIMED_AT_MOST = 12  # robots timed by default (--timed auto); more: the default report's robots among them
+
+
+def _timed_names(text: str):
+    """``--timed``: ``auto``, or what ``--robots`` takes."""
+    return "auto" if text == "auto" else _robot_names(text)
+
+
+def _timed_robots(choice, robots) -> list[str] | None:
+    """The names of the robots timed (None: every one): ``auto`` times every robot when there are at most
+    :data:`TIMED_AT_MOST`, else the default report's robots among them (the report lists the others)."""
+    from models.catalog import DEFAULT_ROBOTS
+
+    names = [r.name for r in robots]
+    if choice == "auto":
+        if len(names) <= TIMED_AT_MOST:
+            return None
+        return [n for n in names if n in DEFAULT_ROBOTS] or names[:TIMED_AT_MOST]
+    return None if choice == "all" else list(choice)
 
 
 def _catalog_robots(names: list[str]):
@@ -313,25 +348,65 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
-    """The report's summaries of identities, simulation and loops (``--skip`` leaves them out); their
-    data files go into ``args.out``."""
-    skip, out, sections = set(args.skip), Path(args.out), []
-    if "identities" not in skip:
+def _physics_section(args, name: str, chosen: list[str]) -> tuple[report.Section, float]:
+    """One of the report's summaries of identities, simulation and loops (its data files go into
+    ``args.out``), and the seconds it took."""
+    out, t0 = Path(args.out), time.perf_counter()
+    if name == "identities":
         names = list(identities.DEFAULT_ROBOTS)
         with _engines_logged(args, len(names) * len(chosen), "identities") as progress:
-            frame = identities.run_identities(names, chosen, progress=progress)
-        sections.append(report.write_identities(frame, out))
-    if "simulate" not in skip:
+            section = report.write_identities(identities.run_identities(names, chosen, progress=progress), out)
+    elif name == "simulate":
         with _engines_logged(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate") as progress:
-            result = simulate.run_simulation(engines=chosen, progress=progress)
-        sections.append(report.write_simulation(result, out))
-    if "loops" not in skip:
+            section = report.write_simulation(simulate.run_simulation(engines=chosen, progress=progress), out)
+    else:
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
         with _engines_logged(args, _loop_steps(closing), "loops") as progress:
-            result = loops.run_loops(closing, progress=progress)
-        sections.append(report.write_loops(result, out))
-    return sections
+            section = report.write_loops(loops.run_loops(closing, progress=progress), out)
+    return section, time.perf_counter() - t0
+
+
+LONGEST_FIRST = ("simulate", "loops", "identities")  # the order the physics sections start in
+
+
+@contextmanager
+def _physics_started(args, chosen: list[str]):
+    """Start the report's physics sections that ``--skip`` leaves in, each in a process of its own (two
+    at a time), while the caller goes on with the accuracy tasks and their diagnosis; yields
+    ``wait()``: ``(sections in the report's order, {name: seconds})`` once all have ended. A section
+    whose process failed is a section saying so (and a line on stderr); the others are kept."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    names = [n for n in LONGEST_FIRST if n not in args.skip]
+    if not names:
+        yield lambda: ([], {})
+        return
+    quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
+    pool = ProcessPoolExecutor(max_workers=min(2, len(names)), mp_context=get_context("spawn"))
+    futures = {n: pool.submit(_physics_section, quiet, n, chosen) for n in names}
+
+    def wait():
+        sections, seconds = [], {}
+        for name in (n for n in PHYSICS if n in futures):
+            try:
+                section, seconds[name] = futures[name].result()
+            except Exception as exc:  # noqa: BLE001 - its own section says why; the report goes on
+                why = f"{type(exc).__name__}: {engines.one_line(exc)}"
+                print(f"harness report: the {name} section failed ({why}); the rest of the report is written",
+                      file=sys.stderr)
+                section = report.Section(f"{name}: not computed", f"The process computing it failed: {why}.")
+            sections.append(section)
+        return sections, seconds
+
+    try:
+        yield wait
+    except BaseException:  # interrupted, or the run failed: no section goes on computing
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def cmd_report(args) -> int:
@@ -340,13 +415,28 @@ def cmd_report(args) -> int:
     when an engine disagrees with the reference unexplained or failed."""
     from harness import verdicts
 
-    cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
+    # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
+    # they compute while the accuracy tasks and the diagnosis do, and end before the timings start
+    chosen = [e for e in _compared(args.engines) if "==" not in e]
+    phases: dict[str, float] = {}
+    done: dict = {}
+
+    def before_timing(results):
+        t0 = time.perf_counter()
+        done["judged"] = verdicts.judge(results)
+        phases["diagnosis"] = time.perf_counter() - t0
+        done["sections"], seconds = wait()
+        phases.update(seconds)
+        phases["waited for the sections"] = time.perf_counter() - t0 - phases["diagnosis"]
+
+    with _physics_started(args, chosen) as wait:
+        cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
+                                           before_timing=before_timing, phases=phases)
     t0 = time.perf_counter()
-    judged = verdicts.judge(results)
-    # identities, simulation and loops run in this process: the engines of its environment, not pinned ones
-    sections = _physics_sections(args, [e for e in cfg.engines if "==" not in e])
-    seconds += time.perf_counter() - t0
-    report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged, args.baseline)
+    report.write_report(args.out, cfg, results, rows, seconds, _command(), done["sections"], done["judged"],
+                        args.baseline, phases)
+    phases["writing"] = time.perf_counter() - t0
+    judged = done["judged"]
     code = verdicts.report_code(judged)
     print(f"{('PASS', 'FAIL', 'NOTHING COMPARED')[code]}: {verdicts.breakdown(judged, results)}; {seconds:.0f} s "
           f"-> {Path(args.out) / 'report.md'}")
@@ -650,6 +740,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
                    help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
                         "(the slow ones; e.g. --skip simulate,loops; default: none)")
+    p.add_argument("--timed", type=_timed_names, default="auto", metavar="LIST",
+                   help=f"the robots timed: 'auto' (every robot when there are at most {TIMED_AT_MOST}, else the "
+                        "default report's robots among them: the whole catalog's accuracy in minutes), 'all', "
+                        "'default' or comma-separated names; the report lists the robots not timed (default auto)")
+    p.add_argument("--timing-budget", type=_positive_seconds, metavar="SECONDS",
+                   help="seconds of interleaved timing rounds per robot at most (at least 9 rounds are always run; "
+                        f"default {TIMING_BUDGET:g}); the report states it")
     _run_options(p)
 
     p = _command_parser(sub, cmd_check)

@@ -41,6 +41,8 @@ class RunConfig:
     resume: bool = True
     executor: str = "local"  # or "dask": the accuracy tasks on the Dask cluster at ``scheduler``
     scheduler: str | None = None
+    timed: list[str] | None = None  # the robots timed (None: every one)
+    timing_budget: float | None = None  # seconds of timing rounds per robot (None: the worker's TIMING_BUDGET)
 
 
 def _task(cfg: RunConfig, robot, engine: str, mode: str) -> dict:
@@ -152,16 +154,18 @@ def _interpreter(task: dict) -> str:
     return sys.executable if task.get("kind") == "timing" else envs.worker_python(task["engine"])
 
 
-def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
+def run_tasks(cfg: RunConfig, progress=None, before_timing=None) -> list[TaskResult]:
     """Every task (robots × engines × modes, ``jobs`` at a time on ``cfg.executor``), then, with
-    ``cfg.timing``, every robot's timings (one robot at a time, alone, on this machine)."""
+    ``cfg.timing``, the timings of every robot in ``cfg.timed`` (default: all; one robot at a time,
+    alone, on this machine). ``before_timing(results)``, if given, runs between the two (work that
+    must end before the timings start, so that they run alone)."""
     Path(cfg.cache_dir).mkdir(parents=True, exist_ok=True)
     if not cfg.resume:
         urdf_prep.clear()
     code = _code_hash()
     todo = [_task(cfg, r, e, m) for r, e, m in itertools.product(cfg.robots, cfg.engines, cfg.modes)]
     results: dict[int, TaskResult] = {}
-    timed = [r for r in cfg.robots if cfg.timing and "aligned" in cfg.modes]
+    timed = [r for r in cfg.robots if cfg.timing and "aligned" in cfg.modes and (cfg.timed is None or r.name in cfg.timed)]
     total = len(todo) + len(timed)
 
     def accuracy_done(i, result, seconds):
@@ -177,6 +181,8 @@ def run_tasks(cfg: RunConfig, progress=None) -> list[TaskResult]:
     _execute(cfg, accuracy_executor(cfg), [todo[i] for i in ready], stems, lambda t: t["engine"],
              lambda j, result, seconds: accuracy_done(ready[j], result, seconds))
     out = [results[i] for i in range(len(todo))]
+    if before_timing is not None:
+        before_timing(out)
     if timed:
         timing = LocalExecutor(jobs=1, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))  # alone: honest timings
         _run_timings(cfg, timing, timed, out, code, progress, total)
@@ -193,7 +199,8 @@ def _run_timings(cfg: RunConfig, executor, robots: list, out: list[TaskResult], 
                            "engines of one process (their ratios need one process)")
     tasks = [{"kind": "timing", "robot": robot.name, "urdf": str(robot.path), "floating_base": robot.floating_base,
               "engine": "timing", "mode": "aligned", "seed": cfg.seed,
-              "engines": [e for e in cfg.engines if (robot.name, e) in aligned and not envs.parse_spec(e).version]}
+              "engines": [e for e in cfg.engines if (robot.name, e) in aligned and not envs.parse_spec(e).version],
+              **({"budget_seconds": cfg.timing_budget} if cfg.timing_budget else {})}
              for robot in robots]
 
     def timing_done(i, result, seconds):

@@ -178,10 +178,11 @@ class Section:
 
 
 def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seconds: float, command: str,
-                 sections: list[Section] = (), judged: list = (), baseline=None) -> dict:
+                 sections: list[Section] = (), judged: list = (), baseline=None, phases: dict | None = None) -> dict:
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``).
     ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`);
-    with a ``baseline`` report folder, the report ends with the changes since it (:mod:`harness.diff`)."""
+    with a ``baseline`` report folder, the report ends with the changes since it (:mod:`harness.diff`);
+    ``phases``: the seconds of each part of the run (``meta.phases``, and one line of the report)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -195,7 +196,9 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
             "machine": machine(), "engine_versions": versions, "harness_version": harness_version(), "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
             "accuracy_on": f"the Dask cluster at {cfg.scheduler}" if cfg.executor == "dask" else "this machine",
-            "timings_on": "this machine", "robots": robots, "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
+            "timings_on": "this machine", "robots": robots, "phases": {k: round(v, 1) for k, v in (phases or {}).items()},
+            "timed": _timed(cfg, robots), "timing_budget_s": getattr(cfg, "timing_budget", None) or TIMING_BUDGET,
+            "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
                                              for q in QUANTITIES.values()}}
     summary = {"meta": meta, "pairs_compared": len(rows), "pairs_failed": sum(not r["passed"] for r in rows),
                "agreement": [worst[k] for k in sorted(worst)], "failures": fails,
@@ -219,7 +222,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     for f in fails:
         if f["quantity"] == "*":
             refused.setdefault((f["mode"], f["robot"]), []).append(f["engine"])
-    pictures = [("Timings", figures.timing_png(timings, robots, _timing_index(timings, "aligned"),
+    pictures = [("Timings", figures.timing_png(timings, meta["timed"], _timing_index(timings, "aligned"),
                                                refused))] if timings else []
     pictures += [(s.title, f) for s in sections for f in s.figures]
     tolerances = {q.name: q.tolerance for q in QUANTITIES.values()}
@@ -288,6 +291,10 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         "two results (poses: metres and radians). ✓ within the quantity's tolerance, ✗ not.",
         f"Accuracy tasks ran on {meta['accuracy_on']}; timings on {meta['timings_on']}, one process at a time.",
     ]
+    if meta["phases"]:
+        parts.append("Where the time went (s): " + ", ".join(f"{k} {v:g}" for k, v in meta["phases"].items()) +
+                     " (the physics sections compute in processes of their own during the accuracy tasks and the "
+                     "diagnosis; the timings start once they have ended, and run alone).")
     for mode in cfg.modes:
         parts.append(f"## Agreement ({mode}): worst pair per robot and quantity")
         body = []
@@ -319,7 +326,11 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         which = "every robot" if set(robots_) >= set(robots) else ", ".join(sorted(robots_))
         parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
-        parts += _timing_sections(timings, robots, cfg.modes[0])
+        parts += _timing_sections(timings, meta["timed"], cfg.modes[0], meta["timing_budget_s"])
+    untimed = [r for r in robots if r not in meta["timed"]]
+    if timings and untimed:
+        parts.append(f"Not timed, to keep a run of {len(robots)} robots within minutes: {', '.join(untimed)} "
+                     f"({len(untimed)} of {len(robots)}; `--timed all` times every one, or name them).")
     pinned = [e for e in meta["engine_versions"] if parse_spec(e).version]
     if timings and pinned:
         parts.append(f"Not timed: {', '.join(pinned)}: a pinned version runs in its own environment, and the "
@@ -342,7 +353,13 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     return "\n\n".join(parts + [notes]) + "\n"
 
 
-def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[str]:
+def _timed(cfg, robots: list[str]) -> list[str]:
+    """The robots whose timings the run measured (``cfg.timed``; None: every one)."""
+    chosen = getattr(cfg, "timed", None)
+    return [r for r in robots if chosen is None or r in chosen] if cfg.timing and "aligned" in cfg.modes else []
+
+
+def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: float = TIMING_BUDGET) -> list[str]:
     """The timing section: per quantity, a robots × engines table of native times, each with its ratio
     to the baseline's native time and the time through the adapter."""
     parts = [f"## Timings: µs per call from Python (median over blocks; ×: ratio to {BASELINE} in this run)",
@@ -371,7 +388,7 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str) -> list[
                    > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
         parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
                      f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
-                     f"they stop when every interval is within ±3 %, else at 41 rounds or {TIMING_BUDGET:g} s of "
+                     f"they stop when every interval is within ±3 %, else at 41 rounds or {budget:g} s of "
                      f"rounds per robot: {wide} of {len(paired)} intervals are wider than ±3 %.")
     return parts
 
