@@ -22,6 +22,7 @@ import math
 import os
 import re
 import shlex
+import shutil
 import sys
 import tempfile
 import time
@@ -351,7 +352,10 @@ def _catalog_robots(names: list[str]):
 def _physics_section(args, name: str, chosen: list[str]) -> tuple[report.Section, float]:
     """One of the report's summaries of identities, simulation and loops (its data files go into
     ``args.out``), and the seconds it took."""
+    from threadpoolctl import threadpool_limits
+
     out, t0 = Path(args.out), time.perf_counter()
+    threadpool_limits(1)  # processes side by side on few cores: a BLAS thread pool each would spin against the others
     if name == "identities":
         names = list(identities.DEFAULT_ROBOTS)
         with _engines_logged(args, len(names) * len(chosen), "identities") as progress:
@@ -413,6 +417,8 @@ def cmd_report(args) -> int:
     """Write the accuracy + speed report into --out: report.md, report.html, the CSV and JSON data, and the
     identities, simulation and loops sections (--skip leaves them out); prints one verdict line and exits 1
     when an engine disagrees with the reference unexplained or failed."""
+    from threadpoolctl import threadpool_limits
+
     from harness import verdicts
 
     # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
@@ -423,13 +429,15 @@ def cmd_report(args) -> int:
 
     def before_timing(results):
         t0 = time.perf_counter()
-        done["judged"] = verdicts.judge(results)
+        if args.fresh:  # stored diagnoses are recomputed too
+            shutil.rmtree(Path(args.cache) / "diagnosis", ignore_errors=True)
+        done["judged"] = verdicts.judge(results, Path(args.cache))
         phases["diagnosis"] = time.perf_counter() - t0
         done["sections"], seconds = wait()
         phases.update(seconds)
         phases["waited for the sections"] = time.perf_counter() - t0 - phases["diagnosis"]
 
-    with _physics_started(args, chosen) as wait:
+    with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
         cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
                                            before_timing=before_timing, phases=phases)
     t0 = time.perf_counter()

@@ -78,10 +78,10 @@ def _compared(arrays: dict) -> dict:
     return {k: v for k, v in arrays.items() if np.size(v)}
 
 
-def judge(results: list[TaskResult]) -> list[Verdict]:
+def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
     """One :class:`Verdict` per robot × mode × engine other than the reference, in the results' order
     (``failed`` where the reference itself produced nothing; robots and modes the reference was not
-    run on are not judged)."""
+    run on are not judged); with ``cache_dir``, each diagnosis is stored there and read back next time."""
     refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference"}
     setups: dict = {}
     out = []
@@ -103,7 +103,7 @@ def judge(results: list[TaskResult]) -> list[Verdict]:
         model, states = setups[key]
         ref = _compared(refs[key].arrays)
         d = diagnose_engine(model, r.task["urdf"], r.engine, states, ref, _compared(r.arrays),
-                            body_parameters=r.body_parameters, notes=r.notes, known_traits=traits)
+                            body_parameters=r.body_parameters, notes=r.notes, known_traits=traits, cache_dir=cache_dir)
         if status is not None:  # failed on a quantity: the findings stay, the verdict says it failed
             d.verdict, d.reason, d.expected = "failed", status[1], False
         out.append(Verdict(*key, d))

@@ -11,15 +11,25 @@ gravity, dropped velocity terms, then the inertial parameters (the engine's impo
 identified from its outputs) and the joint terms (armature, damping, friction). Every cause is a
 change to the reference (:class:`~harness.diagnosis.prove.Cause`); all of them applied give the
 residual, and each one's size is what it alone changes in the results.
+
+With ``cache_dir`` (the run's task cache), a diagnosis is stored under ``diagnosis/`` there, named by
+a hash of everything it is computed from (the URDF, the states, both engines' arrays, the imported
+parameters, the notes, the known traits and the code of the diagnosis and the reference), and read
+back instead of searched again: a report rerun on cached tasks repeats no search.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from harness.quantities import QUANTITIES, errors
+from harness.results import write_atomic
 
 from .coordinates import find_missing_velocity_terms, find_permutation, find_velocity_frame
 from .findings import AFFECTS, DYNAMICS, KINDS, EngineDiagnosis, Finding, vector
@@ -45,12 +55,70 @@ def _fold(model, findings) -> Cause:
     return cause
 
 
+def _code() -> bytes:
+    here = Path(__file__).parent
+    src = [*here.glob("*.py"), here.parent / "quantities.py", *(here.parent.parent / "reference").glob("*.py")]
+    return "".join(p.read_text() for p in sorted(src)).encode()
+
+
+def _digest(h, x) -> None:
+    """Feed ``x`` (arrays, dicts, lists, scalars, strings) into the hash ``h``, arrays by their bytes."""
+    if isinstance(x, dict):
+        for k in sorted(x, key=str):
+            h.update(str(k).encode())
+            _digest(h, x[k])
+    elif isinstance(x, (list, tuple)):
+        h.update(b"[%d" % len(x))
+        for v in x:
+            _digest(h, v)
+    elif isinstance(x, np.ndarray) or isinstance(x, (float, int, np.floating, np.integer)):
+        a = np.ascontiguousarray(x)
+        h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
+    else:
+        h.update(repr(x).encode())
+
+
+def _cache_path(cache_dir, model, urdf_path, engine, states, ref, eng, body_parameters, notes, known) -> Path:
+    h = hashlib.sha1(_code())
+    try:
+        h.update(Path(urdf_path).read_bytes())
+    except OSError:
+        h.update(str(urdf_path).encode())
+    _digest(h, [engine, model.nq, model.nv, states, ref, eng, body_parameters or {}, list(notes), known])
+    return Path(cache_dir) / "diagnosis" / f"{Path(str(urdf_path)).stem}__{engine}__{h.hexdigest()[:16]}.json"
+
+
+def _from_json(engine: str, data: dict) -> EngineDiagnosis:
+    """An :class:`EngineDiagnosis` as :meth:`~EngineDiagnosis.to_json` wrote it (its findings without
+    ``apply``: a stored diagnosis is read, never proven again)."""
+    fields = ("kind", "message", "link", "joint", "parameter", "engine_value", "reference_value", "size", "explained")
+    return EngineDiagnosis(engine, data["verdict"], [Finding(**{k: f[k] for k in fields}) for f in data["findings"]],
+                           data["quantities"], data["residual"], data["expected"], data.get("reason"))
+
+
 def diagnose_engine(model, urdf_path, engine, states, ref, eng, body_parameters=None, notes=(),
-                    known_traits=None, status=None) -> EngineDiagnosis:
-    """One engine against the reference (see the module docstring; arrays in the worker's layout)."""
-    known = dict(known_traits or {})
+                    known_traits=None, status=None, cache_dir=None) -> EngineDiagnosis:
+    """One engine against the reference (see the module docstring; arrays in the worker's layout);
+    with ``cache_dir``, read from there when it was computed before, else computed and stored there."""
     if status is not None:
         return EngineDiagnosis(engine, status[0], reason=status[1])
+    if cache_dir is None:
+        return _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes, known_traits)
+    path = _cache_path(cache_dir, model, urdf_path, engine, states, ref, eng, body_parameters, notes,
+                       dict(known_traits or {}))
+    if path.is_file():
+        try:
+            return _from_json(engine, json.loads(path.read_text()))
+        except (ValueError, KeyError, TypeError) as exc:
+            print(f"warning: the stored diagnosis {path} is unreadable ({exc}); computing it again", file=sys.stderr)
+    found = _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes, known_traits)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(str(path), json.dumps(found.to_json()).encode())
+    return found
+
+
+def _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes, known_traits) -> EngineDiagnosis:
+    known = dict(known_traits or {})
     states = {k: np.asarray(states[k], float) for k in ("q", "v", "a", "tau")}
     names = [k for k in QUANTITIES if k in ref and k in eng and np.shape(ref[k]) == np.shape(eng[k])]
     eng = {k: np.asarray(eng[k], float) for k in names}
