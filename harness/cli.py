@@ -326,8 +326,8 @@ TIMED_AT_MOST = 12  # robots timed by default (--timed auto); more: the default 
 
 
 def _timed_names(text: str):
-    """``--timed``: ``auto``, or what ``--robots`` takes."""
-    return "auto" if text == "auto" else _robot_names(text)
+    """``--timed``: ``auto``, ``all``, ``default`` or catalog names."""
+    return text if text in ("auto", "all", "default") else _robot_names(text)
 
 
 def _timed_robots(choice, robots) -> list[str] | None:
@@ -336,11 +336,11 @@ def _timed_robots(choice, robots) -> list[str] | None:
     from models.catalog import DEFAULT_ROBOTS
 
     names = [r.name for r in robots]
-    if choice == "auto":
-        if len(names) <= TIMED_AT_MOST:
-            return None
-        return [n for n in names if n in DEFAULT_ROBOTS] or names[:TIMED_AT_MOST]
-    return None if choice == "all" else list(choice)
+    if choice == "all" or (choice == "auto" and len(names) <= TIMED_AT_MOST):
+        return None
+    if choice in ("auto", "default"):
+        return [n for n in names if n in DEFAULT_ROBOTS] or (names[:TIMED_AT_MOST] if choice == "auto" else [])
+    return list(choice)
 
 
 def _catalog_robots(names: list[str]):
@@ -349,52 +349,70 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_section(args, name: str, chosen: list[str]) -> tuple[report.Section, float]:
-    """One of the report's summaries of identities, simulation and loops (its data files go into
-    ``args.out``), and the seconds it took."""
+def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, float]:
+    """The data of one part of the report's physics sections (identities: its robots; simulate: one
+    robot and the time steps; loops: one loop) and the seconds it took, in a process of its own."""
     from threadpoolctl import threadpool_limits
 
-    out, t0 = Path(args.out), time.perf_counter()
+    t0 = time.perf_counter()
     threadpool_limits(1)  # processes side by side on few cores: a BLAS thread pool each would spin against the others
     if name == "identities":
-        names = list(identities.DEFAULT_ROBOTS)
-        with _engines_logged(args, len(names) * len(chosen), "identities") as progress:
-            section = report.write_identities(identities.run_identities(names, chosen, progress=progress), out)
+        with _engines_logged(args, len(part) * len(chosen), name) as progress:
+            data = identities.run_identities(list(part), chosen, progress=progress)
     elif name == "simulate":
-        with _engines_logged(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate") as progress:
-            section = report.write_simulation(simulate.run_simulation(engines=chosen, progress=progress), out)
+        robot, dts = part
+        with _engines_logged(args, _simulate_steps([robot], chosen), f"simulate {robot}") as progress:
+            data = simulate.run_simulation([robot], engines=chosen, dts=dts, progress=progress)
     else:
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
-        with _engines_logged(args, _loop_steps(closing), "loops") as progress:
-            section = report.write_loops(loops.run_loops(closing, progress=progress), out)
-    return section, time.perf_counter() - t0
+        with _engines_logged(args, _loop_steps(closing), f"loops {part}") as progress:
+            data = loops.run_loops(closing, progress=progress, names=[part])
+    return data, time.perf_counter() - t0
 
 
-LONGEST_FIRST = ("simulate", "loops", "identities")  # the order the physics sections start in
+def _physics_parts(skip) -> list[tuple[str, object]]:
+    """The parts of the physics sections ``--skip`` leaves in, the longest first (the reference's
+    Störmer–Verlet and RK4 steps of each simulated robot, the KKT steps of each loop), each with what
+    its process needs to know (the defaults as this process has them)."""
+    parts = [("simulate", (r, simulate.DEFAULT_DTS)) for r in simulate.DEFAULT_ROBOTS]
+    parts += [("loops", loop.name) for loop in loops.LOOPS] + [("identities", tuple(identities.DEFAULT_ROBOTS))]
+    return [(name, part) for name, part in parts if name not in skip]
+
+
+def _section(name: str, parts: list, out: Path) -> report.Section:
+    """One physics section's files in ``out`` and its section of the report, from its parts' data."""
+    if name == "identities":
+        return report.write_identities(parts[0], out)
+    if name == "simulate":
+        return report.write_simulation(simulate.combine(parts), out)
+    return report.write_loops(loops.combine(parts), out)
 
 
 @contextmanager
 def _physics_started(args, chosen: list[str]):
-    """Start the report's physics sections that ``--skip`` leaves in, each in a process of its own (two
-    at a time), while the caller goes on with the accuracy tasks and their diagnosis; yields
-    ``wait()``: ``(sections in the report's order, {name: seconds})`` once all have ended. A section
-    whose process failed is a section saying so (and a line on stderr); the others are kept."""
+    """Start the report's physics sections that ``--skip`` leaves in, in parts (each simulated robot,
+    each loop, the identities), two processes at a time, while the caller goes on with the accuracy
+    tasks and their diagnosis; yields ``wait()``: ``(sections in the report's order, {name: seconds of
+    its parts together})`` once all have ended. A section whose process failed is a section saying so
+    (and a line on stderr); the others are kept."""
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    names = [n for n in LONGEST_FIRST if n not in args.skip]
-    if not names:
+    parts = _physics_parts(args.skip)
+    if not parts:
         yield lambda: ([], {})
         return
     quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
-    pool = ProcessPoolExecutor(max_workers=min(2, len(names)), mp_context=get_context("spawn"))
-    futures = {n: pool.submit(_physics_section, quiet, n, chosen) for n in names}
+    pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"))
+    futures = [(name, pool.submit(_physics_part, quiet, name, part, chosen)) for name, part in parts]
 
     def wait():
         sections, seconds = [], {}
-        for name in (n for n in PHYSICS if n in futures):
+        for name in (n for n in PHYSICS if n in {m for m, _ in parts}):
             try:
-                section, seconds[name] = futures[name].result()
+                data = [f.result() for m, f in futures if m == name]
+                seconds[name] = sum(t for _, t in data)
+                section = _section(name, [d for d, _ in data], Path(args.out))
             except Exception as exc:  # noqa: BLE001 - its own section says why; the report goes on
                 why = f"{type(exc).__name__}: {engines.one_line(exc)}"
                 print(f"harness report: the {name} section failed ({why}); the rest of the report is written",
@@ -424,6 +442,11 @@ def cmd_report(args) -> int:
     # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
     # they compute while the accuracy tasks and the diagnosis do, and end before the timings start
     chosen = [e for e in _compared(args.engines) if "==" not in e]
+    not_run = [n for n in args.timed if n not in args.robots] if isinstance(args.timed, list) else []
+    if not_run:
+        print(f"harness report: --timed {not_run[0]}: not among the robots run (--robots); see harness report --help",
+              file=sys.stderr)
+        return 2
     phases: dict[str, float] = {}
     done: dict = {}
 

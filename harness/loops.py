@@ -201,16 +201,16 @@ def _measure(name: str, case: Case, installed: dict) -> tuple[list[Measured], st
         return [], f"could not run: {type(exc).__name__}: {engine_registry.one_line(exc)}"
 
 
-def run_loops(engines=None, progress=None) -> pd.DataFrame:
-    """Run every loop on the reference and the chosen engines: one row per loop × engine (setting) ×
-    quantity, columns :data:`COLUMNS`; an engine that is not installed, or fails, gets a ``not_run``
-    row saying why. ``frame.attrs`` holds ``series`` (φ over time), ``settings``, ``seconds`` and
-    ``start`` (the projected starts)."""
+def run_loops(engines=None, progress=None, names=None) -> pd.DataFrame:
+    """Run every loop (or those of ``names``) on the reference and the chosen engines: one row per loop ×
+    engine (setting) × quantity, columns :data:`COLUMNS`; an engine that is not installed, or fails, gets
+    a ``not_run`` row saying why. ``frame.attrs`` holds ``series`` (φ over time), ``settings``,
+    ``seconds`` and ``start`` (the projected starts)."""
     chosen, installed = _chosen(engines), engine_registry.available()
     rows, series, seconds, start = [], {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="rbd-loops-") as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", rd.URDFWarning)
-        for loop in LOOPS:
+        for loop in (loop for loop in LOOPS if names is None or loop.name in names):
             case = prepare(loop, Path(tmp))
             start[loop.name] = {"q0": case.q0.tolist(), "v0": case.v0.tolist()}
             series[loop.name] = {}
@@ -231,6 +231,14 @@ def run_loops(engines=None, progress=None) -> pd.DataFrame:
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame.attrs = {"series": series, "seconds": seconds, "start": start,
                    "settings": {"dt": DT, "steps": STEPS, "baumgarte": dict(zip(("alpha", "beta"), BAUMGARTE))}}
+    return frame
+
+
+def combine(parts: list[pd.DataFrame]) -> pd.DataFrame:
+    """Runs of :func:`run_loops` on some of the loops each (same engines) as the one run over all of them."""
+    frame = pd.concat(parts, ignore_index=True)
+    frame.attrs = {key: {k: v for p in parts for k, v in p.attrs[key].items()} for key in ("series", "seconds", "start")}
+    frame.attrs["settings"] = parts[0].attrs["settings"]
     return frame
 
 

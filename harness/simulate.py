@@ -230,3 +230,13 @@ def run_simulation(robots=None, engines=None, dts=None, duration: float = DEFAUL
                               "versions": {e: installed.get(e) for e in engines}},
                    "robots": robot_info, "orders": orders(frame), "seconds": time.perf_counter() - start}
     return frame
+
+
+def combine(parts: list[pd.DataFrame]) -> pd.DataFrame:
+    """Runs of :func:`run_simulation` on some of the robots each (same engines, time steps, duration,
+    seed and torque) as the one run over all of them: rows in the parts' order, ``seconds`` their sum."""
+    frame = pd.concat(parts, ignore_index=True).astype({"steps": "Int64"})
+    config = dict(parts[0].attrs["config"], robots=[r for p in parts for r in p.attrs["config"]["robots"]])
+    frame.attrs = {"config": config, "robots": {k: v for p in parts for k, v in p.attrs["robots"].items()},
+                   "orders": orders(frame), "seconds": sum(p.attrs["seconds"] for p in parts)}
+    return frame
