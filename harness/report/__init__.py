@@ -292,9 +292,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         f"Accuracy tasks ran on {meta['accuracy_on']}; timings on {meta['timings_on']}, one process at a time.",
     ]
     if meta["phases"]:
-        parts.append("Where the time went (s): " + ", ".join(f"{k} {v:g}" for k, v in meta["phases"].items()) +
-                     " (the physics sections compute in processes of their own during the accuracy tasks and the "
-                     "diagnosis; the timings start once they have ended, and run alone).")
+        parts.append(_phases_line(meta["phases"]))
     for mode in cfg.modes:
         parts.append(f"## Agreement ({mode}): worst pair per robot and quantity")
         body = []
@@ -351,6 +349,19 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
                      columns=["engine", "robot", "quantity", "tolerance", "why"])))
     notes = "Data: results.csv, timings.csv, failures.csv, summary.json (same folder)."
     return "\n\n".join(parts + [notes]) + "\n"
+
+
+RUN_PHASES = ("accuracy tasks", "diagnosis", "waited for the sections", "timing")  # one after the other
+
+
+def _phases_line(phases: dict) -> str:
+    """Where the run's time went: its phases one after the other, then the physics sections' own seconds."""
+    serial = [f"{k} {phases[k]:g}" for k in RUN_PHASES if k in phases]
+    beside = [f"{k} {v:g}" for k, v in phases.items() if k not in RUN_PHASES]
+    return ("Where the time went (s): " + ", ".join(serial) + "." + (
+        " Beside the accuracy tasks and the diagnosis, in processes of their own, two at a time (each section's "
+        "parts together, so more than its share of the cores on a loaded machine): " + ", ".join(beside) +
+        "; the timings start once they have ended, and run alone." if beside else ""))
 
 
 def _timed(cfg, robots: list[str]) -> list[str]:
