@@ -463,10 +463,8 @@ def cmd_report(args) -> int:
     with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
         cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
                                            before_timing=before_timing, phases=phases)
-    t0 = time.perf_counter()
     report.write_report(args.out, cfg, results, rows, seconds, _command(), done["sections"], done["judged"],
                         args.baseline, phases)
-    phases["writing"] = time.perf_counter() - t0
     judged = done["judged"]
     code = verdicts.report_code(judged)
     print(f"{('PASS', 'FAIL', 'NOTHING COMPARED')[code]}: {verdicts.breakdown(judged, results)}; {seconds:.0f} s "
