@@ -21,6 +21,7 @@ import difflib
 import math
 import os
 import re
+import resource
 import shlex
 import shutil
 import sys
@@ -291,9 +292,15 @@ def _cluster_ready(args) -> None:
     raise SystemExit(2)
 
 
+def _cpu_seconds(who) -> float:
+    """CPU seconds (user + system) of this process (``resource.RUSAGE_SELF``) or of its ended children."""
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
     """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
-    (a dict) gets the seconds of both."""
+    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both."""
     from harness.runner import RunConfig, compare, run_tasks
 
     _cluster_ready(args)
@@ -303,26 +310,30 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
                     timing=timing, timeout=args.timeout, cache_dir=Path(args.cache), resume=not args.fresh,
                     jobs=args.jobs or (0 if args.executor == "dask" else LOCAL_JOBS), executor=args.executor,
                     scheduler=args.scheduler, timed=_timed_robots(getattr(args, "timed", "all"), robots),
-                    timing_budget=getattr(args, "timing_budget", None))
-    t0 = time.perf_counter()
+                    timing_budget=getattr(args, "timing_budget", None) or
+                    (MANY_ROBOTS_TIMING_BUDGET if len(robots) > TIMED_AT_MOST else None))
+    t0, c0 = time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN)
     marks = {}
 
     def between(results):
-        marks["accuracy tasks"] = time.perf_counter() - t0
+        marks["accuracy tasks"] = (time.perf_counter() - t0, _cpu_seconds(resource.RUSAGE_CHILDREN) - c0)
         if before_timing is not None:
             before_timing(results)
-        marks["timing from"] = time.perf_counter()
+        marks["timing from"] = (time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN))
 
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
     results = run_tasks(cfg, progress=progress, before_timing=between)
     progress.close()
-    if phases is not None:
-        phases.update({"accuracy tasks": marks["accuracy tasks"], "timing": time.perf_counter() - marks["timing from"]})
+    if phases is not None:  # the workers' CPU: they have ended (and been waited for) at the end of each phase
+        since, cpu = marks["timing from"]
+        phases.update({"accuracy tasks": marks["accuracy tasks"],
+                       "timing": (time.perf_counter() - since, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu)})
     rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
 
 
 TIMED_AT_MOST = 12  # robots timed by default (--timed auto); more: the default report's robots among them
+MANY_ROBOTS_TIMING_BUDGET = 1.0  # s of timing rounds per robot by default in a run of more robots (9 rounds at least)
 
 
 def _timed_names(text: str):
@@ -349,13 +360,13 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, float]:
+def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, tuple[float, float]]:
     """The data of one part of the report's physics sections (identities: its robots; simulate: one
-    robot and the time steps; loops: one loop) and the seconds it took, in a process of its own."""
+    robot and the time steps; loops: one loop) and the wall and CPU seconds it took, in a process of its own."""
     from threadpoolctl import threadpool_limits
 
-    t0 = time.perf_counter()
-    threadpool_limits(1)  # processes side by side on few cores: a BLAS thread pool each would spin against the others
+    t0, c0 = time.perf_counter(), time.process_time()
+    threadpool_limits(1)  # the BLAS numpy loaded before _one_thread set the environment
     if name == "identities":
         with _engines_logged(args, len(part) * len(chosen), name) as progress:
             data = identities.run_identities(list(part), chosen, progress=progress)
@@ -367,15 +378,34 @@ def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFram
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
         with _engines_logged(args, _loop_steps(closing), f"loops {part}") as progress:
             data = loops.run_loops(closing, progress=progress, names=[part])
-    return data, time.perf_counter() - t0
+    return data, (time.perf_counter() - t0, time.process_time() - c0)
+
+
+def _one_thread() -> None:
+    """A section process's environment before any engine loads: one thread per BLAS and OpenMP pool, as
+    the workers have (:data:`harness.executor.WORKER_ENV`): processes side by side on few cores, a pool
+    of threads each would spin against the others."""
+    from harness.executor import WORKER_ENV
+
+    os.environ.update(WORKER_ENV)
 
 
 def _physics_parts(skip) -> list[tuple[str, object]]:
     """The parts of the physics sections ``--skip`` leaves in, the longest first (the reference's
-    Störmer–Verlet and RK4 steps of each simulated robot, the KKT steps of each loop), each with what
-    its process needs to know (the defaults as this process has them)."""
-    parts = [("simulate", (r, simulate.DEFAULT_DTS)) for r in simulate.DEFAULT_ROBOTS]
-    parts += [("loops", loop.name) for loop in loops.LOOPS] + [("identities", tuple(identities.DEFAULT_ROBOTS))]
+    Störmer–Verlet and RK4 steps of each simulated robot, the largest first; the identities; the KKT
+    steps of each loop), each with what its process needs to know (the defaults as this process has them)."""
+    import reference as rd
+    from models import catalog
+
+    def size(name):
+        robot = catalog.get(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return rd.load_urdf(robot.path, robot.floating_base).nv
+
+    robots = sorted(simulate.DEFAULT_ROBOTS, key=size, reverse=True)
+    parts = [("simulate", (r, simulate.DEFAULT_DTS)) for r in robots] + [("identities", tuple(identities.DEFAULT_ROBOTS))]
+    parts += [("loops", loop.name) for loop in loops.LOOPS]
     return [(name, part) for name, part in parts if name not in skip]
 
 
@@ -403,7 +433,8 @@ def _physics_started(args, chosen: list[str]):
         yield lambda: ([], {})
         return
     quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
-    pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"),
+                               initializer=_one_thread)
     futures = [(name, pool.submit(_physics_part, quiet, name, part, chosen)) for name, part in parts]
 
     def wait():
@@ -411,7 +442,7 @@ def _physics_started(args, chosen: list[str]):
         for name in (n for n in PHYSICS if n in {m for m, _ in parts}):
             try:
                 data = [f.result() for m, f in futures if m == name]
-                seconds[name] = sum(t for _, t in data)
+                seconds[name] = tuple(sum(t[i] for _, t in data) for i in (0, 1))
                 section = _section(name, [d for d, _ in data], Path(args.out))
             except Exception as exc:  # noqa: BLE001 - its own section says why; the report goes on
                 why = f"{type(exc).__name__}: {engines.one_line(exc)}"
@@ -447,18 +478,19 @@ def cmd_report(args) -> int:
         print(f"harness report: --timed {not_run[0]}: not among the robots run (--robots); see harness report --help",
               file=sys.stderr)
         return 2
-    phases: dict[str, float] = {}
+    phases: dict[str, tuple[float, float]] = {}  # name -> (wall, CPU) seconds
     done: dict = {}
 
     def before_timing(results):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if args.fresh:  # stored diagnoses are recomputed too
             shutil.rmtree(Path(args.cache) / "diagnosis", ignore_errors=True)
         done["judged"] = verdicts.judge(results, Path(args.cache))
-        phases["diagnosis"] = time.perf_counter() - t0
+        phases["diagnosis"] = (time.perf_counter() - t0, time.process_time() - c0)
+        t1 = time.perf_counter()
         done["sections"], seconds = wait()
+        phases["waited for the sections"] = (time.perf_counter() - t1, 0.0)
         phases.update(seconds)
-        phases["waited for the sections"] = time.perf_counter() - t0 - phases["diagnosis"]
 
     with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
         cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
@@ -775,7 +807,8 @@ def parser() -> argparse.ArgumentParser:
                         "'default' or comma-separated names; the report lists the robots not timed (default auto)")
     p.add_argument("--timing-budget", type=_positive_seconds, metavar="SECONDS",
                    help="seconds of interleaved timing rounds per robot at most (at least 9 rounds are always run; "
-                        f"default {TIMING_BUDGET:g}); the report states it")
+                        f"default {TIMING_BUDGET:g}, and {MANY_ROBOTS_TIMING_BUDGET:g} in a run of more than "
+                        f"{TIMED_AT_MOST} robots, such as --robots all); the report states it")
     _run_options(p)
 
     p = _command_parser(sub, cmd_check)

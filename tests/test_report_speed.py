@@ -95,12 +95,12 @@ def test_the_report_names_the_robots_it_did_not_time_and_its_budget():
                dict(row, engine="mujoco", path="native", ratio_to_pinocchio=2.0, ratio_lo=1.9, ratio_hi=2.2)]
     meta = {"machine": report.machine(), "date": "today", "command": "harness report", "seconds": 1.0,
             "engine_versions": {}, "accuracy_on": "this machine", "timings_on": "this machine",
-            "phases": {"simulate": 3.0, "accuracy tasks": 1.0, "timing": 2.0}, "timed": timed, "timing_budget_s": 1.5}
+            "phases": {"simulate": {"seconds": 3.0, "cpu_seconds": 2.5}, "accuracy tasks": {"seconds": 1.0, "cpu_seconds": 1.5},
+                       "timing": {"seconds": 2.0, "cpu_seconds": 0.0}}, "timed": timed, "timing_budget_s": 1.5}
     md = report._markdown(meta, cfg, {}, [], [], timings, ["panda", "ur5"], [])
     assert "Not timed, to keep a run of 2 robots within minutes: ur5 (1 of 2; `--timed all`" in md
     assert "or 1.5 s of rounds per robot" in md
-    assert "Where the time went (s): accuracy tasks 1, timing 2. Beside the accuracy tasks" in md
-    assert "two at a time (each section's parts together, so more than its share of the cores on a loaded " \
-        "machine): simulate 3;" in md
+    assert "Where the time went (s): accuracy tasks 1 (CPU 1.5), timing 2. Beside the accuracy tasks" in md
+    assert "two at a time (each section's parts together): simulate 3 (CPU 2.5);" in md
     everything = report._markdown(dict(meta, timed=["panda", "ur5"]), cfg, {}, [], [], timings, ["panda", "ur5"], [])
     assert "Not timed" not in everything

@@ -182,7 +182,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     """Write every report file into ``out_dir``; return the summary (also ``summary.json``).
     ``judged``: the per-engine :class:`~harness.verdicts.Verdict` list (:func:`harness.verdicts.judge`);
     with a ``baseline`` report folder, the report ends with the changes since it (:mod:`harness.diff`);
-    ``phases``: the seconds of each part of the run (``meta.phases``, and one line of the report)."""
+    ``phases``: ``{part of the run: (wall seconds, CPU seconds)}`` (``meta.phases``, and one line of the report)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fails, timings = failures(results), timing_rows(results)
@@ -196,7 +196,7 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
             "machine": machine(), "engine_versions": versions, "harness_version": harness_version(), "seconds": round(seconds, 1),
             "samples": cfg.samples, "seed": cfg.seed, "modes": cfg.modes, "engines": cfg.engines,
             "accuracy_on": f"the Dask cluster at {cfg.scheduler}" if cfg.executor == "dask" else "this machine",
-            "timings_on": "this machine", "robots": robots, "phases": {k: round(v, 1) for k, v in (phases or {}).items()},
+            "timings_on": "this machine", "robots": robots, "phases": {k: {"seconds": round(w, 1), "cpu_seconds": round(c, 1)} for k, (w, c) in (phases or {}).items()},
             "timed": _timed(cfg, robots), "timing_budget_s": getattr(cfg, "timing_budget", None) or TIMING_BUDGET,
             "tolerances": {q.name: {"tolerance": q.tolerance, "unit": q.unit, "why": q.reason}
                                              for q in QUANTITIES.values()}}
@@ -355,13 +355,18 @@ RUN_PHASES = ("accuracy tasks", "diagnosis", "waited for the sections", "timing"
 
 
 def _phases_line(phases: dict) -> str:
-    """Where the run's time went: its phases one after the other, then the physics sections' own seconds."""
-    serial = [f"{k} {phases[k]:g}" for k in RUN_PHASES if k in phases]
-    beside = [f"{k} {v:g}" for k, v in phases.items() if k not in RUN_PHASES]
+    """Where the run's time went: its phases one after the other, then the physics sections' own seconds,
+    each with its CPU seconds (those of its processes: on a machine others load too, the wall time is longer)."""
+    def said(k):
+        cpu = f" (CPU {phases[k]['cpu_seconds']:g})" if phases[k]["cpu_seconds"] else ""
+        return f"{k} {phases[k]['seconds']:g}{cpu}"
+
+    serial = [said(k) for k in RUN_PHASES if k in phases]
+    beside = [said(k) for k in phases if k not in RUN_PHASES]
     return ("Where the time went (s): " + ", ".join(serial) + "." + (
         " Beside the accuracy tasks and the diagnosis, in processes of their own, two at a time (each section's "
-        "parts together, so more than its share of the cores on a loaded machine): " + ", ".join(beside) +
-        "; the timings start once they have ended, and run alone." if beside else ""))
+        "parts together): " + ", ".join(beside) + "; the timings start once they have ended, and run alone."
+        if beside else ""))
 
 
 def _timed(cfg, robots: list[str]) -> list[str]:
