@@ -413,8 +413,10 @@ def _section(name: str, parts: list, out: Path) -> report.Section:
     """One physics section's files in ``out`` and its section of the report, from its parts' data."""
     if name == "identities":
         return report.write_identities(parts[0], out)
-    if name == "simulate":
-        return report.write_simulation(simulate.combine(parts), out)
+    if name == "simulate":  # in the order of the robots, whichever ran first
+        order = list(simulate.DEFAULT_ROBOTS)
+        return report.write_simulation(simulate.combine(sorted(parts, key=lambda f: order.index(
+            f.attrs["config"]["robots"][0]))), out)
     return report.write_loops(loops.combine(parts), out)
 
 

@@ -104,3 +104,11 @@ def test_the_report_names_the_robots_it_did_not_time_and_its_budget():
     assert "two at a time (each section's parts together): simulate 3 (CPU 2.5);" in md
     everything = report._markdown(dict(meta, timed=["panda", "ur5"]), cfg, {}, [], [], timings, ["panda", "ur5"], [])
     assert "Not timed" not in everything
+
+
+def test_the_simulation_section_lists_its_robots_in_their_order_whichever_part_ended_first(tmp_path):
+    robots = list(simulate.DEFAULT_ROBOTS)[:2]
+    parts = [simulate.run_simulation([r], engines=["pinocchio"], dts=[8e-3], duration=0.016) for r in reversed(robots)]
+    cli._section("simulate", parts, tmp_path)
+    assert list(pd.read_csv(tmp_path / "simulation.csv")["robot"].unique()) == robots
+    assert list(json.loads((tmp_path / "simulation.json").read_text())["robots"]) == robots
