@@ -405,7 +405,9 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
         parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
                      f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
                      f"they stop when every interval is within ±3 %, else at 41 rounds or {budget:g} s of "
-                     f"rounds per robot: {wide} of {len(paired)} intervals are wider than ±3 %.")
+                     f"rounds per robot" + (f" (less than the {TIMING_BUDGET:g} s by default: fewer rounds, wider "
+                                            "intervals)" if budget < TIMING_BUDGET else "") +
+                     f": {wide} of {len(paired)} intervals are wider than ±3 %.")
     return parts
 
 
