@@ -21,7 +21,9 @@ import difflib
 import math
 import os
 import re
+import resource
 import shlex
+import shutil
 import sys
 import tempfile
 import time
@@ -36,6 +38,7 @@ from harness import engines, identities, loops, report, simulate
 from harness.engines.base import MODES, native_output
 from harness.quantities import QUANTITIES
 from harness.report.files import OutputError
+from harness.worker import TIMING_BUDGET
 
 PHYSICS = ("identities", "simulate", "loops")  # the report's sections that --skip leaves out
 
@@ -289,7 +292,15 @@ def _cluster_ready(args) -> None:
     raise SystemExit(2)
 
 
-def _run(args, robots, quantities=None, timing=True):
+def _cpu_seconds(who) -> float:
+    """CPU seconds (user + system) of this process (``resource.RUSAGE_SELF``) or of its ended children."""
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
+    """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
+    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both."""
     from harness.runner import RunConfig, compare, run_tasks
 
     _cluster_ready(args)
@@ -298,13 +309,49 @@ def _run(args, robots, quantities=None, timing=True):
                     quantities=quantities or list(QUANTITIES), samples=args.samples, seed=args.seed,
                     timing=timing, timeout=args.timeout, cache_dir=Path(args.cache), resume=not args.fresh,
                     jobs=args.jobs or (0 if args.executor == "dask" else LOCAL_JOBS), executor=args.executor,
-                    scheduler=args.scheduler)
-    t0 = time.perf_counter()
+                    scheduler=args.scheduler, timed=_timed_robots(getattr(args, "timed", "all"), robots),
+                    timing_budget=getattr(args, "timing_budget", None) or
+                    (MANY_ROBOTS_TIMING_BUDGET if len(robots) > TIMED_AT_MOST else None))
+    t0, c0 = time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN)
+    marks = {}
+
+    def between(results):
+        marks["accuracy tasks"] = (time.perf_counter() - t0, _cpu_seconds(resource.RUSAGE_CHILDREN) - c0)
+        if before_timing is not None:
+            before_timing(results)
+        marks["timing from"] = (time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN))
+
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
-    results = run_tasks(cfg, progress=progress)
+    results = run_tasks(cfg, progress=progress, before_timing=between)
     progress.close()
+    if phases is not None:  # the workers' CPU: they have ended (and been waited for) at the end of each phase
+        since, cpu = marks["timing from"]
+        phases.update({"accuracy tasks": marks["accuracy tasks"],
+                       "timing": (time.perf_counter() - since, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu)})
     rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
+
+
+TIMED_AT_MOST = 12  # robots timed by default (--timed auto); more: the default report's robots among them
+MANY_ROBOTS_TIMING_BUDGET = 1.0  # s of timing rounds per robot by default in a run of more robots (9 rounds at least)
+
+
+def _timed_names(text: str):
+    """``--timed``: ``auto``, ``all``, ``default`` or catalog names."""
+    return text if text in ("auto", "all", "default") else _robot_names(text)
+
+
+def _timed_robots(choice, robots) -> list[str] | None:
+    """The names of the robots timed (None: every one): ``auto`` times every robot when there are at most
+    :data:`TIMED_AT_MOST`, else the default report's robots among them (the report lists the others)."""
+    from models.catalog import DEFAULT_ROBOTS
+
+    names = [r.name for r in robots]
+    if choice == "all" or (choice == "auto" and len(names) <= TIMED_AT_MOST):
+        return None
+    if choice in ("auto", "default"):
+        return [n for n in names if n in DEFAULT_ROBOTS] or (names[:TIMED_AT_MOST] if choice == "auto" else [])
+    return list(choice)
 
 
 def _catalog_robots(names: list[str]):
@@ -313,40 +360,146 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_sections(args, chosen: list[str]) -> list[report.Section]:
-    """The report's summaries of identities, simulation and loops (``--skip`` leaves them out); their
-    data files go into ``args.out``."""
-    skip, out, sections = set(args.skip), Path(args.out), []
-    if "identities" not in skip:
-        names = list(identities.DEFAULT_ROBOTS)
-        with _engines_logged(args, len(names) * len(chosen), "identities") as progress:
-            frame = identities.run_identities(names, chosen, progress=progress)
-        sections.append(report.write_identities(frame, out))
-    if "simulate" not in skip:
-        with _engines_logged(args, _simulate_steps(simulate.DEFAULT_ROBOTS, chosen), "simulate") as progress:
-            result = simulate.run_simulation(engines=chosen, progress=progress)
-        sections.append(report.write_simulation(result, out))
-    if "loops" not in skip:
+def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, tuple[float, float]]:
+    """The data of one part of the report's physics sections (identities: its robots; simulate: one
+    robot and the time steps; loops: one loop) and the wall and CPU seconds it took, in a process of its own."""
+    from threadpoolctl import threadpool_limits
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    threadpool_limits(1)  # the BLAS numpy loaded before _one_thread set the environment
+    if name == "identities":
+        with _engines_logged(args, len(part) * len(chosen), name) as progress:
+            data = identities.run_identities(list(part), chosen, progress=progress)
+    elif name == "simulate":
+        robot, dts = part
+        with _engines_logged(args, _simulate_steps([robot], chosen), f"simulate {robot}") as progress:
+            data = simulate.run_simulation([robot], engines=chosen, dts=dts, progress=progress)
+    else:
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
-        with _engines_logged(args, _loop_steps(closing), "loops") as progress:
-            result = loops.run_loops(closing, progress=progress)
-        sections.append(report.write_loops(result, out))
-    return sections
+        with _engines_logged(args, _loop_steps(closing), f"loops {part}") as progress:
+            data = loops.run_loops(closing, progress=progress, names=[part])
+    return data, (time.perf_counter() - t0, time.process_time() - c0)
+
+
+def _one_thread() -> None:
+    """A section process's environment before any engine loads: one thread per BLAS and OpenMP pool, as
+    the workers have (:data:`harness.executor.WORKER_ENV`): processes side by side on few cores, a pool
+    of threads each would spin against the others."""
+    from harness.executor import WORKER_ENV
+
+    os.environ.update(WORKER_ENV)
+
+
+def _physics_parts(skip) -> list[tuple[str, object]]:
+    """The parts of the physics sections ``--skip`` leaves in, the longest first (the reference's
+    Störmer–Verlet and RK4 steps of each simulated robot, the largest first; the identities; the KKT
+    steps of each loop), each with what its process needs to know (the defaults as this process has them)."""
+    import reference as rd
+    from models import catalog
+
+    def size(name):
+        robot = catalog.get(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return rd.load_urdf(robot.path, robot.floating_base).nv
+
+    robots = sorted(simulate.DEFAULT_ROBOTS, key=size, reverse=True)
+    parts = [("simulate", (r, simulate.DEFAULT_DTS)) for r in robots] + [("identities", tuple(identities.DEFAULT_ROBOTS))]
+    parts += [("loops", loop.name) for loop in loops.LOOPS]
+    return [(name, part) for name, part in parts if name not in skip]
+
+
+def _section(name: str, parts: list, out: Path) -> report.Section:
+    """One physics section's files in ``out`` and its section of the report, from its parts' data."""
+    if name == "identities":
+        return report.write_identities(parts[0], out)
+    if name == "simulate":  # in the order of the robots, whichever ran first
+        order = list(simulate.DEFAULT_ROBOTS)
+        return report.write_simulation(simulate.combine(sorted(parts, key=lambda f: order.index(
+            f.attrs["config"]["robots"][0]))), out)
+    return report.write_loops(loops.combine(parts), out)
+
+
+@contextmanager
+def _physics_started(args, chosen: list[str]):
+    """Start the report's physics sections that ``--skip`` leaves in, in parts (each simulated robot,
+    each loop, the identities), two processes at a time, while the caller goes on with the accuracy
+    tasks and their diagnosis; yields ``wait()``: ``(sections in the report's order, {name: seconds of
+    its parts together})`` once all have ended. A section whose process failed is a section saying so
+    (and a line on stderr); the others are kept."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    parts = _physics_parts(args.skip)
+    if not parts:
+        yield lambda: ([], {})
+        return
+    quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
+    pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"),
+                               initializer=_one_thread)
+    futures = [(name, pool.submit(_physics_part, quiet, name, part, chosen)) for name, part in parts]
+
+    def wait():
+        sections, seconds = [], {}
+        for name in (n for n in PHYSICS if n in {m for m, _ in parts}):
+            try:
+                data = [f.result() for m, f in futures if m == name]
+                seconds[name] = tuple(sum(t[i] for _, t in data) for i in (0, 1))
+                section = _section(name, [d for d, _ in data], Path(args.out))
+            except Exception as exc:  # noqa: BLE001 - its own section says why; the report goes on
+                why = f"{type(exc).__name__}: {engines.one_line(exc)}"
+                print(f"harness report: the {name} section failed ({why}); the rest of the report is written",
+                      file=sys.stderr)
+                section = report.Section(f"{name}: not computed", f"The process computing it failed: {why}.")
+            sections.append(section)
+        return sections, seconds
+
+    try:
+        yield wait
+    except BaseException:  # interrupted, or the run failed: no section goes on computing
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def cmd_report(args) -> int:
     """Write the accuracy + speed report into --out: report.md, report.html, the CSV and JSON data, and the
     identities, simulation and loops sections (--skip leaves them out); prints one verdict line and exits 1
     when an engine disagrees with the reference unexplained or failed."""
+    from threadpoolctl import threadpool_limits
+
     from harness import verdicts
 
-    cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing)
-    t0 = time.perf_counter()
-    judged = verdicts.judge(results)
-    # identities, simulation and loops run in this process: the engines of its environment, not pinned ones
-    sections = _physics_sections(args, [e for e in cfg.engines if "==" not in e])
-    seconds += time.perf_counter() - t0
-    report.write_report(args.out, cfg, results, rows, seconds, _command(), sections, judged, args.baseline)
+    # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
+    # they compute while the accuracy tasks and the diagnosis do, and end before the timings start
+    chosen = [e for e in _compared(args.engines) if "==" not in e]
+    not_run = [n for n in args.timed if n not in args.robots] if isinstance(args.timed, list) else []
+    if not_run:
+        print(f"harness report: --timed {not_run[0]}: not among the robots run (--robots); see harness report --help",
+              file=sys.stderr)
+        return 2
+    phases: dict[str, tuple[float, float]] = {}  # name -> (wall, CPU) seconds
+    done: dict = {}
+
+    def before_timing(results):
+        t0, c0 = time.perf_counter(), time.process_time()
+        if args.fresh:  # stored diagnoses are recomputed too
+            shutil.rmtree(Path(args.cache) / "diagnosis", ignore_errors=True)
+        done["judged"] = verdicts.judge(results, Path(args.cache))
+        phases["diagnosis"] = (time.perf_counter() - t0, time.process_time() - c0)
+        t1 = time.perf_counter()
+        done["sections"], seconds = wait()
+        phases["waited for the sections"] = (time.perf_counter() - t1, 0.0)
+        phases.update(seconds)
+
+    with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
+        cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
+                                           before_timing=before_timing, phases=phases)
+    report.write_report(args.out, cfg, results, rows, seconds, _command(), done["sections"], done["judged"],
+                        args.baseline, phases)
+    judged = done["judged"]
     code = verdicts.report_code(judged)
     print(f"{('PASS', 'FAIL', 'NOTHING COMPARED')[code]}: {verdicts.breakdown(judged, results)}; {seconds:.0f} s "
           f"-> {Path(args.out) / 'report.md'}")
@@ -658,6 +811,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--skip", type=SKIP_LIST, default="", metavar="LIST",
                    help=f"comma-separated sections to leave out, from: {', '.join(PHYSICS)} "
                         "(the slow ones; e.g. --skip simulate,loops; default: none)")
+    p.add_argument("--timed", type=_timed_names, default="auto", metavar="LIST",
+                   help=f"the robots timed: 'auto' (every robot when there are at most {TIMED_AT_MOST}, else the "
+                        "default report's robots among them: the whole catalog's accuracy in minutes), 'all', "
+                        "'default' or comma-separated names; the report lists the robots not timed (default auto)")
+    p.add_argument("--timing-budget", type=_positive_seconds, metavar="SECONDS",
+                   help="seconds of interleaved timing rounds per robot at most (at least 9 rounds are always run; "
+                        f"default {TIMING_BUDGET:g}, and {MANY_ROBOTS_TIMING_BUDGET:g} in a run of more than "
+                        f"{TIMED_AT_MOST} robots, such as --robots all); the report states it")
     _run_options(p)
 
     p = _command_parser(sub, cmd_check)
