@@ -1,6 +1,6 @@
 """Do the timings repeat? Two identical ``harness report`` runs back to back, their ratios compared.
 
-``python -m benchmarks.repeatability [--robots panda,talos_reduced] [--runs 2]``: each run is a
+``python -m benchmarks.repeatability [--robots panda,talos_reduced] [--runs 2] [--timing-budget S]``: each run is a
 separate ``harness report`` (aligned mode, no identities/simulate/loops sections) with its own empty
 cache, so every timing is measured again in new processes. For every (robot, engine, path,
 quantity) timed in both runs, the change of ``ratio_to_pinocchio`` between the first run and each
@@ -24,11 +24,11 @@ KEYS = ["robot", "engine", "path", "quantity"]
 WITHIN = 0.10
 
 
-def run_report(robots: str, out: Path) -> float:
+def run_report(robots: str, out: Path, budget: float | None = None) -> float:
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "harness.cli", "report", "--robots", robots, "--modes", "aligned",
                     "--skip", "identities,simulate,loops", "--out", str(out / "report"), "--cache", str(out / "cache"),
-                    "--quiet"], check=False, stdout=subprocess.DEVNULL)
+                    "--quiet", *(["--timing-budget", str(budget)] if budget else [])], check=False, stdout=subprocess.DEVNULL)
     return time.perf_counter() - start
 
 
@@ -45,13 +45,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default="panda,talos_reduced")
     parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument("--timing-budget", type=float, metavar="SECONDS",
+                        help="seconds of timing rounds per robot (default: the report's)")
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
         frames, seconds = [], []
         for i in range(args.runs):
             out = Path(folder) / f"run{i}"
-            seconds.append(run_report(args.robots, out))
+            seconds.append(run_report(args.robots, out, args.timing_budget))
             frames.append(pd.read_csv(out / "report" / "timings.csv"))
     rows = []
     for i, later in enumerate(frames[1:], start=2):
