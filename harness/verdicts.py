@@ -89,9 +89,12 @@ def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
         key = (r.task["robot"], r.task["mode"])
         if r.engine == "reference" or key not in refs:
             continue
-        if refs[key].failure:  # nothing to judge against: the engine is not compared, and that fails
-            why = f"not compared: the reference produced nothing ({refs[key].failure})"
-            out.append(Verdict(*key, diagnose_engine(None, None, r.engine, None, None, None, status=("failed", why))))
+        if refs[key].failure:  # nothing to judge against: the engine is not compared
+            # a URDF the reference refuses (bad input, said why) refuses the row; a reference that crashed fails it
+            verdict = _status(refs[key])[0]
+            why = (f"not compared: the reference {'refuses this URDF' if verdict == 'refused' else 'produced nothing'} "
+                   f"({refs[key].failure})")
+            out.append(Verdict(*key, diagnose_engine(None, None, r.engine, None, None, None, status=(verdict, why))))
             continue
         traits = known_traits(r.engine)
         status = _status(r)

@@ -186,3 +186,20 @@ def test_loops_held_to_their_stated_bounds(capsys, tmp_path):
     rows.loc[drift, "value"] = 10 * EXACT_DRIFT
     code, line = loops_code(rows)
     assert code == 1 and "four_bar/pinocchio drift_1s 1.00e-05 > 1e-06" in line
+
+
+@pytest.mark.parametrize("failure, verdict", [
+    ("URDFError: robot.urdf: <joint name='j'>: mimic names a joint that does not exist", "refused"),
+    ("the worker process crashed (signal 11)", "failed")])
+def test_engines_are_not_compared_where_the_reference_has_nothing(failure, verdict):
+    """A URDF the reference refuses (bad input, with its reason) refuses every engine's row; a
+    reference that crashed fails them."""
+    from harness.results import TaskResult
+    from harness.verdicts import judge
+
+    task = {"robot": "r", "mode": "aligned", "urdf": "robot.urdf", "floating_base": False}
+    ref, other = TaskResult(dict(task, engine="reference")), TaskResult(dict(task, engine="pinocchio"))
+    ref.failure = failure
+    [v] = judge([ref, other])
+    assert (v.engine, v.diagnosis.verdict) == ("pinocchio", verdict)
+    assert failure in v.diagnosis.reason
