@@ -124,3 +124,14 @@ def test_dart_refuses_a_tree_deeper_than_it_was_measured_to_load_in_seconds(tmp_
 
     with pytest.raises(Exception, match=f"{DartEngine.MAX_DEPTH + 1} bodies deep; DART's URDF loader was measured"):
         engines.load("dart", _chain(tmp_path, DartEngine.MAX_DEPTH + 1))
+
+
+def test_the_report_says_which_robots_were_compared_on_fewer_states():
+    from harness.report import _fewer
+    from harness.results import TaskResult
+
+    big = TaskResult({"robot": "chain5000", "engine": "reference", "mode": "aligned",
+                      "fewer_states": "1 of the 20 requested states: one state's values take 192 MB"})
+    small = TaskResult({"robot": "panda", "engine": "reference", "mode": "aligned"})
+    assert _fewer([big, small]) == "; chain5000: 1 of the 20 requested states: one state's values take 192 MB"
+    assert _fewer([small]) == ""

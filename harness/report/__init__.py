@@ -278,6 +278,12 @@ def _findings_section(judged, limit: int = 8) -> str:
     return "\n\n".join(parts)
 
 
+def _fewer(results) -> str:
+    """The robots compared on fewer states than asked (a large robot's values kept within a budget), and why."""
+    fewer = {r.task["robot"]: r.task["fewer_states"] for r in results if r.task.get("fewer_states")}
+    return "".join(f"; {robot}: {why}" for robot, why in sorted(fewer.items()))
+
+
 def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Section], judged=(), results=()) -> str:
     m = meta["machine"]
     parts = [
@@ -286,7 +292,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
         f"Generated {meta['date']} by `{meta['command']}` in {meta['seconds']} s on {m['cpu']} "
         f"({m['cores']} cores, {m['os']}), Python {m['python']}.",
         "Engine versions: " + ", ".join(f"{e} {v}" for e, v in meta["engine_versions"].items()) + ".",
-        f"{cfg.samples} sampled states per robot (seed {cfg.seed}); modes: {', '.join(cfg.modes)}. "
+        f"{cfg.samples} sampled states per robot (seed {cfg.seed}){_fewer(results)}; modes: {', '.join(cfg.modes)}. "
         "q, v, τ in the project's convention (CONVENTIONS.md); errors are relative to the larger of the "
         "two results (poses: metres and radians). ✓ within the quantity's tolerance, ✗ not.",
         f"Accuracy tasks ran on {meta['accuracy_on']}; timings on {meta['timings_on']}, one process at a time.",
