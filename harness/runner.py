@@ -104,12 +104,13 @@ def _cached(cfg: RunConfig, stem: Path) -> TaskResult | None:
         return None
 
 
-def _execute(cfg: RunConfig, executor, tasks: list[dict], stems: list[Path], key, on_result) -> None:
-    """Each task's result from the cache or ``executor`` (as one :class:`~harness.executor.Job` per
-    task whose worker is ``key(task)``); ``on_result(index, result, seconds)`` as each is known."""
+def _execute(cfg: RunConfig, executor, tasks: list[dict], stems: list[Path], key, on_result,
+             reuse: bool = True) -> None:
+    """Each task's result from the cache (``reuse``) or ``executor`` (as one :class:`~harness.executor.Job`
+    per task whose worker is ``key(task)``); ``on_result(index, result, seconds)`` as each is known."""
     jobs = {}
     for i, (task, stem) in enumerate(zip(tasks, stems)):
-        result = _cached(cfg, stem)
+        result = _cached(cfg, stem) if reuse else None
         if result is not None:
             on_result(i, dataclasses.replace(result, task=task, cached=True), 0.0)
         else:
@@ -234,7 +235,8 @@ def _run_timings(cfg: RunConfig, executor, robots: list, out: list[TaskResult], 
                 setattr(target, name, value)
             target.notes += [n for n in result.notes if n.startswith(f"{engine}: ")]
 
-    _execute(cfg, executor, tasks, [_stem(cfg, t, code) for t in tasks], lambda t: "timing", timing_done)
+    # timings are measured again in every run, resumed or not (an earlier run's were another moment's load)
+    _execute(cfg, executor, tasks, [_stem(cfg, t, code) for t in tasks], lambda t: "timing", timing_done, reuse=False)
 
 
 def _report(progress, done, total, task, result, seconds):

@@ -101,9 +101,10 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
     assert {t["path"] for t in timings} == {"native", "adapter", "batch1024"}
     assert all(float(t["median_us"]) > 0 for t in timings)
-    written = {p: p.stat().st_mtime_ns for p in cache.iterdir()}
-    code, _, _ = run(capsys, *args)  # a second run resumes from the cache: no task runs again
-    assert code == 0 and {p: p.stat().st_mtime_ns for p in cache.iterdir()} == written
+    accuracy = lambda: {p: p.stat().st_mtime_ns for p in cache.iterdir() if "__timing__" not in p.name}  # noqa: E731
+    written = accuracy()
+    code, _, _ = run(capsys, *args)  # a second run resumes from the cache: no accuracy task runs again
+    assert code == 0 and accuracy() == written  # (the timings are measured again: test_runner.py)
     assert (out_dir / "results.csv").read_text().splitlines()[1:] == [
         ",".join(r.values()) for r in rows]
 

@@ -4,6 +4,7 @@ and prepared URDF copies that are verified, not trusted."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -243,3 +244,15 @@ def test_dask_without_a_scheduler_is_refused_with_one_line(capsys, tmp_path, tre
     assert capsys.readouterr().err.strip() == \
         "harness check: --executor dask needs --scheduler ADDRESS (the Dask scheduler, e.g. tcp://host:8786)"
     assert not (tmp_path / "c").exists() or not any((tmp_path / "c").iterdir())  # no work started
+
+
+def test_a_resumed_run_measures_its_timings_again(private_cache, tree_urdf, tmp_path):
+    """Accuracy results come back from the cache on a resumed run; timings never do (every number of a
+    report is measured in that run)."""
+    cfg = config(tmp_path, [robot(tree_urdf)], ["reference", "pinocchio"], modes=["aligned"])
+    cfg = dataclasses.replace(cfg, timing=True, timing_budget=0.2)
+    first = run_tasks(cfg)
+    again = run_tasks(cfg)
+    assert all(r.cached for r in again)  # the accuracy tasks
+    timed = lambda rs: [r.timings for r in rs if r.engine == "pinocchio"][0]  # noqa: E731
+    assert timed(again) and timed(again) != timed(first)  # measured again: other numbers
