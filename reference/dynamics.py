@@ -406,15 +406,18 @@ def dense_cholesky_is_faster(model: Model) -> bool:
     return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed[1].size > nv * (nv + 1) / 4
 
 
-def _dense_solve(model: Model, M: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``M⁻¹ y`` state by state by LAPACK's Cholesky factorization; a pivot that is not positive is
-    named by :func:`ltl_factorization` (the same joint the sparse factorization would stop at)."""
-    try:
-        return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi, lower=True, check_finite=False), yi,
-                                                check_finite=False) for Mi, yi in zip(M, y)]).reshape(y.shape)
+def _dense_solve(model: Model, s, D: WorldInertia, y: np.ndarray) -> np.ndarray:
+    """``M⁻¹ y`` state by state by LAPACK's Cholesky factorization, M (CRBA on the tree state ``(s, D)``)
+    factorized in place (no copy: 200 MB a state at nv = 5000); a pivot that is not positive is named
+    by :func:`ltl_factorization` (the same joint the sparse factorization would stop at)."""
+    M = crba_passes(model, s, D)
+    try:  # M is symmetric: its transpose is the same matrix, in the column order LAPACK factorizes in place
+        return np.array([scipy.linalg.cho_solve(scipy.linalg.cho_factor(Mi.T, lower=True, overwrite_a=True,
+                                                                        check_finite=False), yi, check_finite=False)
+                         for Mi, yi in zip(M, y)]).reshape(y.shape)
     except np.linalg.LinAlgError:
-        _, row, col = model.tree.packed
-        ltl_factorization(model, np.moveaxis(M, 0, -1)[row, col])
+        del M
+        ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D)))
         raise
 
 
@@ -434,7 +437,7 @@ def forward_dynamics(model: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarra
     s, D = tree_state(model, q)
     b = rnea_passes(model, s, D, qd, None, model.gravity)
     if dense_cholesky_is_faster(model):
-        return _dense_solve(model, crba_passes(model, s, D), tau - b)
+        return _dense_solve(model, s, D, tau - b)
     L = ltl_factorization(model, mass_matrix_packed(model, s, composite_inertias(model, D)))
     return ltl_solve(model, L, tau - b)
 
