@@ -305,21 +305,24 @@ def _replaced_links(model, links, b, massive, S_e, total_mass, note, precision) 
                 for link, kind, I, delta in parts] + rest
 
     invalid = [k for k in massive if _breaks_triangle(links[k]["inertia"])]
-    tried = [(gap(replaced(chosen)[0]), found) for kind in (candidates if invalid else ())
-             for chosen in [[(link, kind) for link in invalid]] if (found := explained(chosen))]
-    if tried:  # a light link's sphere can be as near zero as the data tell: the closer one
-        return min(tried, key=lambda t: t[0])[1]
+    if invalid:  # a light link's sphere can be as near zero as the data tell: the closer of the two
+        alike = [(gap(replaced(chosen)[0]), found) for chosen in ([(link, kind) for link in invalid] for kind in candidates)
+                 if (found := explained(chosen))]
+        if alike:
+            return min(alike, key=lambda t: t[0])[1]
     chosen: list = []
+    current_gap = gap(Cause(model))
     while True:
-        done = {c[0] for c in chosen}
+        done = {link for link, _ in chosen}
         options = [(gap(replaced(chosen + [(link, kind)])[0]), link, kind) for link in massive
                    if link not in done and np.any(links[link]["inertia"]) for kind in candidates]
         if not options:
             return []
         g, link, kind = min(options)
-        if g >= gap(replaced(chosen)[0]) * (1 - 1e-9):
+        if g >= current_gap * (1 - 1e-9):
             return []
         chosen.append((link, kind))
+        current_gap = g
         found = explained(chosen)
         if found:
             return found
@@ -562,6 +565,11 @@ def _level_com(model, links, b, level):
 FORWARD_TERMS = ("damping", "friction", "armature", "ignored_force")
 
 
+def _with_forward_terms(terms):
+    """A finding's ``apply``: the cause with each ``(kind, k, value)`` of ``terms`` in forward dynamics."""
+    return lambda cause: functools.reduce(lambda c, t: c.forward_term(*t), terms, cause)
+
+
 def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass_matrix=None, joint_dynamics=None):
     """Damping, friction, armature and an ignored share c of the applied force that appear in the
     engine's forward dynamics alone (its bias and inverse dynamics agree): (1 - c) τ - b - D q̇ -
@@ -576,6 +584,7 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
     a friction constraint's (:func:`_friction_constraint`)."""
     if "forward_dynamics" not in eng or cause.world_velocity:
         return [], {}
+    joint_dynamics = joint_dynamics or {}
     model = cause.model
     P = v_permutation(model, cause.perm)
     pred = predict(cause, states, ["mass_matrix", "bias"], leaf_links)
@@ -591,7 +600,7 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
         x = np.where(np.abs(x) > 1e-9 * max(1.0, np.abs(x).max()), x, 0.0)
         left = np.abs(res[:, k] - A @ x).max()
         joint = next(j for j in model.joints if j.v_index <= k < j.v_index + j.nv)
-        urdf = (joint_dynamics or {}).get(joint.name, {})
+        urdf = joint_dynamics.get(joint.name, {})
         if left > QUANTITIES["forward_dynamics"].tolerance * max(1.0, np.abs(tau_ref[:, k]).max()) or (
                 # a sticking friction constraint's force is linear in q̇ and q̈ too: on a joint with URDF
                 # friction, terms that are not the URDF's damping are no explanation (the bound is tried below)
@@ -610,7 +619,7 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
             found.append(f)
             trial = f.apply(trial)
     for joint in [j for j in model.joints if j.name in leftover]:
-        f = _friction_constraint(model, joint, (joint_dynamics or {}).get(joint.name), leftover, v, res)
+        f = _friction_constraint(model, joint, joint_dynamics.get(joint.name), leftover, v, res)
         if f is not None:
             found.append(f)
             trial = f.apply(trial)
@@ -655,7 +664,7 @@ def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None
                    f"constraint in forward dynamics: a force along q̇_j - {m:g} q̇_i, fitted per state, up to "
                    f"{np.abs(force).max():.3g}{f' (and {own})' if own else ''}", joint=mimic.joint,
                    parameter="constraint force (max |λ|)", engine_value=float(np.abs(force).max()),
-                   reference_value=0.0, apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
+                   reference_value=0.0, apply=_with_forward_terms(terms))
 
 
 def _friction_constraint(model, joint, urdf: dict | None, leftover: dict, v, res) -> Finding | None:
@@ -679,13 +688,13 @@ def _friction_constraint(model, joint, urdf: dict | None, leftover: dict, v, res
                    f"every state ({at_bound} of {len(force)} at the bound: sliding)"
                    + (f", after the URDF's damping {D:g} N m s/rad" if D else ""), joint=joint.name,
                    parameter="friction force (max |f|)", engine_value=float(np.abs(force).max()), reference_value=F,
-                   apply=lambda c: functools.reduce(lambda c, t: c.forward_term(*t), terms, c))
+                   apply=_with_forward_terms(terms))
 
 
 def _forward_findings(model, terms) -> list[Finding]:
     """The findings for one joint's forward-only terms: implicit damping where damping and armature
     come together, each term alone otherwise."""
-    apply = lambda ts: lambda c: functools.reduce(lambda c, t: c.forward_term(*t), ts, c)  # noqa: E731
+    apply = _with_forward_terms
     got = {kind: (k, val) for kind, k, val in terms}
     if "damping" in got and "armature" in got and got["damping"][1] > 0 and got["armature"][1] > 0:
         (k, D), (_, A) = got.pop("damping"), got.pop("armature")
