@@ -80,8 +80,8 @@ def _compared(arrays: dict) -> dict:
 
 def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
     """One :class:`Verdict` per robot × mode × engine other than the reference, in the results' order
-    (``failed`` where the reference itself produced nothing; robots and modes the reference was not
-    run on are not judged); with ``cache_dir``, each diagnosis is stored there and read back next time."""
+    (``refused`` where the reference refused the URDF, ``failed`` where it crashed; robots and modes the
+    reference was not run on are not judged); with ``cache_dir``, each diagnosis is stored there and read back next time."""
     refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference"}
     setups: dict = {}
     out = []

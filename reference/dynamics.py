@@ -24,9 +24,9 @@ whole arrays (the previous version of this module) were bound by memory traffic:
 batch-sized temporaries. Measured by ``harness bench`` at B = 1024 (reference per state / one
 Pinocchio call per state, interleaved rounds; numpy → numba): panda crba 1.02 → 0.43, rnea 1.00 → 0.32,
 forward dynamics 0.86 → 0.26; talos_reduced 1.59 → 0.66, 1.60 → 0.49, 1.46 → 0.42; one state
-(B = 1) costs 10–45 µs instead of 210–910 µs. The price: ``import numba`` (about 0.15 s per process)
-and a one-time compilation of the loops (about 10 s, cached in ``__pycache__``; ``./dev`` does it
-when it builds the environment).
+(B = 1) costs 10–47 µs instead of 210–910 µs. The price: ``import numba`` (0.10–0.12 s of the CLI's
+1.26 s of imports) and a one-time compilation of the loops (11–15 s, cached in ``__pycache__``;
+``./dev`` does it when it builds the environment).
 
 Forward dynamics never builds the dense M: CRBA's entries, packed column by column along the tree
 (:attr:`reference.tree.Tree.packed`, 369 numbers a state on talos_reduced instead of 1444), are
@@ -48,7 +48,7 @@ from numba import njit
 from .batch import batched
 from .kinematics import body_com_world, body_frames, motion_subspaces
 from .model import Model
-from .spatial import add3, cross3, inertia_times3, inertia_times_bl, mat3, parallel_axis3, rotate3, vec3
+from .spatial import add3, cross3, inertia_times3, inertia_times_bl, mat3, parallel_axis3, rotate3, rows3, vec3
 
 
 class WorldInertia(NamedTuple):
@@ -75,8 +75,7 @@ def _body_inertias_loop(mass, com, I_C, R, p):
     h, I_O = np.empty((n, 3, B)), np.empty((n, 3, 3, B))
     for i in range(n):
         m, com_i = mass[i], (com[i, 0], com[i, 1], com[i, 2])
-        I_Ci = ((I_C[i, 0, 0], I_C[i, 0, 1], I_C[i, 0, 2]), (I_C[i, 1, 0], I_C[i, 1, 1], I_C[i, 1, 2]),
-                (I_C[i, 2, 0], I_C[i, 2, 1], I_C[i, 2, 2]))
+        I_Ci = rows3(I_C[i])
         for b in range(B):
             R_i = mat3(R, i, b)
             c = add3(vec3(p, i, b), rotate3(R_i, com_i))
@@ -149,14 +148,12 @@ def _spatial_accelerations_loop(parent, dof_start, dofs, s, xd, qd, qdd, gravity
                     v_J[x, b] += s[c, x, b] * qd[c, b]
                     xdd[i, x, b] += s[c, x, b] * qdd[c, b]
         for b in range(B):  # ẋ_i × v_J = [ω × ω_J; v × ω_J + ω × v_J]
-            w0, w1, w2, v0, v1, v2 = xd[i, 0, b], xd[i, 1, b], xd[i, 2, b], xd[i, 3, b], xd[i, 4, b], xd[i, 5, b]
-            a0, a1, a2, u0, u1, u2 = v_J[0, b], v_J[1, b], v_J[2, b], v_J[3, b], v_J[4, b], v_J[5, b]
-            xdd[i, 0, b] += w1 * a2 - w2 * a1
-            xdd[i, 1, b] += w2 * a0 - w0 * a2
-            xdd[i, 2, b] += w0 * a1 - w1 * a0
-            xdd[i, 3, b] += v1 * a2 - v2 * a1 + w1 * u2 - w2 * u1
-            xdd[i, 4, b] += v2 * a0 - v0 * a2 + w2 * u0 - w0 * u2
-            xdd[i, 5, b] += v0 * a1 - v1 * a0 + w0 * u1 - w1 * u0
+            w, v, w_J, v_J_lin = vec3(xd, i, b), vec3(xd, i, b, 3), (v_J[0, b], v_J[1, b], v_J[2, b]), \
+                (v_J[3, b], v_J[4, b], v_J[5, b])
+            angular, linear = cross3(w, w_J), add3(cross3(v, w_J), cross3(w, v_J_lin))
+            for r in range(3):
+                xdd[i, r, b] += angular[r]
+                xdd[i, 3 + r, b] += linear[r]
     return xdd
 
 

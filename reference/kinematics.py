@@ -21,7 +21,7 @@ from numba import njit
 from .batch import batched
 from .model import PRISMATIC, REVOLUTE, Model
 from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate,
-                      quat_to_matrix3, rotate3, rotate_bl, vec3)
+                      quat_to_matrix3, rotate3, rotate_bl, rows3, vec3)
 
 
 def body_frames(model: Model, q: np.ndarray):
@@ -55,15 +55,15 @@ def _body_frames_loop(parent, kind, q_start, T_parent_joint, rodrigues, axes, q)
                 for e in range(9):
                     R_l[e // 3, e % 3, b] = rodrigues[i, e, 0] + rodrigues[i, e, 1] * sin + rodrigues[i, e, 2] * one_minus_cos
         elif kind[i] == PRISMATIC:
+            a = rotate3(rows3(T_parent_joint[i]), (axes[i, 0], axes[i, 1], axes[i, 2]))  # R_λ_joint a
             for r in range(3):
-                a_r = T_parent_joint[i, r, 0] * axes[i, 0] + T_parent_joint[i, r, 1] * axes[i, 1] + T_parent_joint[i, r, 2] * axes[i, 2]
                 for b in range(B):
-                    p_l[r, b] += a_r * q[q0, b]
+                    p_l[r, b] += a[r] * q[q0, b]
                 for c in range(3):
                     for b in range(B):
                         R_l[r, c, b] = T_parent_joint[i, r, c]
         else:  # the free joint: R_λ_joint · R(quaternion), p_λ_joint + R_λ_joint p
-            R_pj = mat3(T_parent_joint[:, :3, :3, None], i, 0)
+            R_pj = rows3(T_parent_joint[i])
             for b in range(B):
                 x, y, z, w = q[q0 + 3, b], q[q0 + 4, b], q[q0 + 5, b], q[q0 + 6, b]
                 norm = np.sqrt(x * x + y * y + z * z + w * w)

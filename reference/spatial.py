@@ -320,6 +320,12 @@ def mat3(A, i, b):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def rows3(A):
+    """The top-left 3 × 3 block of a constant matrix ``A`` (a rotation, a 4 × 4 pose's) as a tuple of rows."""
+    return (A[0, 0], A[0, 1], A[0, 2]), (A[1, 0], A[1, 1], A[1, 2]), (A[2, 0], A[2, 1], A[2, 2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def cross3(a, b):
     """``a × b`` of two tuples."""
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]

@@ -83,6 +83,9 @@ def test_the_loops_one_state_algebra_is_the_array_algebra(rng):
     I_O = sp.spatial_inertia(m, h / m, np.diag([0.1, 0.2, 0.3]))
     rows = lambda A: tuple(tuple(r) for r in A)  # noqa: E731
     np.testing.assert_allclose(np.array(sp.parallel_axis3(m, tuple(c))), sp.parallel_axis(m, c), atol=TOL)
+    T = np.eye(4)
+    T[:3, :3] = I_O[:3, :3]
+    assert np.array(sp.rows3(T)).tolist() == I_O[:3, :3].tolist()
     np.testing.assert_allclose(np.array(sp.cross3(tuple(w), tuple(v))), np.cross(w, v), atol=TOL)
     np.testing.assert_allclose(np.array(sp.rotate3(rows(I_O[:3, :3]), tuple(w))), I_O[:3, :3] @ w, atol=TOL)
     quat = rng.normal(size=4)
