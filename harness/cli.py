@@ -333,7 +333,7 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
 
 
 TIMED_AT_MOST = 12  # robots timed by default (--timed auto); more: the default report's robots among them
-MANY_ROBOTS_TIMING_BUDGET = 1.0  # s of timing rounds per robot by default in a run of more robots (9 rounds at least)
+MANY_ROBOTS_TIMING_BUDGET = 1.0  # CPU s of timing rounds per robot by default in a run of more robots (9 rounds at least)
 
 
 def _timed_names(text: str):
@@ -816,7 +816,7 @@ def parser() -> argparse.ArgumentParser:
                         "default report's robots among them: the whole catalog's accuracy in minutes), 'all', "
                         "'default' or comma-separated names; the report lists the robots not timed (default auto)")
     p.add_argument("--timing-budget", type=_positive_seconds, metavar="SECONDS",
-                   help="seconds of interleaved timing rounds per robot at most (at least 9 rounds are always run; "
+                   help="CPU seconds of interleaved timing rounds per robot at most (at least 9 rounds are always run; "
                         f"default {TIMING_BUDGET:g}, and {MANY_ROBOTS_TIMING_BUDGET:g} in a run of more than "
                         f"{TIMED_AT_MOST} robots, such as --robots all); the report states it")
     _run_options(p)

@@ -1,7 +1,11 @@
 """Time per call from Python: repeated blocks after warm-up, the garbage collector paused.
 
 A block calls the function ``n`` times, cycling through a few prepared states (so no engine
-answers from a cache), with ``n`` chosen so that a block lasts about ``block_seconds``. The
+answers from a cache), with ``n`` chosen so that a block lasts about ``block_seconds``; each block
+goes on in the cycle from where the last one ended. (Blocks that each restarted at the first state
+gave an engine that skips work on unchanged input the same state block after block whenever a block
+held one call: DART's mass matrix of talos_reduced then timed 5 µs instead of 200 µs, in some
+runs and not others.) The
 statistics are over blocks: median and interquartile range of the time per call. The same loop
 around a function that does nothing gives the loop's own overhead, reported next to the times
 (not subtracted: it is what any caller pays too, and it is small next to them).
@@ -11,8 +15,11 @@ calls of one quantity next to each other, so that a ratio of two calls (an engin
 comes from the same moments of the machine's load, round after round. A round's time of a call is
 the fastest of ``sub_blocks`` short blocks (one block for a call ten blocks long or more): on a
 shared machine a block the scheduler interrupted only gets slower, so the fastest is the call's own
-cost. It stops when the 95 % confidence interval of every
-median ratio is within ±``target`` (or at a round cap or a time budget).
+cost. A call leaves the rounds once the 95 % confidence interval of its median ratio is within
+±``target``; the rounds stop when none is left (or at a round cap or a budget of the process's CPU
+seconds), so the time goes to the calls that are still uncertain. The budget is CPU time too: on a
+loaded machine the rounds take longer on the clock, but are as many as on a quiet one (a budget on
+the clock gave fewer rounds exactly when they were noisier).
 
 Times are **CPU time of the process** (``time.process_time``: every thread of it, so an engine
 that computes on several threads is charged for all of them), not wall time: on a shared machine
@@ -28,32 +35,37 @@ own time shifts a few percent from one process to the next, and every ratio of t
 from __future__ import annotations
 
 import gc
+import math
 import random
 import time
 
 import numpy as np
 
 
-def _block(fn, args, n: int) -> float:
-    """CPU seconds of this process that ``n`` calls take (see the module's docstring: why not wall time)."""
+def _block(fn, args, n: int, start: int) -> float:
+    """CPU seconds of this process that ``n`` calls take, the ``i``-th at state ``start + i`` of the
+    cycle (see the module's docstring: why not wall time)."""
     k = len(args)
-    start = time.process_time()
-    for i in range(n):
+    begin = time.process_time()
+    for i in range(start, start + n):
         fn(*args[i % k])
-    return time.process_time() - start
+    return time.process_time() - begin
 
 
-def _calibrate(fn, args, block_seconds: float) -> int:
-    """Calls per block so that a block lasts about ``block_seconds`` (after a warm-up of a few calls)."""
-    for a in args[:3]:  # warm-up: first-call allocations, lazy initialization
+def _calibrate(fn, args, block_seconds: float) -> tuple[int, int]:
+    """Calls per block so that a block lasts about ``block_seconds`` (after a warm-up of a few calls),
+    and where in the states' cycle the calibration ended (the next block goes on from there)."""
+    at = min(3, len(args))
+    for a in args[:at]:  # warm-up: first-call allocations, lazy initialization
         fn(*a)
     n = 1
     while True:
-        t = _block(fn, args, n)
+        t = _block(fn, args, n, at)
+        at += n
         if t >= block_seconds / 4 or n >= 1 << 20:
             break
         n *= 2
-    return max(1, int(n * block_seconds / max(t, 1e-9)))
+    return max(1, int(n * block_seconds / max(t, 1e-9))), at
 
 
 def _noop(*_):
@@ -62,17 +74,20 @@ def _noop(*_):
 
 def time_per_call(fn, args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
     """``{"median", "q1", "q3", "min", "calls_per_block", "blocks"}`` in seconds per call."""
-    n = _calibrate(fn, args, block_seconds)
+    n, at = _calibrate(fn, args, block_seconds)
     enabled = gc.isenabled()
     gc.disable()
     try:
-        per_call = np.array([_block(fn, args, n) / n for _ in range(blocks)])
+        per_call = np.array([_block(fn, args, n, at + b * n) / n for b in range(blocks)])
     finally:
         if enabled:
             gc.enable()
+    return _statistics(per_call) | {"calls_per_block": n, "blocks": blocks}
+
+
+def _statistics(per_call: np.ndarray) -> dict:
     q1, median, q3 = np.percentile(per_call, [25, 50, 75])
-    return {"median": float(median), "q1": float(q1), "q3": float(q3), "min": float(per_call.min()),
-            "calls_per_block": n, "blocks": blocks}
+    return {"median": float(median), "q1": float(q1), "q3": float(q3), "min": float(per_call.min())}
 
 
 def loop_overhead(args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
@@ -97,49 +112,72 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
 
     ``baseline[key]``: the key each call's ratio is taken to (``None``: no ratio); ``groups[key]``:
     the calls timed next to each other in a round (one quantity), in a fresh random order each round.
-    Returns per key the statistics of :func:`time_per_call` over rounds, plus ``ratio``, ``ratio_lo``,
-    ``ratio_hi`` (median of the per-round ratios and its 95 % interval) where there is a baseline,
-    and ``converged`` (every interval within ±``target``, else the cap or the budget stopped it).
+    After ``min_rounds``, a call leaves the rounds once the 95 % interval of its median ratio is
+    within ±``target`` (a baseline stays while a call is still taken to it; a call with no ratio
+    leaves at once), so the rounds left go to the calls still uncertain. Returns per key the
+    statistics of :func:`time_per_call` over its rounds, plus ``ratio``, ``ratio_lo``, ``ratio_hi``
+    (median of the per-round ratios and its 95 % interval) where there is a baseline, and
+    ``converged`` (its interval within ±``target``; else the cap or the budget stopped it).
+    ``budget_seconds``: CPU seconds of this process, like the times.
     """
     rng = random.Random(seed)
-    n = {k: _calibrate(fn, args, block_seconds) for k, (fn, args) in calls.items()}
+    n, cycle = {}, {}  # calls per block; where each call is in its states' cycle (every block goes on from the last)
+    for k, (fn, args) in calls.items():
+        n[k], cycle[k] = _calibrate(fn, args, block_seconds)
     # a call far longer than a block (the reference, a batch) is timed once a round: its fastest of
     # several would cost most of the round, and an interruption is a small part of it
-    subs = {k: 1 if n[k] == 1 and _block(*calls[k], 1) > 10 * block_seconds else sub_blocks for k in calls}
+    subs = {}
+    for k, (fn, args) in calls.items():
+        subs[k] = 1 if n[k] == 1 and _block(fn, args, 1, cycle[k]) > 10 * block_seconds else sub_blocks
+        cycle[k] += 1
     order: dict = {}
     for k in calls:
         order.setdefault(groups[k], []).append(k)
     times = {k: [] for k in calls}
-    start, converged = time.perf_counter(), False
+    done: set = set()  # calls whose interval is within the target
+    active = set(calls)
+    start = time.process_time()
     enabled = gc.isenabled()
     gc.disable()
     try:
         for r in range(max_rounds):
             for keys in order.values():
                 for k in rng.sample(keys, len(keys)):
+                    if k not in active:
+                        continue
                     fn, args = calls[k]
-                    times[k].append(min(_block(fn, args, n[k]) for _ in range(subs[k])) / n[k])
+                    best = math.inf
+                    for _ in range(subs[k]):
+                        best = min(best, _block(fn, args, n[k], cycle[k]))
+                        cycle[k] += n[k]
+                    times[k].append(best / n[k])
             if r + 1 >= min_rounds:
                 gc.collect()  # between rounds, not inside a block
-                converged = all(_within(_ratio(times, k, baseline[k]), target) for k in calls if baseline.get(k))
-                if converged or time.perf_counter() - start > budget_seconds:
+                done |= {k for k in active if baseline.get(k) and _within(_ratio(times, k, baseline[k]), target)}
+                active = _still_timed(calls, baseline, done)
+                if not active or time.process_time() - start > budget_seconds:
                     break
     finally:
         if enabled:
             gc.enable()
     out = {}
     for k, t in times.items():
-        t = np.array(t)
-        q1, median, q3 = np.percentile(t, [25, 50, 75])
-        out[k] = {"median": float(median), "q1": float(q1), "q3": float(q3), "min": float(t.min()),
-                  "calls_per_block": n[k], "blocks": len(t), "converged": converged}
+        out[k] = _statistics(np.array(t)) | {"calls_per_block": n[k], "blocks": len(t), "converged": k in done}
         if baseline.get(k):
             out[k]["ratio"], out[k]["ratio_lo"], out[k]["ratio_hi"] = median_ci(_ratio(times, k, baseline[k]))
     return out
 
 
+def _still_timed(calls, baseline: dict, done: set) -> set:
+    """The calls still uncertain, and the baselines they are taken to."""
+    open_ = {k for k in calls if baseline.get(k) and k not in done}
+    return open_ | {baseline[k] for k in open_}
+
+
 def _ratio(times: dict, key, base) -> np.ndarray:
-    return np.array(times[key]) / np.array(times[base])
+    """Per-round ratios over the rounds both were timed in (a call leaves the rounds no later than its baseline)."""
+    t = np.array(times[key])
+    return t / np.array(times[base][:len(t)])
 
 
 def _within(ratios: np.ndarray, target: float) -> bool:

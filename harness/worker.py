@@ -42,7 +42,7 @@ from harness.timing import loop_overhead, time_rounds
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
 TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 1024
-TIMING_BUDGET = 4.0  # seconds of rounds per robot at most (the report states where it stopped short of ±3 %)
+TIMING_BUDGET = 2.5  # CPU seconds of rounds per robot at most (the report states where it stopped short of ±3 %)
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
 # a task's thread stack: Pinocchio's URDF reader recurses once per link and overflows the main thread's
 # 8 MB at a 5000-link chain (signal 11); 256 MB was measured to suffice there. Only the pages used are resident.

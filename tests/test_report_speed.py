@@ -99,7 +99,7 @@ def test_the_report_names_the_robots_it_did_not_time_and_its_budget():
                        "timing": {"seconds": 2.0, "cpu_seconds": 0.0}}, "timed": timed, "timing_budget_s": 1.5}
     md = report._markdown(meta, cfg, {}, [], [], timings, ["panda", "ur5"], [])
     assert "Not timed, to keep a run of 2 robots within minutes: ur5 (1 of 2; `--timed all`" in md
-    assert f"or 1.5 s of rounds per robot (less than the {cli.TIMING_BUDGET:g} s by default: fewer rounds" in md
+    assert f"or 1.5 CPU s of rounds per robot (less than the {cli.TIMING_BUDGET:g} s by default: fewer rounds" in md
     assert "Where the time went (s): accuracy tasks 1 (CPU 1.5), timing 2. Beside the accuracy tasks" in md
     assert "two at a time (each section's parts together): simulate 3 (CPU 2.5);" in md
     everything = report._markdown(dict(meta, timed=["panda", "ur5"]), cfg, {}, [], [], timings, ["panda", "ur5"], [])

@@ -3,6 +3,8 @@ quantity at their own state, the worker times them next to the adapter, the repo
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -138,3 +140,41 @@ def test_rounds_interleave_and_stop_once_every_interval_is_within_target():
     assert two["ratio_lo"] <= two["ratio"] <= two["ratio_hi"] and two["ratio"] == pytest.approx(2, rel=0.25)
     assert max(two["ratio"] - two["ratio_lo"], two["ratio_hi"] - two["ratio"]) <= 0.03 * two["ratio"]
     assert out["one"]["blocks"] == two["blocks"]  # the same rounds
+
+
+def test_a_call_leaves_the_rounds_once_its_interval_is_within_target():
+    """A steady call (twice the baseline's work) and an erratic one (1 to 4 times it, drawn at every
+    call; each call is longer than a block, so a round's time is the fastest of three draws): the steady
+    one's interval closes and it leaves the rounds, the erratic one goes on to the cap, and the baseline
+    is timed as long as a call is still taken to it."""
+    work = np.random.default_rng(0).normal(size=(40, 40))
+    draw = np.random.default_rng(1)
+
+    def call(k):
+        for _ in range(int(k)):
+            work @ work
+
+    calls = {"one": (lambda: call(200), [()]), "two": (lambda: call(400), [()]),
+             "erratic": (lambda: call(draw.uniform(200, 800)), [()])}
+    out = time_rounds(calls, {"one": None, "two": "one", "erratic": "one"}, dict.fromkeys(calls, "q"),
+                      max_rounds=25, budget_seconds=30)
+    assert out["two"]["converged"] and out["two"]["blocks"] < 25
+    assert not out["erratic"]["converged"] and out["erratic"]["blocks"] == 25
+    assert out["one"]["blocks"] == 25
+
+
+def test_blocks_go_on_through_the_states_never_repeating_one():
+    """A call slower than a block is one call a block: the blocks still go through the prepared states in
+    turn, so an engine that skips work on unchanged input (DART's mass matrix) computes at every call."""
+    seen = []
+
+    def slow(i):
+        seen.append(i)
+        time.sleep(0.002)
+
+    calls = {"base": (slow, [(i,) for i in range(8)]), "other": (lambda i: slow(100 + i), [(i,) for i in range(8)])}
+    time_rounds(calls, {"base": None, "other": "base"}, {"base": "q", "other": "q"}, min_rounds=3, max_rounds=3)
+    for offset in (0, 100):
+        mine = [i for i in seen if offset <= i < offset + 8]
+        assert all(a != b for a, b in zip(mine, mine[1:])), mine
+        assert set(mine) == set(range(offset, offset + 8))

@@ -410,8 +410,9 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
                    > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
         parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
                      f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
-                     f"they stop when every interval is within ±3 %, else at 41 rounds or {budget:g} s of "
-                     f"rounds per robot" + (f" (less than the {TIMING_BUDGET:g} s by default: fewer rounds, wider "
+                     "after 9 rounds a call leaves them once its interval is within ±3 %, and they end when "
+                     f"none is left, else at 41 rounds or {budget:g} CPU s of rounds per robot" +
+                     (f" (less than the {TIMING_BUDGET:g} s by default: fewer rounds, wider "
                                             "intervals)" if budget < TIMING_BUDGET else "") +
                      f": {wide} of {len(paired)} intervals are wider than ±3 %.")
     return parts
