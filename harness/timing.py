@@ -19,7 +19,11 @@ cost. A call leaves the rounds once the 95 % confidence interval of its median r
 ±``target``; the rounds stop when none is left (or at a round cap or a budget of the process's CPU
 seconds), so the time goes to the calls that are still uncertain. The budget is CPU time too: on a
 loaded machine the rounds take longer on the clock, but are as many as on a quiet one (a budget on
-the clock gave fewer rounds exactly when they were noisier).
+the clock gave fewer rounds exactly when they were noisier). Five blocks of 0.2 ms: of the
+shapes tried (panda and talos_reduced, every engine, four timing processes per shape, taken in
+turn while other jobs loaded the 2-core machine to 2-3), the one whose 158 ratios moved least from
+the first process to the others: within ±10 % 98-99 % (78 % in the one pair a burst of load hit);
+three of 0.5 ms (the former default) 91-96 %, two of 0.3 ms 82-93 %, eight of 0.1 ms 82-96 %.
 
 Times are **CPU time of the process** (``time.process_time``: every thread of it, so an engine
 that computes on several threads is charged for all of them), not wall time: on a shared machine
@@ -105,7 +109,7 @@ def median_ci(x, z: float = 1.96) -> tuple[float, float, float]:
     return float(np.median(x)), float(x[lo]), float(x[hi])
 
 
-def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: float = 0.0005, sub_blocks: int = 3,
+def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: float = 0.0002, sub_blocks: int = 5,
                 target: float = 0.03, min_rounds: int = 9, max_rounds: int = 41, budget_seconds: float = 20.0,
                 seed: int = 0) -> dict:
     """Interleaved timing of ``calls`` (``{key: (fn, args)}``).
