@@ -13,6 +13,7 @@ was compared), with one line saying which.
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections import Counter
 from dataclasses import dataclass
@@ -164,32 +165,52 @@ LABELS = {"agree": "agrees", "expected": "differs only by named, expected import
           "failed": "FAILED", "refused": "refused"}
 
 
-def _label(v: Verdict) -> str:
+def label(v: Verdict) -> str:
+    """The verdict's key in :data:`LABELS`: an explained verdict whose causes are all expected is ``expected``."""
     return "expected" if v.verdict == "explained" and v.diagnosis.expected else v.verdict
 
 
-def headline(verdicts: list[Verdict], causes: int = 3) -> list[str]:
-    """Per engine, one line per kind of verdict it got: the robots concerned and its largest causes
-    (the first screen of ``check`` and of the report)."""
+def headline(verdicts: list[Verdict], causes: int = 3, kinds=tuple(LABELS)) -> list[str]:
+    """Per engine, one line per kind of verdict it got: the robots concerned (each robot once, its
+    modes after it; "every robot, both modes" when it is all of them) and its largest causes, or the
+    reasons of a refusal with file paths cut to the file's name (the full reason is in summary.json):
+    the first screen of ``check`` and of the report (``kinds``: the verdicts given a line)."""
     lines = []
     engines = list(dict.fromkeys(v.engine for v in verdicts))
+    everywhere = {(v.robot, v.mode) for v in verdicts}
     for engine in engines:
         mine = [v for v in verdicts if v.engine == engine]
-        for label in LABELS:
-            these = [v for v in mine if _label(v) == label]
+        for kind in kinds:
+            these = [v for v in mine if label(v) == kind]
             if not these:
                 continue
-            where = ", ".join(dict.fromkeys(f"{v.robot} ({v.mode})" for v in these))
-            text = f"- **{engine}** {LABELS[label]}: {where}"
-            if label in ("failed", "refused"):
-                text += " — " + "; ".join(dict.fromkeys((v.diagnosis.reason or "")[:160] for v in these))
+            text = f"- **{engine}** {LABELS[kind]}: {_where(these, everywhere)}"
+            if kind in ("failed", "refused"):
+                text += " — " + "; ".join(dict.fromkeys(short_paths(v.diagnosis.reason or "")[:160] for v in these))
             else:
                 top = sorted((f for v in these for f in v.diagnosis.findings), key=lambda f: -f.size)
-                kinds = list(dict.fromkeys(f.kind + ("" if f.explained else " (unexplained)") for f in top))
-                if kinds:
-                    text += " — top causes: " + ", ".join(kinds[:causes])
+                named = list(dict.fromkeys(f.kind + ("" if f.explained else " (unexplained)") for f in top))
+                if named:
+                    text += " — top causes: " + ", ".join(named[:causes])
             lines.append(text)
     return lines
+
+
+def _where(these: list[Verdict], everywhere: set) -> str:
+    """``panda (aligned, as_loaded), z1 (as_loaded)``; "every robot" when ``these`` cover all of ``everywhere``."""
+    modes = list(dict.fromkeys(m for _, m in everywhere))
+    if {(v.robot, v.mode) for v in these} == everywhere and len(everywhere) > len(modes):
+        return "every robot" + (", both modes" if len(modes) == 2 else f" ({', '.join(modes)})")
+    robots: dict = {}
+    for v in these:
+        robots.setdefault(v.robot, []).append(v.mode)
+    return ", ".join(f"{robot} ({', '.join(dict.fromkeys(m))})" for robot, m in robots.items())
+
+
+def short_paths(text: str) -> str:
+    """``text`` with every absolute file path cut to the file's name (``/…/site-packages/…/talos.urdf:521``
+    → ``talos.urdf:521``): what a person reads; the full text stays in the JSON and CSV."""
+    return re.sub(r"(?<![\w.:/])/(?:[^\s/:'\"]+/)+([^\s/:'\"]+)", r"\1", text)
 
 
 def findings_lines(v: Verdict, limit: int | None = None) -> list[str]:
@@ -206,7 +227,7 @@ def breakdown(verdicts: list[Verdict], results: list[TaskResult]) -> str:
     the closing line of ``harness report``."""
     parts = []
     for mode in dict.fromkeys(v.mode for v in verdicts):
-        c = Counter(_label(v) for v in verdicts if v.mode == mode)
+        c = Counter(label(v) for v in verdicts if v.mode == mode)
         parts.append(f"{mode}: " + ", ".join(f"{c[k]} {k if k != 'expected' else 'explained (expected)'}"
                                              for k in LABELS if c[k]))
     unsupported = sum(s["status"] == "unsupported" for r in results for s in r.quantities.values())

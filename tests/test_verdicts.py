@@ -9,6 +9,8 @@ import json
 import numpy as np
 import pytest
 
+from harness import verdicts
+from harness.diagnosis import EngineDiagnosis
 from harness.cli import main
 from models import synthetic
 
@@ -129,10 +131,29 @@ def test_report_opens_with_verdict_and_exits_1_on_unexplained(capsys, tmp_path, 
     html = (out_dir / "report.html").read_text()
     assert html.index("Verdict: FAIL") < html.index("<h2>")  # above the heatmaps and figures
     assert "**offset** differs UNEXPLAINED: double_pendulum (aligned)" in md
-    assert "**pinocchio** agrees: double_pendulum (aligned)" in md
+    # the matrix: robot × engine, one mark per mode; the lines only for what does not agree
+    row = next(line for line in md.splitlines() if line.startswith("| double_pendulum"))
+    assert [c.strip() for c in row.strip("|").split("|")] == ["double_pendulum", "✓", "✗"], row
+    assert "**pinocchio** agrees" not in md
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["verdict"]["exit_code"] == 1
     assert summary["verdicts"]["double_pendulum"]["aligned"]["offset"]["verdict"] == "disagree"
+
+
+def test_headline_names_each_robot_once_and_cuts_paths():
+    """Two modes of one robot are one entry; all of them "every robot"; a refusal's file path is cut to
+    the file's name (the reason in full stays in the JSON)."""
+
+    def verdict(engine, robot, mode, kind, reason=None):
+        return verdicts.Verdict(robot, mode, EngineDiagnosis(engine, kind, reason=reason))
+
+    judged = [verdict("a", r, m, "agree") for r in ("r1", "r2") for m in ("aligned", "as_loaded")]
+    judged += [verdict("b", "r1", m, "refused", "b: r1: cannot load: /x/site-packages/y/r1.urdf:5: bad")
+               for m in ("aligned", "as_loaded")] + [verdict("b", "r2", "aligned", "agree")]
+    lines = verdicts.headline(judged)
+    assert lines[0] == "- **a** agrees: every robot, both modes"
+    assert "- **b** agrees: r2 (aligned)" in lines
+    assert "- **b** refused: r1 (aligned, as_loaded) — b: r1: cannot load: r1.urdf:5: bad" in lines
 
 
 @pytest.mark.slow

@@ -250,15 +250,33 @@ def _nested(judged) -> dict:
 
 
 def _verdict_section(judged, results) -> str:
-    """The first screen: per engine, what it got and where, with its top causes."""
+    """The first screen: the verdict of every engine on every robot, then per engine what it got where
+    it does not agree, with its top causes or reasons."""
     code = verdicts.report_code(judged)
     head = {0: "**Verdict: PASS**: no engine differs from the reference unexplained.",
             1: "**Verdict: FAIL**: an engine differs from the reference unexplained, or failed.",
             2: "**Verdict: nothing compared**: no engine besides the reference produced a result."}[code]
     # no heading: the page (page.render) puts what precedes the first heading above the figures
-    return "\n".join([head, "", *verdicts.headline(judged), "",
+    # the matrix shows where each engine agrees; the lines say the rest, with causes and reasons
+    return "\n".join([head, "", _verdict_matrix(judged), "",
+                      *verdicts.headline(judged, kinds=[k for k in verdicts.LABELS if k != "agree"]), "",
                       verdicts.breakdown(judged, results) + ". Findings per engine and body: "
                       "*Findings* below; every verdict in summary.json (`verdicts`)."])
+
+
+VERDICT_MARKS = {"agree": "✓", "expected": "≈", "explained": "!", "disagree": "✗", "failed": "✗✗", "refused": "–"}
+
+
+def _verdict_matrix(judged) -> str:
+    """Robots × engines, each cell the engine's verdict in every mode (aligned first), as marks."""
+    modes = list(dict.fromkeys(v.mode for v in judged))
+    engines = list(dict.fromkeys(v.engine for v in judged))
+    marks = {(v.robot, v.engine, v.mode): VERDICT_MARKS[verdicts.label(v)] for v in judged}
+    body = [[robot] + [" ".join(marks.get((robot, e, m), " ") for m in modes) for e in engines]
+            for robot in dict.fromkeys(v.robot for v in judged)]
+    legend = "; ".join(f"{mark} {verdicts.LABELS[k]}" for k, mark in VERDICT_MARKS.items())
+    return (md_table(pd.DataFrame(body, columns=["robot"] + engines)) +
+            f"\n\nEach cell: {', then '.join(modes)}. {legend}.")
 
 
 def _findings_section(judged, limit: int = 8) -> str:
@@ -319,7 +337,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     refused = [f for f in fails if f["kind"] != "unsupported"]
     if refused:
         table = frame(refused, FAILURE_COLUMNS).drop(columns="kind")
-        parts.append(md_table(table.assign(reason=table["reason"].str.slice(0, 300))))
+        parts.append(md_table(table.assign(reason=table["reason"].map(verdicts.short_paths).str.slice(0, 300))))
     else:
         parts.append("No engine refused a robot or failed on a quantity.")
     missing: dict = {}
