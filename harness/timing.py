@@ -156,7 +156,8 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
                         cycle[k] += n[k]
                     times[k].append(best / n[k])
             if r + 1 >= min_rounds:
-                gc.collect()  # between rounds, not inside a block
+                gc.collect(0)  # between rounds, not inside a block; the youngest generation only (a full
+                # collection took 0.17 s a round with seven engines loaded: a quarter of the rounds' time)
                 done |= {k for k in active if baseline.get(k) and _within(_ratio(times, k, baseline[k]), target)}
                 active = _still_timed(calls, baseline, done)
                 if not active or time.process_time() - start > budget_seconds:
