@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +40,35 @@ def _checksum(body: dict, npz) -> str:
     while block := npz.read(1 << 24):
         digest.update(block)
     return digest.hexdigest()
+
+
+class ArrayFile:
+    """``<stem>.npz`` (np.savez's layout: one ``.npy`` member per array) written aside, one array at a
+    time as its values are known, so that a worker holds one quantity's values at once rather than
+    every quantity's until the end (a 5000-link chain's mass matrix is 200 MB). Each member is
+    compressed unless it exceeds :data:`STORED_BYTES`. :meth:`TaskResult.write` closes it, hashes it
+    and renames it into place."""
+
+    # sampled doubles hardly compress: zlib took 12 s for a 200 MB mass matrix; larger arrays are stored
+    STORED_BYTES = 64 * 2**20
+
+    def __init__(self, stem):
+        fd, self.tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
+        self.file = os.fdopen(fd, "w+b")
+        self.zip = zipfile.ZipFile(self.file, "w", allowZip64=True)
+
+    def add(self, name: str, array) -> None:
+        """``array`` as the member ``name`` (read back by ``np.load`` under that name)."""
+        array = np.asanyarray(array)
+        member = zipfile.ZipInfo(f"{name}.npy")
+        member.compress_type = zipfile.ZIP_STORED if array.nbytes > self.STORED_BYTES else zipfile.ZIP_DEFLATED
+        with self.zip.open(member, "w", force_zip64=True) as f:  # zip64 always, as np.savez (numpy gh-10776)
+            np.lib.format.write_array(f, array, allow_pickle=False)
+
+    def close(self):
+        """The complete file, open, for hashing."""
+        self.zip.close()
+        return self.file
 
 
 @dataclass
@@ -75,19 +105,18 @@ class TaskResult:
     def failed_quantities(self) -> list[str]:
         return [q for q, s in self.quantities.items() if s["status"] == "error"]
 
-    def write(self, stem) -> None:
+    def write(self, stem, arrays: ArrayFile | None = None) -> None:
         """``<stem>.npz`` then ``<stem>.json`` with the checksum of both (each written aside, then renamed).
-        The arrays go straight into the file, then are hashed from it in blocks: no copy of them in memory
-        (a 5000-link chain's mass matrix is 200 MB); compressed unless they exceed 64 MB."""
+        The arrays go straight into the file (:class:`ArrayFile`: ``arrays``, where the worker wrote them
+        as they came, and then :attr:`arrays`), then are hashed from it in blocks: no copy of them in memory."""
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("arrays", "cached")}
         body = json.loads(json.dumps(body))  # as it will read back (tuples as lists)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
-        with os.fdopen(fd, "w+b") as f:
-            # sampled doubles hardly compress: zlib took 12 s for a 200 MB mass matrix; large ones are stored
-            big = sum(np.asarray(a).nbytes for a in self.arrays.values()) > 64 * 2**20
-            (np.savez if big else np.savez_compressed)(f, **self.arrays)
+        arrays = arrays or ArrayFile(stem)
+        for name, values in self.arrays.items():
+            arrays.add(name, values)
+        with arrays.close() as f:
             checksum = _checksum(body, f)
-        os.replace(tmp, f"{stem}.npz")
+        os.replace(arrays.tmp, f"{stem}.npz")
         write_atomic(f"{stem}.json", json.dumps({**body, "sha256": checksum}).encode())
 
     @classmethod

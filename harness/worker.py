@@ -35,7 +35,7 @@ import reference as rd
 from harness import engines, envs
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
-from harness.results import TaskResult
+from harness.results import ArrayFile, TaskResult
 from harness.sampling import sample_states, stacked
 from harness.timing import loop_overhead, time_rounds
 
@@ -181,14 +181,10 @@ def _evaluate(engine, name: str, states: list, links: list[str]) -> np.ndarray:
     return np.array([first] + [quantity.of(engine, s, links) for s in states[1:]])
 
 
-def run_task(task: dict) -> TaskResult:
-    """The :class:`~harness.results.TaskResult` of one task (see the module docstring)."""
+def run_task(task: dict, arrays: ArrayFile | None = None) -> TaskResult:
+    """The :class:`~harness.results.TaskResult` of one task (see the module docstring); each quantity's
+    values go into ``arrays`` as soon as they are computed (and are not kept), or else into ``result.arrays``."""
     result = TaskResult(task)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = rd.load_urdf(task["urdf"], task["floating_base"])
-    states = sample_states(model, task["samples"], task["seed"])
-    links = model.leaf_links
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
@@ -199,6 +195,10 @@ def run_task(task: dict) -> TaskResult:
         result.failure = one_line(exc)
         return result
     result.load_seconds = time.perf_counter() - t0
+    # the reference's reading of the URDF the adapter holds (read once a task: 3 s and 120 MB at 5000 links)
+    model = engine.model
+    states = sample_states(model, task["samples"], task["seed"])
+    links = model.leaf_links
     result.version = engine.version()  # the version really loaded (a pinned label's: its environment's)
     result.leaf_links = links
     for name in task["quantities"]:
@@ -206,7 +206,11 @@ def run_task(task: dict) -> TaskResult:
             values = _evaluate(engine, name, states, links)
             if not np.all(np.isfinite(values)):
                 raise FloatingPointError("the engine returned NaN or infinite values")
-            result.arrays[name] = values
+            if arrays is None:
+                result.arrays[name] = values
+            else:
+                arrays.add(name, values)
+            del values  # not held while the next quantity is computed (a 5000-link chain's M: 200 MB)
             result.quantities[name] = {"status": "ok"}
         except engines.Unsupported as exc:
             result.quantities[name] = {"status": "unsupported", "reason": exc.reason}
@@ -222,9 +226,9 @@ def run_task(task: dict) -> TaskResult:
     return result
 
 
-def _run(task: dict) -> TaskResult:
+def _run(task: dict, arrays: ArrayFile | None) -> TaskResult:
     try:
-        return run_timing(task) if task.get("kind") == "timing" else run_task(task)
+        return run_timing(task) if task.get("kind") == "timing" else run_task(task, arrays)
     except Exception as exc:  # noqa: BLE001 - the runner reads the reason from the JSON
         return TaskResult(task, failure=one_line(exc), traceback=traceback.format_exc())
 
@@ -261,15 +265,21 @@ def on_deep_stack(fn, *args):
     return out[0] if out else None
 
 
-def run(task: dict) -> TaskResult:
-    """The task's result, computed :func:`on_deep_stack`; an exception becomes its failure, with the
-    traceback kept. ``peak_rss_mb``, ``seconds``: the worker's peak resident memory during the task, and
-    its wall time."""
+def run(task: dict, arrays: ArrayFile | None = None) -> TaskResult:
+    """The task's result, computed :func:`on_deep_stack` (the sampled values into ``arrays`` as they come,
+    where given); an exception becomes its failure, with the traceback kept. ``peak_rss_mb``, ``seconds``:
+    the worker's peak resident memory during the task, and its wall time."""
     _reset_peak_rss()
     t0 = time.perf_counter()
-    result = on_deep_stack(_run, task) or TaskResult(task, failure="the task's thread ended without a result")
+    result = on_deep_stack(_run, task, arrays) or TaskResult(task, failure="the task's thread ended without a result")
     result.peak_rss_mb, result.seconds = round(peak_rss_mb(), 1), round(time.perf_counter() - t0, 3)
     return result
+
+
+def run_to(stem: str) -> None:
+    """Run the task at ``<stem>.task.json`` and write its result at ``stem``, the values as they come."""
+    arrays = ArrayFile(stem)
+    run(json.loads(Path(f"{stem}.task.json").read_text()), arrays).write(stem, arrays)
 
 
 def serve() -> int:
@@ -280,7 +290,7 @@ def serve() -> int:
     sys.stdout = sys.stderr
     for line in sys.stdin:
         stem = line.strip()
-        run(json.loads(Path(f"{stem}.task.json").read_text())).write(stem)
+        run_to(stem)
         reply.write(f"done {stem}\n")
     return 0
 
@@ -289,8 +299,7 @@ def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     if argv[0] == "--serve":
         return serve()
-    task_path = Path(argv[0])
-    run(json.loads(task_path.read_text())).write(str(task_path).removesuffix(".task.json"))
+    run_to(argv[0].removesuffix(".task.json"))
     return 0
 
 
