@@ -269,8 +269,8 @@ def mass_matrix_packed(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.
     along ``dof_parent`` (world coordinates: F needs no transform on the way); step t writes entry
     ``start[d] + t``."""
     tree = model.tree
-    return _mass_matrix_packed_loop(tree.dof_body, tree.dof_parent, tree.packed[0], tree.packed[1].size, s,
-                                    D_comp.mass, D_comp.h, D_comp.I_O)
+    return _mass_matrix_packed_loop(tree.dof_body, tree.dof_parent, tree.packed_start, int(tree.packed_sizes.sum()),
+                                    s, D_comp.mass, D_comp.h, D_comp.I_O)
 
 
 @njit(cache=True, error_model="numpy")
@@ -295,22 +295,27 @@ def _mass_matrix_packed_loop(dof_body, dof_parent, start, entries, s, mass, h, I
 def mass_matrix(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.ndarray:
     """M full and symmetric, ``(B, nv, nv)``: :func:`mass_matrix_packed` with ``M_dc = M_cd``, zero
     where neither coordinate supports the other."""
-    _, row, col = model.tree.packed
-    return _unpacked(row, col, model.nv, mass_matrix_packed(model, s, D_comp))
+    tree = model.tree
+    return _unpacked(tree.dof_parent, tree.packed_start, mass_matrix_packed(model, s, D_comp))
 
 
 @njit(cache=True, error_model="numpy")
-def _unpacked(row, col, nv, P, block=8):
+def _unpacked(dof_parent, start, P, block=8):
     """The dense ``(B, nv, nv)`` M of the packed P, ``block`` states at a time (one cache line of P's
-    rows, and those states' M still in cache while they are filled)."""
-    B = P.shape[1]
+    rows, and those states' M still in cache while they are filled), walking each column's entries
+    towards the root as :func:`mass_matrix_packed` wrote them (no table of every entry's row and column:
+    100 MB at nv = 5000)."""
+    nv, B = dof_parent.size, P.shape[1]
     M = np.empty((B, nv, nv))
     for b0 in range(0, B, block):
         b1 = min(b0 + block, B)
         M[b0:b1] = 0.0
-        for e in range(row.size):
-            for b in range(b0, b1):
-                M[b, row[e], col[e]] = M[b, col[e], row[e]] = P[e, b]
+        for d in range(nv):
+            c, e = d, start[d]
+            while c >= 0:
+                for b in range(b0, b1):
+                    M[b, c, d] = M[b, d, c] = P[e, b]
+                c, e = dof_parent[c], e + 1
     return M
 
 
@@ -400,7 +405,7 @@ DENSE_CHOLESKY_MIN_NV = 64
 def dense_cholesky_is_faster(model: Model) -> bool:
     """At least :data:`DENSE_CHOLESKY_MIN_NV` coordinates and M's pattern more than half full."""
     nv = model.nv
-    return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed[1].size > nv * (nv + 1) / 4
+    return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed_sizes.sum() > nv * (nv + 1) / 4
 
 
 def _dense_solve(model: Model, s, D: WorldInertia, y: np.ndarray) -> np.ndarray:

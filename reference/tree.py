@@ -111,8 +111,7 @@ class Tree:
         from d; ``row``, ``col`` the (c, d) of every entry. O(Σ depth): what M has that is not zero
         (below the diagonal it is the transpose). ``row`` and ``col`` are int32 while they fit (half
         the memory, and faster to index with: 100 MB instead of 200 MB on a 5000-link chain)."""
-        sizes = self.packed_sizes
-        start = np.cumsum(sizes) - sizes
+        sizes, start = self.packed_sizes, self.packed_start
         total = int(sizes.sum())
         index = np.int32 if total < 2**31 else np.intp
         row = np.empty(total, dtype=index)
@@ -121,6 +120,13 @@ class Tree:
             if p >= 0:
                 row[start[d] + 1:start[d] + sizes[d]] = row[start[p]:start[p] + sizes[p]]
         return start, row, np.repeat(np.arange(sizes.size, dtype=index), sizes)
+
+    @cached_property
+    def packed_start(self) -> np.ndarray:
+        """:attr:`packed`'s ``start`` alone (what filling and reading the packed entries needs, without
+        the ``row`` and ``col`` of every entry)."""
+        sizes = self.packed_sizes
+        return np.cumsum(sizes) - sizes
 
     @cached_property
     def packed_sizes(self) -> np.ndarray:
