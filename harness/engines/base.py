@@ -17,7 +17,7 @@ a disagreement. Beyond the quantities, :class:`Engine` offers loop closures
 (:meth:`~Engine.constrained_forward_dynamics`, :meth:`~Engine.simulate_closed`), the engine's own
 coordinates (:meth:`~Engine.to_engine_state`), one link-name check and ``close``; the helpers every
 adapter shares live here once: :func:`one_line`, :func:`native_output`, :func:`cross3`,
-:func:`free_flyer_split`.
+:func:`free_flyer_split`, :class:`CoordinateMap`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import numpy as np
 
 import reference as rd
 from harness.urdf_prep import prepare_urdf
+from reference.tree import as_index
 
 MODES = ("aligned", "as_loaded")
 # m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
@@ -228,6 +229,55 @@ class Engine:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's
         link frame) and ``inertia`` (about the com, link axes), for naming causes of disagreement."""
         raise self.unsupported("imported body parameters")
+
+
+class CoordinateMap:
+    """``v_engine = T v``: the linear map from the convention's velocity coordinates to an engine's, when
+    it moves every coordinate to an index of its own (``T[index[k], k] = 1``) but the six of a free base,
+    which a 6 × 6 ``block`` maps (``T[e:e+6, c:c+6] = block``, ``free = (c, e)``). Its products are taken
+    by indexing, never with T itself (nv × nv: 200 MB at nv = 5000, and T @ M costs nv³); where T only
+    renames coordinates in order (a fixed base whose joints the engine numbers as the convention does)
+    they are views, no copies. ``size``: the engine's number of coordinates (iDynTree counts six for a
+    fixed base too)."""
+
+    def __init__(self, index, size: int, free: tuple[int, int] | None = None, block=None):
+        self.index, self.size, self.free, self.block = np.asarray(index, dtype=int), size, free, block
+        self._in_order = as_index(self.index) if block is None else self.index
+
+    def with_block(self, block) -> CoordinateMap:
+        """The same map with the free base's ``block`` (it moves with the base orientation)."""
+        return CoordinateMap(self.index, self.size, self.free, block)
+
+    def velocity(self, v) -> np.ndarray:
+        """``T v``: the engine's coordinates of the convention's ``v`` (an acceleration, a force the engine takes)."""
+        out = np.zeros(self.size)
+        out[self.index] = v
+        if self.block is not None:
+            c, e = self.free
+            out[e:e + 6] = self.block @ np.asarray(v)[c:c + 6]
+        return out
+
+    def force(self, x) -> np.ndarray:
+        """``Tᵀ x``: the convention's generalized force of the engine's ``x`` (T⁻¹ where T is orthogonal)."""
+        x = np.asarray(x)
+        out = x[self.index]
+        if self.block is not None:
+            c, e = self.free
+            out[c:c + 6] = self.block.T @ x[e:e + 6]
+        return out
+
+    def columns(self, A) -> np.ndarray:
+        """``A T``: a matrix over the engine's coordinates (a Jacobian's columns) over the convention's."""
+        if self.block is None:
+            return A[..., self._in_order]
+        out = A[..., self.index]
+        c, e = self.free
+        out[..., c:c + 6] = A[..., e:e + 6] @ self.block
+        return out
+
+    def congruence(self, M) -> np.ndarray:
+        """``Tᵀ M T`` of a symmetric M over the engine's coordinates (a mass matrix)."""
+        return self.columns(self.columns(M).swapaxes(-1, -2)).swapaxes(-1, -2)
 
 
 def cross3(a, b) -> np.ndarray:

@@ -25,7 +25,7 @@ from lxml import etree
 from reference.integrators import record
 from reference.spatial import fused_inertia, matrix_to_quat
 
-from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output
+from .base import GRAVITY, CoordinateMap, Engine, Unsupported, cross3, free_flyer_split, native_output
 
 import dartpy as dart  # noqa: E402  (the adapter imports only its own engine)
 
@@ -124,7 +124,7 @@ class DartEngine(Engine):
             self.notes.append(f"{len(names)} {what}: {', '.join(names)}")
 
     def _map_joints(self):
-        self.T_const = np.zeros((self.nv, self.nv))  # v_dart = T v; the scalar joints' part is a permutation
+        index = np.empty(self.nv, dtype=int)  # project v index -> DART DoF index (v_dart = T v)
         self.dTv_fixed = np.zeros(self.nv)  # Ṫv without a free joint (read only)
         self.q_scalar, self.d_scalar = [], []  # project q index, DART DoF index of one-coordinate joints
         self.free = None  # (project q index, project v index, DART DoF index) of the free joint
@@ -136,14 +136,16 @@ class DartEngine(Engine):
                     and self.model.root_link == "world" else ""
                 raise self.error(f"joint {j.name!r} ({j.type}) is {found} in DART's skeleton{why}")
             k = joint.getIndexInSkeleton(0)
+            index[j.v_index:j.v_index + j.nv] = k + np.arange(j.nv)
             if j.type == "floating":
                 self.free = (j.q_index, j.v_index, k)
             else:
                 self.q_scalar.append(j.q_index)
                 self.d_scalar.append(k)
-                self.T_const[k, j.v_index] = 1.0
         if self.sk.getNumDofs() != self.nv:
             raise self.error(f"DART has {self.sk.getNumDofs()} DoFs, the URDF {self.nv}")
+        # the free joint's block (ω and v in world axes from the base frame's) is set per state
+        self.T_const = CoordinateMap(index, self.nv, None if self.free is None else self.free[1:])
 
     def _node(self, link):
         node = self.sk.getBodyNode(link)
@@ -169,17 +171,17 @@ class DartEngine(Engine):
             # Ṫv: d/dt (R v_base) = R v̇_base + R (ω × v_base); d/dt (R ω) = R ω̇ as ω × ω = 0
             dTv[k + 3:k + 6] = R @ cross3(omega, v_base)
         self.sk.setPositions(q_dart)
-        self.sk.setVelocities(T @ v)
+        self.sk.setVelocities(T.velocity(v))
         return T, dTv
 
     def _velocity_map(self, R):
         """T with ``v_dart = T v`` for a free base at orientation R (fixed base: the constant permutation)."""
-        T = self.T_const.copy()
-        if self.free is not None:
-            _, c, k = self.free
-            T[k:k + 3, c + 3:c + 6] = R  # ω_world = R ω_base
-            T[k + 3:k + 6, c:c + 3] = R  # v_world = R v_base
-        return T
+        if self.free is None:
+            return self.T_const
+        block = np.zeros((6, 6))
+        block[:3, 3:] = R  # ω_world = R ω_base
+        block[3:, :3] = R  # v_world = R v_base
+        return self.T_const.with_block(block)
 
     def _base_rotation(self):
         """The free base's orientation from DART's current positions (None for a fixed base)."""
@@ -198,7 +200,7 @@ class DartEngine(Engine):
             X = dart.dynamics.FreeJoint.convertToTransform(q_dart[k:k + 6])
             R = X.rotation()
             q[i:i + 3], q[i + 3:i + 7] = X.translation(), matrix_to_quat(R)
-        return q, self._velocity_map(R).T @ self.sk.getVelocities()
+        return q, self._velocity_map(R).force(self.sk.getVelocities())
 
     # -- time stepping
     def simulate(self, q0, v0, tau, dt, steps, integrator=None):
@@ -226,7 +228,7 @@ class DartEngine(Engine):
 
         def advance(*_):  # the state lives in the skeleton
             if np.any(tau):
-                self.sk.setForces(self._velocity_map(self._base_rotation()) @ tau)
+                self.sk.setForces(self._velocity_map(self._base_rotation()).velocity(tau))
             world.step()
             return self._state()
 
@@ -267,30 +269,30 @@ class DartEngine(Engine):
     # -- quantities (T is orthogonal: T⁻ᵀ = T)
     def mass_matrix(self, q):
         T, _ = self._set(q)
-        return T.T @ self.sk.getMassMatrix() @ T
+        return T.congruence(self.sk.getMassMatrix())
 
     def bias(self, q, v):
         T, dTv = self._set(q, v)
         b = self.sk.getCoriolisAndGravityForces()
         if self.free is not None:  # T moves with the base: M Ṫv joins the bias
             b = b + self.sk.getMassMatrix() @ dTv
-        return T.T @ b
+        return T.force(b)
 
     def gravity(self, q):
         T, _ = self._set(q)
-        return T.T @ self.sk.getGravityForces()
+        return T.force(self.sk.getGravityForces())
 
     def inverse_dynamics(self, q, v, a):
         T, dTv = self._set(q, v)
-        self.sk.setAccelerations(T @ np.asarray(a, float) + dTv)
+        self.sk.setAccelerations(T.velocity(np.asarray(a, float)) + dTv)
         self.sk.computeInverseDynamics(False, False, False)  # no external, damping or spring forces
-        return T.T @ self.sk.getForces()
+        return T.force(self.sk.getForces())
 
     def forward_dynamics(self, q, v, tau):
         T, dTv = self._set(q, v)
-        self.sk.setForces(T @ np.asarray(tau, float))
+        self.sk.setForces(T.velocity(np.asarray(tau, float)))
         self.sk.computeForwardDynamics()
-        return T.T @ (self.sk.getAccelerations() - dTv)
+        return T.force(self.sk.getAccelerations() - dTv)
 
     def link_poses(self, q):
         self._set(q)
@@ -302,7 +304,7 @@ class DartEngine(Engine):
         if not isinstance(node, dart.dynamics.BodyNode):  # the world frame does not move
             return np.zeros((6, self.nv))
         J = {"world": self.sk.getWorldJacobian, "local": self.sk.getJacobian}[frame](node)
-        return J @ T
+        return T.columns(J)
 
     def native_calls(self, q, v, a, tau, link=None):
         """DART's skeleton calls on its own positions, velocities, accelerations and forces (converted
@@ -314,7 +316,7 @@ class DartEngine(Engine):
         sk = self.sk
         T, dTv = self._set(q, v)
         positions, velocities = sk.getPositions(), sk.getVelocities()
-        accelerations, forces = T @ np.asarray(a, float) + dTv, T @ np.asarray(tau, float)
+        accelerations, forces = T.velocity(np.asarray(a, float)) + dTv, T.velocity(np.asarray(tau, float))
         frames, link = list(self.nodes.values()), self._native_link(link)
         node = self.nodes.get(link) or self._node(link)
 

@@ -44,7 +44,7 @@ from lxml import etree
 from reference.integrators import record
 from reference.spatial import fused_inertia, inertia_parts, motion_transform, spatial_inertia
 
-from .base import GRAVITY, Engine, cross3, free_flyer_split, one_line, urdf_rigid_bodies
+from .base import GRAVITY, CoordinateMap, Engine, cross3, free_flyer_split, one_line, urdf_rigid_bodies
 
 from pydrake.common.eigen_geometry import Quaternion  # noqa: E402  (the adapter imports only its own engine)
 from pydrake.multibody.parsing import Parser  # noqa: E402
@@ -158,7 +158,7 @@ class DrakeEngine(Engine):
 
     def _map_joints(self):
         plant = self.plant
-        self.T_const = np.zeros((self.nv, self.nv))  # v_drake = T v; the scalar joints' part is a permutation
+        index = np.empty(self.nv, dtype=int)  # project v index -> Drake v index (v_drake = T v)
         self.q_scalar, self.qd_scalar = [], []  # project q index, Drake q index of one-coordinate joints
         self.free = None  # (project q index, project v index, Drake q index, Drake v index) of the free body
         for j in self.model.joints:
@@ -168,6 +168,7 @@ class DrakeEngine(Engine):
                     raise self.error(f"root link {body.name()!r} is not a free body in Drake's plant")
                 self.free = (j.q_index, j.v_index, body.floating_positions_start(),
                              body.floating_velocities_start_in_v())
+                index[j.v_index:j.v_index + 6] = np.arange(6) + self.free[3]
                 continue
             if not plant.HasJointNamed(j.name):
                 raise self.error(f"joint {j.name!r} is missing from Drake's plant")
@@ -176,10 +177,12 @@ class DrakeEngine(Engine):
                 raise self.error(f"joint {j.name!r} has {joint.num_velocities()} velocities in Drake's plant")
             self.q_scalar.append(j.q_index)
             self.qd_scalar.append(joint.position_start())
-            self.T_const[joint.velocity_start(), j.v_index] = 1.0
+            index[j.v_index] = joint.velocity_start()
         if (plant.num_positions(), plant.num_velocities()) != (self.nq, self.nv):
             raise self.error(f"Drake has nq = {plant.num_positions()}, nv = {plant.num_velocities()}; "
                              f"the URDF {self.nq}, {self.nv}")
+        # the free body's block (ω and v in world axes from the base frame's) is set per state
+        self.T_const = CoordinateMap(index, self.nv, None if self.free is None else self.free[1::2])
 
     def _put_back_inertias(self):
         """The URDF's inertias (:func:`~harness.engines.base.urdf_rigid_bodies`), fused per body with
@@ -264,18 +267,17 @@ class DrakeEngine(Engine):
             # d/dt (R v_base) = R v̇_base + R (ω × v_base); d/dt (R ω) = R ω̇ as ω × ω = 0
             dTv[kv + 3:kv + 6] = R @ cross3(omega, v_base)
         self.plant.SetPositions(self.context, qd)
-        self.plant.SetVelocities(self.context, T @ v)
+        self.plant.SetVelocities(self.context, T.velocity(v))
         return T, dTv
 
     def _velocity_map(self, R):
-        T = self.T_const.copy()
-        _, c, _, kv = self.free
-        T[kv:kv + 3, c + 3:c + 6] = R  # ω_world = R ω_base
-        T[kv + 3:kv + 6, c:c + 3] = R  # v_world = R v_base
-        return T
+        block = np.zeros((6, 6))
+        block[:3, 3:] = R  # ω_world = R ω_base
+        block[3:, :3] = R  # v_world = R v_base
+        return self.T_const.with_block(block)
 
     def _vdot(self, T, dTv, a):
-        vdot = T @ np.asarray(a, float)
+        vdot = T.velocity(np.asarray(a, float))
         return vdot if dTv is None else vdot + dTv
 
     def _state(self):
@@ -290,7 +292,7 @@ class DrakeEngine(Engine):
             w, x, y, z = qd[k:k + 4] / np.linalg.norm(qd[k:k + 4])
             q[i:i + 3], q[i + 3:i + 7] = qd[k + 4:k + 7], (x, y, z, w)
             T = self._velocity_map(Quaternion(w, x, y, z).rotation())
-        return q, T.T @ vd
+        return q, T.force(vd)
 
     # -- time stepping
     def simulate(self, q0, v0, tau, dt, steps, integrator=None):
@@ -308,7 +310,7 @@ class DrakeEngine(Engine):
 
         def advance(*_):  # the state lives in the context
             T = self.T_const if self.free is None else self._velocity_map(self._base_rotation())
-            self._force_port.FixValue(self.context, T @ tau)
+            self._force_port.FixValue(self.context, T.velocity(tau))
             simulator.AdvanceTo(self.context.get_time() + dt)
             return self._state()
 
@@ -320,7 +322,7 @@ class DrakeEngine(Engine):
     # -- quantities
     def mass_matrix(self, q):
         T, _ = self._set(q)
-        return T.T @ self.plant.CalcMassMatrix(self.context) @ T
+        return T.congruence(self.plant.CalcMassMatrix(self.context))
 
     def bias(self, q, v):
         """Tᵀ (C v − τ_gravity + M Ṫ v): Drake's C v and force of gravity; M Ṫ v where T moves with a free
@@ -332,20 +334,20 @@ class DrakeEngine(Engine):
         b = self.plant.CalcBiasTerm(self.context) - self.plant.CalcGravityGeneralizedForces(self.context)
         if dTv is not None:
             b = b + self.plant.CalcMassMatrix(self.context) @ dTv
-        return T.T @ b
+        return T.force(b)
 
     def gravity(self, q):
         T, _ = self._set(q)
-        return -T.T @ self.plant.CalcGravityGeneralizedForces(self.context)
+        return -T.force(self.plant.CalcGravityGeneralizedForces(self.context))
 
     def inverse_dynamics(self, q, v, a):
         T, dTv = self._set(q, v)
         self.plant.CalcForceElementsContribution(self.context, self._forces)
-        return T.T @ self.plant.CalcInverseDynamics(self.context, self._vdot(T, dTv, a), self._forces)
+        return T.force(self.plant.CalcInverseDynamics(self.context, self._vdot(T, dTv, a), self._forces))
 
     def forward_dynamics(self, q, v, tau):
         T, dTv = self._set(q, v)
-        self._force_port.FixValue(self.context, T @ np.asarray(tau, float))
+        self._force_port.FixValue(self.context, T.velocity(np.asarray(tau, float)))
         try:
             vdot = self.plant.EvalTimeDerivatives(self.context).get_generalized_velocity().CopyToVector()
         except RuntimeError as exc:  # e.g. a <mimic> coupler constraint, which continuous time refuses
@@ -353,7 +355,7 @@ class DrakeEngine(Engine):
                 raise self.unsupported(f"forward dynamics with {self.plant.num_constraints()} coupler "
                                        f"constraint(s) (from <mimic>; Drake: {one_line(exc)})") from exc
             raise self.error(f"forward dynamics: {one_line(exc)}") from exc
-        return T.T @ (vdot if dTv is None else vdot - dTv)  # T orthogonal: T⁻¹ = Tᵀ
+        return T.force(vdot if dTv is None else vdot - dTv)  # T orthogonal: T⁻¹ = Tᵀ
 
     def link_poses(self, q):
         self._set(q)
@@ -366,7 +368,7 @@ class DrakeEngine(Engine):
         expressed = {"world": self.plant.world_frame(), "local": body.body_frame()}[frame]
         J = self.plant.CalcJacobianSpatialVelocity(self.context, JacobianWrtVariable.kV, body.body_frame(),
                                                    np.zeros(3), self.plant.world_frame(), expressed)
-        return J @ T
+        return T.columns(J)
 
     def kinetic_energy(self, q, v):
         self._set(q, v)
@@ -407,7 +409,7 @@ class DrakeEngine(Engine):
         plant, ctx, forces, port = self.plant, self.context, self._forces, self._force_port
         T, dTv = self._set(q, v)
         qd, vd = plant.GetPositions(ctx), plant.GetVelocities(ctx)
-        vdot, tau_d = self._vdot(T, dTv, a), T @ np.asarray(tau, float)
+        vdot, tau_d = self._vdot(T, dTv, a), T.velocity(np.asarray(tau, float))
         bodies, world = list(self.bodies.values()), plant.world_frame()
         body = self.bodies.get(self._native_link(link)) or self._body(self._native_link(link))
 

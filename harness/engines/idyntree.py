@@ -34,7 +34,7 @@ import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
 from reference.spatial import fused_inertia, inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
 
-from .base import GRAVITY, Engine, free_flyer_split, native_output, urdf_rigid_bodies
+from .base import GRAVITY, CoordinateMap, Engine, free_flyer_split, native_output, urdf_rigid_bodies
 
 import idyntree.bindings as idt  # noqa: E402  (the adapter imports only its own engine)
 
@@ -158,11 +158,13 @@ class IdyntreeEngine(Engine):
             self.dof.append(self.idm.getJoint(k).getDOFsOffset())
         if self.idm.getNrOfDOFs() != len(self.dof):
             raise self.error(f"iDynTree has {self.idm.getNrOfDOFs()} DOFs, the URDF {len(self.dof)} joints")
-        # project v index -> iDynTree free-floating index (base first: [v; ω] of the base link)
-        self.cols = np.empty(self.nv, dtype=int)
-        self.cols[self.v_scalar] = 6 + np.asarray(self.dof, dtype=int)
+        # project v index -> iDynTree free-floating index (base first: [v; ω] of the base link): v_iDynTree = C v
+        cols = np.empty(self.nv, dtype=int)
+        cols[self.v_scalar] = 6 + np.asarray(self.dof, dtype=int)
         if self.free is not None:
-            self.cols[self.free[1]:self.free[1] + 6] = np.arange(6)
+            cols[self.free[1]:self.free[1] + 6] = np.arange(6)
+        free = None if self.free is None else (self.free[1], 0)
+        self.C = CoordinateMap(cols, 6 + self.idm.getNrOfDOFs(), free, None if free is None else self.Ad)
 
     # -- conversions at the boundary
     def _state(self, q, v=None):
@@ -197,27 +199,15 @@ class IdyntreeEngine(Engine):
         return idt.Vector6.FromPython(base_acc), idt.VectorDynSize.FromPython(dds)
 
     def _generalized(self, base, joints):
-        """The convention's generalized force from iDynTree's base wrench (base link) and joint torques."""
-        out = np.empty(self.nv)
-        out[self.v_scalar] = np.asarray(joints)[self.dof]
-        if self.free is not None:
-            c = self.free[1]
-            out[c:c + 6] = self.Ad.T @ np.asarray(base)  # dual of v_b = Ad v_r
-        return out
-
-    def _columns(self, A):
-        """Free-floating columns (base link twist, DOFs) to the convention's v (root twist, joints)."""
-        out = A[:, self.cols]
-        if self.free is not None:
-            c = self.free[1]
-            out[:, c:c + 6] = A[:, :6] @ self.Ad
-        return out
+        """The convention's generalized force from iDynTree's base wrench (base link) and joint torques
+        (the base's: the dual of v_b = Ad v_r)."""
+        return self.C.force(np.r_[base, joints])
 
     # -- quantities
     def mass_matrix(self, q):
         self._set(q)
         self.kd.getFreeFloatingMassMatrix(self._M)
-        return self._columns(self._columns(self._M.toNumPy()).T).T  # Cᵀ M C, v_iDynTree = C v
+        return self.C.congruence(self._M.toNumPy())
 
     def bias(self, q, v):
         self._set(q, v)
@@ -254,7 +244,7 @@ class IdyntreeEngine(Engine):
         self._set(q)
         if not self.kd.getFrameFreeFloatingJacobian(link, self._J):
             raise self.error(f"link {link!r} has no iDynTree frame")
-        J = self._columns(self._J.toNumPy())
+        J = self.C.columns(self._J.toNumPy())
         J = np.vstack([J[3:], J[:3]])  # linear-first -> angular-first, both in the link's axes
         if frame == "world":
             R = self.kd.getWorldTransform(link).getRotation().toNumPy()
