@@ -178,6 +178,8 @@ def _evaluate(engine, name: str, states: list, links: list[str]) -> np.ndarray:
             values = np.empty(0)
         if values.shape == (len(states), *first.shape) and np.allclose(values[0], first, rtol=1e-12, atol=1e-12):
             return values
+    if len(states) == 1:  # its values as they are: stacking would copy them (200 MB of M at nv = 5000)
+        return first[np.newaxis]
     return np.array([first] + [quantity.of(engine, s, links) for s in states[1:]])
 
 
