@@ -15,7 +15,7 @@ transpose). Jacobians come body-fixed and linear-first: rows swapped to [ω; v] 
 frame, rotated by the link's orientation. ``getCenterOfMassPosition`` counts the links welded to the
 world (taken out here). KinDynComputations has no forward dynamics (iDynTree's lower-level
 ``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no kinetic or potential
-energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b, ``simulate`` runs the
+energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b (Cholesky), ``simulate`` runs the
 project's integrators on it, energies are unsupported. Its dynamics have no joint damping,
 friction or mimic coupling, whatever the URDF says.
 
@@ -29,6 +29,7 @@ it, which brings such an inertia back.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
@@ -90,7 +91,6 @@ class IdyntreeEngine(Engine):
         self._bias = idt.FreeFloatingGeneralizedTorques(self.idm)
         self._wrenches = idt.LinkWrenches(self.idm)
         self._wrenches.zero()
-        self._M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         self._J = idt.MatrixDynSize(6, 6 + self.n)
         self._gravity = idt.Vector3.FromPython(GRAVITY)
         self._set(rd.neutral_configuration(self.model))
@@ -206,8 +206,9 @@ class IdyntreeEngine(Engine):
     # -- quantities
     def mass_matrix(self, q):
         self._set(q)
-        self.kd.getFreeFloatingMassMatrix(self._M)
-        return self.C.congruence(self._M.toNumPy())
+        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)  # not kept: (6 + n)² doubles, 200 MB at n = 5000
+        self.kd.getFreeFloatingMassMatrix(M)
+        return self.C.congruence(M.toNumPy())
 
     def bias(self, q, v):
         self._set(q, v)
@@ -226,8 +227,12 @@ class IdyntreeEngine(Engine):
         return self._generalized(out.baseWrench().toNumPy(), out.jointTorques().toNumPy())
 
     def forward_dynamics(self, q, v, tau):
+        """iDynTree's M v̇ = τ − b solved by Cholesky, M factorized in place (one copy of it: 200 MB at nv = 5000)."""
+        rhs = np.asarray(tau, float) - self.bias(q, v)
+        M = np.array(self.mass_matrix(q), order="F")
         try:
-            return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(M, overwrite_a=True, check_finite=False), rhs,
+                                          check_finite=False)
         except np.linalg.LinAlgError as exc:  # e.g. a joint that moves no mass
             raise self.error(f"forward dynamics: iDynTree's mass matrix cannot be solved ({exc})") from exc
 
@@ -276,7 +281,8 @@ class IdyntreeEngine(Engine):
         ``generalizedGravityForces``, ``inverseDynamics``, every link's ``getWorldTransform``,
         ``getFrameFreeFloatingJacobian`` (body-fixed); each returns the iDynTree object it filled. No
         forward dynamics: KinDynComputations has none."""
-        kd, M, J, bias, wrenches = self.kd, self._M, self._J, self._bias, self._wrenches
+        kd, J, bias, wrenches = self.kd, self._J, self._bias, self._wrenches
+        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         state, (base_acc, dds) = self._state(q, v), self._accelerations(a)
         out = idt.FreeFloatingGeneralizedTorques(self.idm)
         names, link = list(self.link_names), self._native_link(link)
