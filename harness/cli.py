@@ -560,12 +560,11 @@ def cmd_check(args) -> int:
     2 for bad input or when nothing was compared."""
     import reference as rd
     from harness import verdicts
+    from harness.sampling import read_model
 
     path = Path(args.urdf)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            rd.load_urdf(path, floating_base=args.floating_base)
+        read_model(path, args.floating_base)  # the runner and the verdicts read it again: kept
     except rd.URDFError as exc:
         print(f"harness check: {exc}", file=sys.stderr)
         return 2

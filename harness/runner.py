@@ -14,19 +14,17 @@ import itertools
 import json
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-import reference as rd
 from harness import envs, urdf_prep
 from harness.engines import ENGINES
 from harness.executor import Job, LocalExecutor, Outcome
 from harness.quantities import QUANTITIES
 from harness.results import CorruptResult, TaskResult
-from harness.sampling import states_within
+from harness.sampling import read_model, states_within
 
 
 @dataclass
@@ -63,9 +61,7 @@ def _states(cfg: RunConfig, robot) -> tuple[int, str | None]:
     sampled values would not fit (:func:`harness.sampling.states_within`); a URDF the reference cannot
     read: as asked (its tasks say why)."""
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = rd.load_urdf(robot.path, robot.floating_base)
+        model = read_model(robot.path, robot.floating_base)
     except Exception:  # noqa: BLE001 - the tasks report the reason
         return cfg.samples, None
     return states_within(model, cfg.samples)

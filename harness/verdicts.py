@@ -13,18 +13,16 @@ was compared), with one line saying which.
 
 from __future__ import annotations
 
-import warnings
 from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
-import reference as rd
 from harness.diagnosis import EngineDiagnosis, diagnose_engine
 from harness.engines import engine_class
 from harness.envs import parse_spec
 from harness.results import TaskResult
-from harness.sampling import sample_states
+from harness.sampling import read_model, sample_states
 
 # what the runner writes as the failure of a worker that never finished (a crash or a hang) or never
 # started (a pinned version without an environment): failures of the run, not refusals of the engine
@@ -116,9 +114,7 @@ def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
 def _setup(ref: TaskResult):
     """The reference model and the stacked sampled states of a task, as its worker had them."""
     t = ref.task
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = rd.load_urdf(t["urdf"], t["floating_base"])
+    model = read_model(t["urdf"], t["floating_base"])
     listed = sample_states(model, t["samples"], t["seed"])
     return model, {k: np.array([getattr(s, k) for s in listed]) for k in ("q", "v", "a", "tau")}
 
