@@ -15,9 +15,15 @@ def one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"
 
 
+def abs_max(x, axis=None):
+    """``max |x|`` over ``axis`` (default all), as ``max(max x, -min x)``: no ``|x|`` array beside ``x``
+    (200 MB for a 5000-link chain's mass matrix)."""
+    return np.maximum(np.max(x, axis=axis), -np.min(x, axis=axis))
+
+
 def relative_error(a, b, axis=None):
     """``max |a - b| / max(max |a|, max |b|)`` (over ``axis``, default all): the largest difference
-    relative to the larger magnitude of the two."""
+    relative to the larger magnitude of the two (one temporary array, ``a - b``)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    scale = np.maximum(np.abs(a).max(axis=axis), np.abs(b).max(axis=axis))
-    return np.abs(a - b).max(axis=axis) / np.maximum(scale, 1e-300)
+    scale = np.maximum(abs_max(a, axis), abs_max(b, axis))
+    return abs_max(a - b, axis) / np.maximum(scale, 1e-300)

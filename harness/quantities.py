@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from harness.errors import relative_error
+from harness.errors import abs_max, relative_error
 
 # two correct double-precision implementations of one rigid-body model agree to this, relative
 # (or in metres and radians for poses)
@@ -66,7 +66,7 @@ class Quantity:
     def errors(self, a: np.ndarray, b: np.ndarray, reference: dict | None = None):
         """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``."""
         n = a.shape[0]
-        diff = np.abs(a - b).reshape(n, -1).max(axis=1)
+        diff = abs_max((a - b).reshape(n, -1), axis=1)
         return diff, relative_error(a.reshape(n, -1), b.reshape(n, -1), axis=1)
 
 
