@@ -7,10 +7,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import reference as rd
 from harness import engines, sampling, worker
+from harness.results import ArrayFile, TaskResult
+from reference.dynamics import dense_cholesky_is_faster
 from models import synthetic
 
 pytestmark = pytest.mark.filterwarnings("ignore")
@@ -61,6 +64,68 @@ def test_the_task_thread_has_the_stack_pinocchios_urdf_reader_needs_on_a_5000_li
            for how in ("main", "deep")]
     assert run[0].returncode == -11  # the main thread's 8 MB: a segfault (the reason the thread exists)
     assert run[1].returncode == 0 and run[1].stdout.strip() == "5000", run[1].stderr[-300:]
+
+
+def test_a_worker_writes_each_quantitys_values_as_they_come_and_keeps_none(tmp_path):
+    """With an ArrayFile the worker holds one quantity's values at a time (a 5000-link chain's M is 200 MB):
+    the result keeps no arrays, and the file it writes reads back as the in-memory run's."""
+    task = {"robot": "chain", "urdf": str(_chain(tmp_path, 4)), "floating_base": False, "engine": "reference",
+            "mode": "aligned", "samples": 3, "seed": 0, "quantities": ["mass_matrix", "link_position", "bias"]}
+    arrays = ArrayFile(tmp_path / "r")
+    streamed = worker.run(task, arrays)
+    assert streamed.arrays == {} and streamed.quantities["mass_matrix"] == {"status": "ok"}
+    streamed.write(tmp_path / "r", arrays)
+    read, held = TaskResult.read(tmp_path / "r").arrays, worker.run(task).arrays
+    assert read.keys() == held.keys() == set(task["quantities"])
+    assert all(np.array_equal(read[k], held[k]) for k in held)
+
+
+def test_the_reference_mass_matrix_and_forward_dynamics_build_no_table_of_every_entry(tmp_path):
+    """CRBA's M and the dense forward dynamics of a chain (M full) walk the tree: the packed pattern's
+    row and col of every entry (12.5 million each at 5000 links) are never built."""
+    model = rd.load_urdf(_chain(tmp_path, 200))
+    state = sampling.sample_states(model, 1, 0)[0]
+    assert dense_cholesky_is_faster(model)  # a chain: M is full
+    M, qdd = rd.crba(model, state.q), rd.forward_dynamics(model, state.q, state.v, state.tau)
+    assert "packed" not in vars(model.tree)  # the cached property was never computed
+    assert np.allclose(M @ qdd, state.tau - rd.bias(model, state.q, state.v), rtol=1e-9, atol=1e-9)
+
+
+def _largest_array(obj, seen=None) -> int:
+    """The most numbers in one numpy array ``obj`` holds, through the attributes of the project's objects."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return obj.size
+    if isinstance(obj, dict):
+        obj = list(obj.values())
+    if isinstance(obj, (list, tuple)):
+        return max((_largest_array(x, seen) for x in obj), default=0)
+    if type(obj).__module__.startswith("harness") and hasattr(obj, "__dict__"):
+        return max((_largest_array(x, seen) for k, x in vars(obj).items() if k != "model"), default=0)
+    return 0
+
+
+@pytest.mark.parametrize("name", ["drake", "dart", "idyntree"])
+def test_an_adapter_holds_no_nv_by_nv_table(tmp_path, name):
+    """The velocity maps are applied by indexing (harness.engines.base.CoordinateMap): no adapter keeps
+    an nv × nv matrix (it was 200 MB at nv = 5000, and T.T @ M @ T two nv³ products)."""
+    if name not in engines.available() or engines.available()[name] is None:
+        pytest.skip(f"{name} is not installed")
+    for floating in (False, True):
+        engine = engines.load(name, _chain(tmp_path, 60), floating)
+        engine.mass_matrix(rd.neutral_configuration(engine.model))
+        assert _largest_array(engine) < engine.nv ** 2, (name, floating)
+
+
+def test_a_urdf_is_read_once_while_it_is_unchanged(tmp_path):
+    path = _chain(tmp_path, 3)
+    first = sampling.read_model(path)
+    assert sampling.read_model(str(path)) is first and sampling.read_model(path, True) is not first
+    path.write_text(path.read_text() + " ")  # another size: read again
+    assert sampling.read_model(path) is not first
 
 
 def test_a_task_result_carries_its_workers_peak_memory_and_time(tmp_path):
