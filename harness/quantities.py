@@ -65,9 +65,8 @@ class Quantity:
 
     def errors(self, a: np.ndarray, b: np.ndarray, reference: dict | None = None):
         """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``."""
-        n = a.shape[0]
-        diff = abs_max((a - b).reshape(n, -1), axis=1)
-        return diff, relative_error(a.reshape(n, -1), b.reshape(n, -1), axis=1)
+        per_sample = tuple(range(1, np.ndim(a)))  # not reshaped: an engine's F-ordered M would be copied
+        return abs_max(a - b, per_sample), relative_error(a, b, axis=per_sample)
 
 
 @dataclass(frozen=True)
