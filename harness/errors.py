@@ -18,7 +18,7 @@ def one_line(exc: BaseException) -> str:
 def abs_max(x, axis=None):
     """``max |x|`` over ``axis`` (default all), as ``max(max x, -min x)``: no ``|x|`` array beside ``x``
     (200 MB for a 5000-link chain's mass matrix)."""
-    return np.maximum(np.max(x, axis=axis), -np.min(x, axis=axis))
+    return np.maximum(np.max(x, axis=axis), -np.min(x, axis=axis)) + 0.0  # + 0.0: no -0.0 where x is zero
 
 
 def relative_error(a, b, axis=None):
