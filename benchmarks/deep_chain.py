@@ -4,10 +4,16 @@ wall time, the time of each phase, and each engine's worker: its task's time and
 
     .venv/bin/python -m benchmarks.deep_chain [--links 5000] [--engines reference,pinocchio,mujoco,idyntree]
 
-The engines left out by default, measured on the 5000-link chain (shared 2-core VM, one state): Drake
-agrees but its worker peaks at 3.3 GB (37 s); PyBullet refuses (no body of 128 joints or more: it cannot
-report its state; 976 MB); DART refuses (deeper than 2000 bodies; its loader took 183 s at 3000 links).
-``--engines`` takes any of them. Exits with the check's exit code.
+Measured on the 5000-link chain (shared 2-core VM, one state; a worker's memory does not depend on the
+load, times do): the reference's worker peaks at 604 MB, Pinocchio's 367 MB and MuJoCo's 329 MB (both
+refuse), iDynTree's 1376 MB (it agrees; its KinDynComputations allocates three (6 + n)² matrices whatever
+is asked, 574 MB, its model 117 MB, and M comes back twice, its buffer and ``toNumPy``'s copy, 382 MB);
+the CLI's own process 1056 MB. The engines left out by default: Drake agrees but its worker peaks at
+3.0 GB (its MultibodyPlant declares a "system Jacobian" cache entry of 6n × nv doubles per tree, 1.14 GB
+here, held by the plant and again by its context); PyBullet refuses (no body of 128 joints or more: it
+cannot report its state; 952 MB); DART refuses (deeper than 2000 bodies; its loader took 183 s at 3000
+links). With every engine the CLI peaks at 1382 MB. ``--engines`` takes any of them. Exits with the
+check's exit code.
 """
 
 from __future__ import annotations

@@ -168,8 +168,10 @@ def test_each_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000, engine):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="iDynTree's KinDynComputations alone allocates 574 MB at nv = 5000 (measured), "
-                                       "its model 114 MB, the adapter's mass-matrix buffer 191 MB: 1.8 GB peak")
+@pytest.mark.xfail(strict=True, reason="iDynTree's KinDynComputations allocates three (6 + n)² matrices whatever is "
+                                       "asked (mass matrix, Coriolis matrix, mass-matrix derivative: 574 MB at nv = "
+                                       "5000, measured), its model 117 MB, and M comes back twice (its buffer and "
+                                       "toNumPy's copy, 382 MB): 1376 MB peak")
 def test_the_idyntree_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000):
     assert chain5000["workers"]["idyntree"]["peak_rss_mb"] < GB
 
