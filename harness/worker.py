@@ -5,8 +5,10 @@ engine, fed task after task by :mod:`harness.executor`) or one task per process
 An engine that crashes (a segfault in C++) or hangs takes only its process down: the runner records
 the reason, starts a new worker for the next task and keeps every other result. Given
 ``<stem>.task.json``, the worker writes its :class:`~harness.results.TaskResult` to ``<stem>.npz``
-(the sampled values of every quantity) and ``<stem>.json`` (status per quantity, versions, notes,
-imported body parameters); the JSON is written last, so its presence means the task completed.
+(the sampled values of every quantity, each written as soon as it is computed and not kept:
+:func:`run_to`) and ``<stem>.json`` (status per quantity, versions, notes, imported body parameters);
+the JSON is written last, so its presence means the task completed. On a 5000-link chain the
+reference's worker peaks at 604 MB, its mass matrix 200 MB of it (benchmarks/deep_chain.py).
 
 Two kinds of task: one robot × engine × mode (:func:`run_task`, accuracy), and one robot × every engine
 (:func:`run_timing`): the engines timed interleaved in rounds (:func:`harness.timing.time_rounds`),
