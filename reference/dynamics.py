@@ -269,7 +269,7 @@ def mass_matrix_packed(model: Model, s: np.ndarray, D_comp: WorldInertia) -> np.
     along ``dof_parent`` (world coordinates: F needs no transform on the way); step t writes entry
     ``start[d] + t``."""
     tree = model.tree
-    return _mass_matrix_packed_loop(tree.dof_body, tree.dof_parent, tree.packed_start, int(tree.packed_sizes.sum()),
+    return _mass_matrix_packed_loop(tree.dof_body, tree.dof_parent, tree.packed_start, tree.packed_entries,
                                     s, D_comp.mass, D_comp.h, D_comp.I_O)
 
 
@@ -405,7 +405,7 @@ DENSE_CHOLESKY_MIN_NV = 64
 def dense_cholesky_is_faster(model: Model) -> bool:
     """At least :data:`DENSE_CHOLESKY_MIN_NV` coordinates and M's pattern more than half full."""
     nv = model.nv
-    return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed_sizes.sum() > nv * (nv + 1) / 4
+    return nv >= DENSE_CHOLESKY_MIN_NV and model.tree.packed_entries > nv * (nv + 1) / 4
 
 
 def _dense_solve(model: Model, s, D: WorldInertia, y: np.ndarray) -> np.ndarray:

@@ -111,8 +111,7 @@ class Tree:
         from d; ``row``, ``col`` the (c, d) of every entry. O(Σ depth): what M has that is not zero
         (below the diagonal it is the transpose). ``row`` and ``col`` are int32 while they fit (half
         the memory, and faster to index with: 100 MB instead of 200 MB on a 5000-link chain)."""
-        sizes, start = self.packed_sizes, self.packed_start
-        total = int(sizes.sum())
+        sizes, start, total = self.packed_sizes, self.packed_start, self.packed_entries
         index = np.int32 if total < 2**31 else np.intp
         row = np.empty(total, dtype=index)
         for d, p in enumerate(self.dof_parent.tolist()):  # column d: d, then column λ(d)'s coordinates
@@ -120,6 +119,11 @@ class Tree:
             if p >= 0:
                 row[start[d] + 1:start[d] + sizes[d]] = row[start[p]:start[p] + sizes[p]]
         return start, row, np.repeat(np.arange(sizes.size, dtype=index), sizes)
+
+    @cached_property
+    def packed_entries(self) -> int:
+        """How many entries :attr:`packed` has (Σ over the coordinates of 1 + the coordinates above)."""
+        return int(self.packed_sizes.sum())
 
     @cached_property
     def packed_start(self) -> np.ndarray:
