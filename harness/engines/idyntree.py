@@ -15,7 +15,7 @@ transpose). Jacobians come body-fixed and linear-first: rows swapped to [ω; v] 
 frame, rotated by the link's orientation. ``getCenterOfMassPosition`` counts the links welded to the
 world (taken out here). KinDynComputations has no forward dynamics (iDynTree's lower-level
 ``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no kinetic or potential
-energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b, ``simulate`` runs the
+energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b (Cholesky), ``simulate`` runs the
 project's integrators on it, energies are unsupported. Its dynamics have no joint damping,
 friction or mimic coupling, whatever the URDF says.
 
@@ -29,12 +29,13 @@ it, which brings such an inertia back.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
 from reference.spatial import fused_inertia, inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
 
-from .base import GRAVITY, Engine, free_flyer_split, native_output, urdf_rigid_bodies
+from .base import GRAVITY, CoordinateMap, Engine, free_flyer_split, native_output, urdf_rigid_bodies
 
 import idyntree.bindings as idt  # noqa: E402  (the adapter imports only its own engine)
 
@@ -90,7 +91,6 @@ class IdyntreeEngine(Engine):
         self._bias = idt.FreeFloatingGeneralizedTorques(self.idm)
         self._wrenches = idt.LinkWrenches(self.idm)
         self._wrenches.zero()
-        self._M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         self._J = idt.MatrixDynSize(6, 6 + self.n)
         self._gravity = idt.Vector3.FromPython(GRAVITY)
         self._set(rd.neutral_configuration(self.model))
@@ -158,11 +158,13 @@ class IdyntreeEngine(Engine):
             self.dof.append(self.idm.getJoint(k).getDOFsOffset())
         if self.idm.getNrOfDOFs() != len(self.dof):
             raise self.error(f"iDynTree has {self.idm.getNrOfDOFs()} DOFs, the URDF {len(self.dof)} joints")
-        # project v index -> iDynTree free-floating index (base first: [v; ω] of the base link)
-        self.cols = np.empty(self.nv, dtype=int)
-        self.cols[self.v_scalar] = 6 + np.asarray(self.dof, dtype=int)
+        # project v index -> iDynTree free-floating index (base first: [v; ω] of the base link): v_iDynTree = C v
+        cols = np.empty(self.nv, dtype=int)
+        cols[self.v_scalar] = 6 + np.asarray(self.dof, dtype=int)
         if self.free is not None:
-            self.cols[self.free[1]:self.free[1] + 6] = np.arange(6)
+            cols[self.free[1]:self.free[1] + 6] = np.arange(6)
+        free = None if self.free is None else (self.free[1], 0)
+        self.C = CoordinateMap(cols, 6 + self.idm.getNrOfDOFs(), free, None if free is None else self.Ad)
 
     # -- conversions at the boundary
     def _state(self, q, v=None):
@@ -197,27 +199,16 @@ class IdyntreeEngine(Engine):
         return idt.Vector6.FromPython(base_acc), idt.VectorDynSize.FromPython(dds)
 
     def _generalized(self, base, joints):
-        """The convention's generalized force from iDynTree's base wrench (base link) and joint torques."""
-        out = np.empty(self.nv)
-        out[self.v_scalar] = np.asarray(joints)[self.dof]
-        if self.free is not None:
-            c = self.free[1]
-            out[c:c + 6] = self.Ad.T @ np.asarray(base)  # dual of v_b = Ad v_r
-        return out
-
-    def _columns(self, A):
-        """Free-floating columns (base link twist, DOFs) to the convention's v (root twist, joints)."""
-        out = A[:, self.cols]
-        if self.free is not None:
-            c = self.free[1]
-            out[:, c:c + 6] = A[:, :6] @ self.Ad
-        return out
+        """The convention's generalized force from iDynTree's base wrench (base link) and joint torques
+        (the base's: the dual of v_b = Ad v_r)."""
+        return self.C.force(np.r_[base, joints])
 
     # -- quantities
     def mass_matrix(self, q):
         self._set(q)
-        self.kd.getFreeFloatingMassMatrix(self._M)
-        return self._columns(self._columns(self._M.toNumPy()).T).T  # Cᵀ M C, v_iDynTree = C v
+        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)  # not kept: (6 + n)² doubles, 200 MB at n = 5000
+        self.kd.getFreeFloatingMassMatrix(M)
+        return self.C.congruence(M.toNumPy())
 
     def bias(self, q, v):
         self._set(q, v)
@@ -236,8 +227,12 @@ class IdyntreeEngine(Engine):
         return self._generalized(out.baseWrench().toNumPy(), out.jointTorques().toNumPy())
 
     def forward_dynamics(self, q, v, tau):
+        """iDynTree's M v̇ = τ − b solved by Cholesky, M factorized in place (one copy of it: 200 MB at nv = 5000)."""
+        rhs = np.asarray(tau, float) - self.bias(q, v)
+        M = np.array(self.mass_matrix(q), order="F")
         try:
-            return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, float) - self.bias(q, v))
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(M, overwrite_a=True, check_finite=False), rhs,
+                                          check_finite=False)
         except np.linalg.LinAlgError as exc:  # e.g. a joint that moves no mass
             raise self.error(f"forward dynamics: iDynTree's mass matrix cannot be solved ({exc})") from exc
 
@@ -254,7 +249,7 @@ class IdyntreeEngine(Engine):
         self._set(q)
         if not self.kd.getFrameFreeFloatingJacobian(link, self._J):
             raise self.error(f"link {link!r} has no iDynTree frame")
-        J = self._columns(self._J.toNumPy())
+        J = self.C.columns(self._J.toNumPy())
         J = np.vstack([J[3:], J[:3]])  # linear-first -> angular-first, both in the link's axes
         if frame == "world":
             R = self.kd.getWorldTransform(link).getRotation().toNumPy()
@@ -286,7 +281,8 @@ class IdyntreeEngine(Engine):
         ``generalizedGravityForces``, ``inverseDynamics``, every link's ``getWorldTransform``,
         ``getFrameFreeFloatingJacobian`` (body-fixed); each returns the iDynTree object it filled. No
         forward dynamics: KinDynComputations has none."""
-        kd, M, J, bias, wrenches = self.kd, self._M, self._J, self._bias, self._wrenches
+        kd, J, bias, wrenches = self.kd, self._J, self._bias, self._wrenches
+        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
         state, (base_acc, dds) = self._state(q, v), self._accelerations(a)
         out = idt.FreeFloatingGeneralizedTorques(self.idm)
         names, link = list(self.link_names), self._native_link(link)
