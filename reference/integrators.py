@@ -111,15 +111,17 @@ def chart_rate(model: Model, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
     return rate
 
 
-def difference_jacobians(model: Model, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def difference_jacobians(model: Model, a: np.ndarray, b: np.ndarray, xi: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """``(∂(b ⊖ a)/∂a, ∂(b ⊖ a)/∂b)``, each nv × nv, derivatives along ``a ⊕ δ`` and ``b ⊕ δ``.
 
-    One-coordinate joints: ``-1`` and ``1``. A free joint, with ``ξ = b ⊖ a``:
+    One-coordinate joints: ``-1`` and ``1``. A free joint, with ``ξ = b ⊖ a`` (``xi``, where the
+    caller has it, else computed here):
     ``∂/∂a = [[-1, ξ_p~], [0, -J_r⁻¹(ξ_ω)ᵀ]]`` and ``∂/∂b = [[Exp(ξ_ω), 0], [0, J_r⁻¹(ξ_ω)]]``.
     """
     Ja, Jb = -np.eye(model.nv), np.eye(model.nv)
     free = model.free_joints
-    if free:
+    if free and xi is None:
         xi = difference(model, a, b)
     for _, c in free:
         lin, ang = slice(c, c + 3), slice(c + 3, c + 6)
@@ -216,9 +218,10 @@ def stormer_verlet(system: System, q, v, h):
     xi = h * v + h * h / 2 * system.acceleration(q, v)
     for _ in range(SOLVE_MAX_ITER):
         q1 = integrate(model, q, xi)
-        V0, V1 = xi / h, -difference(model, q1, q) / h
+        back = difference(model, q1, q)  # q₀ ⊖ q₁: V₁, and the Jacobians at q₁
+        V0, V1 = xi / h, -back / h
         M1, grad1 = system.mechanics(q1)
-        (Ja0, Jb0), (Ja1, Jb1) = difference_jacobians(model, q, q1), difference_jacobians(model, q1, q)
+        (Ja0, Jb0), (Ja1, Jb1) = difference_jacobians(model, q, q1), difference_jacobians(model, q1, q, back)
         mu0, mu1 = M0 @ V0, M1 @ V1
         residual = p0 + 0.5 * (Ja0.T @ mu0 - Jb1.T @ mu1) + h / 2 * (grad0(V0) + tau)
         step = h * scipy.linalg.solve(0.5 * (M0 + M1), residual, assume_a="pos")

@@ -11,6 +11,7 @@ transform from a to b coordinates (see :mod:`reference.spatial`).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,20 @@ from .tree import Tree
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 REVOLUTE, PRISMATIC, FLOATING = 0, 1, 2  # Model.joint_kind: how each joint moves its body (for the loops)
+
+# the tree tables of the models alive, by their structure (parents, coordinates per joint): a model made
+# by ``dataclasses.replace`` (the diagnosis changes one body's inertia at a time, ~5000 models in a
+# default report) shares its original's tables instead of building them again (measured on talos_reduced:
+# 0.87 -> 0.27 ms a model)
+_TREES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+
+
+def _tree(parents: np.ndarray, dofs: np.ndarray) -> Tree:
+    key = parents.tobytes() + dofs.tobytes()  # both of one length: the key splits one way only
+    tree = _TREES.get(key)
+    if tree is None:
+        tree = _TREES[key] = Tree(parents, dofs)
+    return tree
 
 
 @dataclass(frozen=True)
@@ -90,7 +105,7 @@ class Model:
         n = len(self.joints)
         self.parents = np.array([j.parent for j in self.joints], dtype=int)
         #: λ, κ, ν and the tree levels every recursion walks (:mod:`reference.tree`)
-        self.tree = Tree(self.parents, np.array([j.nv for j in self.joints], dtype=int))
+        self.tree = _tree(self.parents, np.array([j.nv for j in self.joints], dtype=int))
         #: S of every velocity coordinate in its body's frame, (nv, 6): column c of the joint's S
         self.S_body = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
         # (q index, v index) of each free joint; q and v indices of the one-coordinate joints (q̇ = v)
