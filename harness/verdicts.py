@@ -100,9 +100,11 @@ def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
         if r.failure:
             out.append(Verdict(*key, diagnose_engine(None, None, r.engine, None, None, None, status=status)))
             continue
-        if key not in setups:
-            setups[key] = _setup(refs[key])
-        model, states = setups[key]
+        t = refs[key].task  # the modes of a robot read one file and sample the same states: set up once
+        drawn = (t["urdf"], t["floating_base"], t["samples"], t["seed"])
+        if drawn not in setups:
+            setups[drawn] = _setup(refs[key])
+        model, states = setups[drawn]
         ref = _compared(refs[key].arrays)
         d = diagnose_engine(model, r.task["urdf"], r.engine, states, ref, _compared(r.arrays),
                             body_parameters=r.body_parameters, notes=r.notes, known_traits=traits, cache_dir=cache_dir)

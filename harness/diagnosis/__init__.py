@@ -20,6 +20,7 @@ back instead of searched again: a report rerun on cached tasks repeats no search
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import sys
@@ -56,6 +57,7 @@ def _fold(model, findings) -> Cause:
     return cause
 
 
+@functools.cache  # read once a process (the code does not change under a run)
 def _code() -> bytes:
     here = Path(__file__).parent
     src = [*here.glob("*.py"), here.parent / "quantities.py", *(here.parent.parent / "reference").glob("*.py")]
