@@ -38,6 +38,7 @@ def main() -> None:
         dynamics.forward_dynamics(model, q, v, v)
         dynamics.crba(model, q)
         dynamics.rnea(model, q, v, v)
+        kinematics.difference(model, q, kinematics.integrate(model, q, v))
     print(f"reference loops compiled and cached in {time.perf_counter() - start:.1f} s")
 
 

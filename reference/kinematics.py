@@ -20,7 +20,7 @@ from numba import njit
 
 from .batch import batched
 from .model import PRISMATIC, REVOLUTE, Model
-from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp, quat_log, quat_multiply, quat_rotate,
+from .spatial import (add3, cross3, cross_bl, mat3, matmul_bl, quat_exp3, quat_multiply3, quat_rotate3,
                       quat_to_matrix3, rotate3, rotate_bl, rows3, vec3)
 
 
@@ -177,29 +177,66 @@ def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
     One-coordinate joints add; a free joint moves its position by ``R v_lin`` and its orientation
     by ``quat ⊗ exp(ω)`` (both body-frame velocities, held constant in the body frame to first
-    order: the same tangent as the convention's v, which is what finite differences need).
+    order: the same tangent as the convention's v, which is what finite differences need;
+    :func:`_integrate_free_loop`).
     """
     out = q.copy()
     out[:, model.scalar_q] += v[:, model.scalar_v]
-    for q0, v0 in model.free_joints:
-        quat = q[:, q0 + 3:q0 + 7]
-        out[:, q0:q0 + 3] += quat_rotate(quat, v[:, v0:v0 + 3])
-        new = quat_multiply(quat, quat_exp(v[:, v0 + 3:v0 + 6]))
-        out[:, q0 + 3:q0 + 7] = new / np.linalg.norm(new, axis=-1, keepdims=True)
+    if model.free_joints:
+        _integrate_free_loop(np.asarray(model.free_joints), np.ascontiguousarray(q), np.ascontiguousarray(v), out)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _integrate_free_loop(free, q, v, out):
+    """The free joints of :func:`integrate` (``free``: their (q index, v index) rows), state by state,
+    into ``out``: ``p += quat_rotate(quat, v_lin)``, ``quat = normalize(quat ⊗ quat_exp(ω))``. One state's
+    numpy calls took 150 µs on a free base (solo12), the Störmer–Verlet iteration's largest part."""
+    for b in range(q.shape[0]):
+        for f in range(free.shape[0]):
+            i, c = free[f, 0], free[f, 1]
+            u, w = (q[b, i + 3], q[b, i + 4], q[b, i + 5]), q[b, i + 6]
+            moved = quat_rotate3(u, w, (v[b, c], v[b, c + 1], v[b, c + 2]))
+            for k in range(3):
+                out[b, i + k] += moved[k]
+            e, e_w = quat_exp3((v[b, c + 3], v[b, c + 4], v[b, c + 5]))
+            n, n_w = quat_multiply3(u, w, e, e_w)
+            norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] + n_w * n_w)
+            for k in range(3):
+                out[b, i + 3 + k] = n[k] / norm
+            out[b, i + 6] = n_w / norm
 
 
 @batched
 def difference(model: Model, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """``q1 ⊖ q0``: the v with ``integrate(q0, v) == q1`` (inverse of :func:`integrate`)."""
+    """``q1 ⊖ q0``: the v with ``integrate(q0, v) == q1`` (inverse of :func:`integrate`;
+    :func:`_difference_free_loop`)."""
     out = np.zeros((q0.shape[0], model.nv))
     out[:, model.scalar_v] = q1[:, model.scalar_q] - q0[:, model.scalar_q]
-    for qs, vs in model.free_joints:
-        quat0, quat1 = q0[:, qs + 3:qs + 7], q1[:, qs + 3:qs + 7]
-        inv0 = quat0 * np.array([-1.0, -1.0, -1.0, 1.0])
-        out[:, vs:vs + 3] = quat_rotate(inv0, q1[:, qs:qs + 3] - q0[:, qs:qs + 3])
-        out[:, vs + 3:vs + 6] = quat_log(quat_multiply(inv0, quat1))
+    if model.free_joints:
+        _difference_free_loop(np.asarray(model.free_joints), np.ascontiguousarray(q0), np.ascontiguousarray(q1), out)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _difference_free_loop(free, q0, q1, out):
+    """The free joints of :func:`difference`, state by state, into ``out``: with ``inv0`` the inverse of
+    quat0, ``v_lin = quat_rotate(inv0, p1 - p0)`` and ``ω = quat_log(inv0 ⊗ quat1)`` (the shorter of
+    ±q: angle ``2 atan2(|u|, w)``)."""
+    for b in range(q0.shape[0]):
+        for f in range(free.shape[0]):
+            i, c = free[f, 0], free[f, 1]
+            u0, w0 = (-q0[b, i + 3], -q0[b, i + 4], -q0[b, i + 5]), q0[b, i + 6]
+            d = (q1[b, i] - q0[b, i], q1[b, i + 1] - q0[b, i + 1], q1[b, i + 2] - q0[b, i + 2])
+            lin = quat_rotate3(u0, w0, d)
+            u, w = quat_multiply3(u0, w0, (q1[b, i + 3], q1[b, i + 4], q1[b, i + 5]), q1[b, i + 6])
+            if w < 0:
+                u, w = (-u[0], -u[1], -u[2]), -w
+            s = np.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+            k = 2.0 * np.arctan2(s, w) / s if s > 1e-12 else 2.0
+            for j in range(3):
+                out[b, c + j] = lin[j]
+                out[b, c + 3 + j] = k * u[j]
 
 
 def neutral_configuration(model: Model) -> np.ndarray:

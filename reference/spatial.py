@@ -353,6 +353,32 @@ def quat_to_matrix3(quat):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def quat_exp3(w):
+    """:func:`quat_exp` at one state (angle ``|w|``, its Taylor series near zero)."""
+    angle = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    half = 0.5 * angle
+    k = np.sin(half) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
+    return (k * w[0], k * w[1], k * w[2]), np.cos(half)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_rotate3(u, w, r):
+    """:func:`quat_rotate` at one state: ``r + 2w (u × r) + 2 u × (u × r)``."""
+    t = cross3(u, r)
+    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
+    ut = cross3(u, t)
+    return r[0] + w * t[0] + ut[0], r[1] + w * t[1] + ut[1], r[2] + w * t[2] + ut[2]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_multiply3(u1, w1, u2, w2):
+    """:func:`quat_multiply` at one state, quaternions as (vector, scalar)."""
+    c = cross3(u1, u2)
+    u = (w1 * u2[0] + w2 * u1[0] + c[0], w1 * u2[1] + w2 * u1[1] + c[1], w1 * u2[2] + w2 * u1[2] + c[2])
+    return u, w1 * w2 - (u1[0] * u2[0] + u1[1] * u2[1] + u1[2] * u2[2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def parallel_axis3(m, c):
     """:func:`parallel_axis` at one state: ``m (|c|² 1 - c cᵀ)`` as rows."""
     cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
