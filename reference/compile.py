@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dynamics, kinematics
+from . import dynamics, integrators, kinematics
 from .urdf import load_urdf
 
 _LINK = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.2" izz="0.3" ixy="0" ixz="0" iyz="0"/></inertial></link>'
@@ -39,6 +39,7 @@ def main() -> None:
         dynamics.crba(model, q)
         dynamics.rnea(model, q, v, v)
         kinematics.difference(model, q, kinematics.integrate(model, q, v))
+    integrators.chart_rate(model, v[0], v[0])
     print(f"reference loops compiled and cached in {time.perf_counter() - start:.1f} s")
 
 

@@ -43,12 +43,13 @@ from functools import partial
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 from scipy.integrate import solve_ivp
 
 from .dynamics import crba_passes, forward_dynamics, rnea_passes, spatial_velocities, tree_state
 from .kinematics import difference, integrate
 from .model import Model
-from .spatial import cross_motion_bl, quat_exp, quat_multiply, quat_to_matrix, skew
+from .spatial import cross_motion_bl, quat_exp3, quat_multiply, quat_to_matrix, quat_to_matrix3, skew
 
 # Störmer–Verlet's implicit equation is solved until the update is below this fraction of the step's
 # ξ: its rounding floor is 1e-14 to 5e-14 (measured on double_pendulum, panda, solo12)
@@ -80,21 +81,29 @@ class System:
 # ------------------------------------------------------------------ the free joint's SO(3) charts
 
 
-def _rotation(w: np.ndarray) -> np.ndarray:
-    """``Exp(w)``: the rotation matrix of the rotation vector w."""
-    return quat_to_matrix(quat_exp(w))
-
-
-def _right_jacobian_inverse(w: np.ndarray) -> np.ndarray:
-    """``J_r⁻¹(w) = 1 + w~/2 + (1/θ² - (1 + cos θ)/(2θ sin θ)) w~²``: ``ẇ = J_r⁻¹(w) ω`` for
-    ``R = R₀ Exp(w)`` with body angular velocity ω (Taylor series of the coefficient below θ = 0.01)."""
-    theta = float(np.linalg.norm(w))
-    W = skew(w)
+@njit(cache=True, error_model="numpy")
+def _so3_chart(w0, w1, w2):
+    """``(Exp(w), J_r⁻¹(w))`` of the rotation vector ``w``, 3 × 3 each: the rotation (of
+    :func:`~reference.spatial.quat_exp`'s quaternion) and
+    ``J_r⁻¹(w) = 1 + w~/2 + (1/θ² - (1 + cos θ)/(2θ sin θ)) w~²``, so ``ẇ = J_r⁻¹(w) ω`` for
+    ``R = R₀ Exp(w)`` with body angular velocity ω (Taylor series of the coefficient below θ = 0.01).
+    Compiled: their numpy forms took ~60 µs a call, and RK4's chart rate and Störmer–Verlet's
+    Jacobians call them at every stage on a free base."""
+    u, w = quat_exp3((w0, w1, w2))
+    rows = quat_to_matrix3((u[0], u[1], u[2], w))
+    theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if theta < 1e-2:
         k = 1 / 12 + theta**2 / 720 + theta**4 / 30240
     else:
         k = 1 / theta**2 - (1 + np.cos(theta)) / (2 * theta * np.sin(theta))
-    return np.eye(3) + 0.5 * W + k * (W @ W)
+    W = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+    R, J_inv = np.empty((3, 3)), np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            R[r, c] = rows[r][c]
+            WW = W[r][0] * W[0][c] + W[r][1] * W[1][c] + W[r][2] * W[2][c]
+            J_inv[r, c] = (1.0 if r == c else 0.0) + 0.5 * W[r][c] + k * WW
+    return R, J_inv
 
 
 def chart_rate(model: Model, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -105,9 +114,9 @@ def chart_rate(model: Model, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
     """
     rate = np.array(v, float)
     for _, c in model.free_joints:
-        w = xi[c + 3:c + 6]
-        rate[c:c + 3] = _rotation(w) @ v[c:c + 3]
-        rate[c + 3:c + 6] = _right_jacobian_inverse(w) @ v[c + 3:c + 6]
+        R, J_inv = _so3_chart(xi[c + 3], xi[c + 4], xi[c + 5])
+        rate[c:c + 3] = R @ v[c:c + 3]
+        rate[c + 3:c + 6] = J_inv @ v[c + 3:c + 6]
     return rate
 
 
@@ -125,9 +134,9 @@ def difference_jacobians(model: Model, a: np.ndarray, b: np.ndarray, xi: np.ndar
         xi = difference(model, a, b)
     for _, c in free:
         lin, ang = slice(c, c + 3), slice(c + 3, c + 6)
-        J_inv = _right_jacobian_inverse(xi[ang])
+        R, J_inv = _so3_chart(xi[c + 3], xi[c + 4], xi[c + 5])
         Ja[lin, ang], Ja[ang, ang] = skew(xi[lin]), -J_inv.T
-        Jb[lin, lin], Jb[ang, ang] = _rotation(xi[ang]), J_inv
+        Jb[lin, lin], Jb[ang, ang] = R, J_inv
     return Ja, Jb
 
 
