@@ -7,7 +7,7 @@ import pytest
 
 import reference as rd
 from models import synthetic
-from models.catalog import DEFAULT_ROBOTS, catalog
+from models.catalog import DEFAULT_ROBOTS, catalog, get
 
 from .conftest import random_tree_model
 
@@ -135,3 +135,23 @@ def test_random_trees_have_every_joint_type(tmp_path):
         text = synthetic.random_tree_urdf(np.random.default_rng(seed), 10)
         types |= {t for t in ("revolute", "continuous", "prismatic", "fixed") if f'type="{t}"' in text}
     assert types == {"revolute", "continuous", "prismatic", "fixed"}
+
+
+def test_a_replaced_model_shares_its_trees_tables_and_computes_as_a_new_one(rng):
+    """``dataclasses.replace`` (the diagnosis's one changed inertia) reuses the tree tables of the model
+    it copies, a model of another structure gets its own, and the copy's dynamics are a fresh model's."""
+    import dataclasses
+
+    robot = get("panda")
+    model = rd.load_urdf(robot.path, robot.floating_base)
+    heavier = model.body_inertia.copy()
+    heavier[2] *= 1.5
+    copy = dataclasses.replace(model, body_inertia=heavier)
+    assert copy.tree is model.tree
+    other = rd.load_urdf(get("solo12").path, True)
+    assert other.tree is not model.tree and other.tree.n != model.tree.n
+    fresh = rd.load_urdf(robot.path, robot.floating_base)
+    fresh = dataclasses.replace(fresh, body_inertia=heavier)
+    q = rd.random_configuration(model, rng, 3)
+    np.testing.assert_array_equal(rd.crba(copy, q), rd.crba(fresh, q))
+    assert not np.allclose(rd.crba(copy, q), rd.crba(model, q))

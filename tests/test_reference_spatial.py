@@ -93,3 +93,29 @@ def test_the_loops_one_state_algebra_is_the_array_algebra(rng):
     np.testing.assert_allclose(np.array(sp.quat_to_matrix3(tuple(quat))), sp.quat_to_matrix(quat), atol=TOL)
     n, f = sp.inertia_times3(m, tuple(h), rows(I_O[:3, :3]), tuple(w), tuple(v))
     np.testing.assert_allclose(np.concatenate([n, f]), I_O @ np.concatenate([w, v]), atol=TOL)
+
+
+def test_a_free_joints_integrate_and_difference_loops_are_the_quaternion_algebra(rng):
+    """``q ⊕ v`` and ``q1 ⊖ q0`` of a free joint (numba loops over the states, one state's quaternions as
+    tuples) against the batched algebra above: ``p + quat_rotate(quat, v_lin)``, ``quat ⊗ quat_exp(ω)``
+    normalized; ``quat_rotate(quat0⁻¹, p1 - p0)``, ``quat_log(quat0⁻¹ ⊗ quat1)``. Rotation vectors from 1e-9
+    (the Taylor branch) to 3 rad (``quat0⁻¹ ⊗ quat1`` with a negative scalar: the shorter of ±q)."""
+    import reference as rd
+    from models import catalog
+
+    robot = catalog.get("solo12")
+    model = rd.load_urdf(robot.path, robot.floating_base)
+    q = rd.random_configuration(model, rng, 60)
+    v = rng.normal(size=(60, model.nv)) * np.repeat([1e-9, 1e-3, 1.0, 3.0], 15)[:, None]
+    quat, w = q[:, 3:7], v[:, 3:6]
+    moved = sp.quat_multiply(quat, sp.quat_exp(w))
+    q1 = rd.integrate(model, q, v)
+    np.testing.assert_array_equal(q1[:, :3], q[:, :3] + sp.quat_rotate(quat, v[:, :3]))
+    np.testing.assert_array_equal(q1[:, 3:7], moved / np.linalg.norm(moved, axis=-1, keepdims=True))
+    np.testing.assert_array_equal(q1[:, 7:], q[:, 7:] + v[:, 6:])
+    inverse = quat * [-1.0, -1.0, -1.0, 1.0]
+    back = rd.difference(model, q, q1)
+    assert np.any(sp.quat_multiply(inverse, q1[:, 3:7])[:, 3] < 0)  # the shorter-of-±q branch is taken
+    np.testing.assert_allclose(back[:, :3], sp.quat_rotate(inverse, q1[:, :3] - q[:, :3]), rtol=0, atol=4e-15)
+    np.testing.assert_allclose(back[:, 3:6], sp.quat_log(sp.quat_multiply(inverse, q1[:, 3:7])), rtol=0, atol=4e-15)
+    np.testing.assert_allclose(rd.difference(model, q[0], q1[0]), back[0], rtol=0, atol=0)  # one state: the same

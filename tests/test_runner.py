@@ -256,3 +256,22 @@ def test_a_resumed_run_measures_its_timings_again(private_cache, tree_urdf, tmp_
     assert all(r.cached for r in again)  # the accuracy tasks
     timed = lambda rs: [r.timings for r in rs if r.engine == "pinocchio"][0]  # noqa: E731
     assert timed(again) and timed(again) != timed(first)  # measured again: other numbers
+
+
+def test_a_worker_reads_a_rewritten_urdf_again(tmp_path, tree_urdf):
+    """A worker keeps the last task's reference model and states for the next task drawing the same (a
+    robot's other mode gets them as they were); a URDF rewritten at the same path is read again."""
+    import reference as rd
+    from harness.sampling import sample_states, stacked
+    from harness.worker import run_task
+
+    task = {"robot": "tree", "urdf": str(tree_urdf), "floating_base": False, "engine": "reference",
+            "mode": "aligned", "samples": 3, "seed": 0, "quantities": ["mass_matrix"]}
+    first = run_task(task)
+    np.testing.assert_array_equal(run_task(dict(task, mode="as_loaded")).arrays["mass_matrix"],
+                                  first.arrays["mass_matrix"])
+    synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(12), 5, p_massless=0.0), tree_urdf)
+    model = rd.load_urdf(tree_urdf)
+    expected = rd.crba(model, stacked(sample_states(model, 3, 0)).q)
+    np.testing.assert_array_equal(run_task(task).arrays["mass_matrix"], expected)
+    assert expected.shape != first.arrays["mass_matrix"].shape or not np.allclose(expected, first.arrays["mass_matrix"])
