@@ -10,6 +10,7 @@ transform from a to b coordinates (see :mod:`reference.spatial`).
 
 from __future__ import annotations
 
+import copy
 import math
 import weakref
 from dataclasses import dataclass, field
@@ -121,6 +122,15 @@ class Model:
         self.joint_kind = np.array([("revolute", "prismatic", "floating").index(j.type) for j in self.joints], dtype=int)
         self.q_start = np.array([j.q_index for j in self.joints], dtype=int)
         self.body_mass, self.body_com, self.body_inertia_com = inertia_parts(self.body_inertia.reshape(n, 6, 6))
+
+    def with_body_inertia(self, body_inertia: np.ndarray) -> Model:
+        """This model with other bodies' spatial inertias, as ``dataclasses.replace`` would give it, but
+        sharing the joints' tables instead of building them again (the diagnosis makes ~5000 such
+        models a default report)."""
+        out = copy.copy(self)
+        out.body_inertia = body_inertia
+        out.body_mass, out.body_com, out.body_inertia_com = inertia_parts(body_inertia.reshape(self.n_bodies, 6, 6))
+        return out
 
     @property
     def n_bodies(self) -> int:

@@ -155,3 +155,10 @@ def test_a_replaced_model_shares_its_trees_tables_and_computes_as_a_new_one(rng)
     q = rd.random_configuration(model, rng, 3)
     np.testing.assert_array_equal(rd.crba(copy, q), rd.crba(fresh, q))
     assert not np.allclose(rd.crba(copy, q), rd.crba(model, q))
+    quick = model.with_body_inertia(heavier)  # the same model, its joint tables shared, not rebuilt
+    assert quick.tree is model.tree and quick.S_body is model.S_body
+    assert set(vars(quick)) == set(vars(copy))
+    for name, value in vars(copy).items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(getattr(quick, name), value, err_msg=name)
+    np.testing.assert_array_equal(rd.crba(quick, q), rd.crba(copy, q))

@@ -91,7 +91,7 @@ def body_parts(model, b: int):
 def set_body_inertia(cause: Cause, b: int, spatial: np.ndarray) -> Cause:
     inertias = cause.model.body_inertia.copy()
     inertias[b] = spatial
-    return cause.with_(model=replace(cause.model, body_inertia=inertias))
+    return cause.with_(model=cause.model.with_body_inertia(inertias))
 
 
 SYM = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
