@@ -560,7 +560,7 @@ def cmd_check(args) -> int:
     2 for bad input or when nothing was compared."""
     import reference as rd
     from harness import verdicts
-    from harness.engines.base import read_model
+    from harness.sampling import read_model
 
     path = Path(args.urdf)
     try:

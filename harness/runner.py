@@ -24,8 +24,7 @@ from harness.engines import ENGINES
 from harness.executor import Job, LocalExecutor, Outcome
 from harness.quantities import QUANTITIES
 from harness.results import CorruptResult, TaskResult
-from harness.engines.base import read_model
-from harness.sampling import states_within
+from harness.sampling import read_model, states_within
 
 
 @dataclass

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -19,6 +21,33 @@ class State:
     v: np.ndarray
     a: np.ndarray
     tau: np.ndarray
+
+
+def read_model(path, floating_base: bool = False):
+    """The reference's reading of the URDF at ``path`` (:func:`reference.load_urdf`, its warnings not
+    shown: the engines' tasks report what matters), kept for the last file read while that file is
+    unchanged (same size and modification time): one process checking a URDF (the CLI's validation,
+    the runner's state count, the verdicts' states) reads it once, not three times (3 s and 120 MB
+    each at 5000 links). A URDF the reader refuses raises its :class:`reference.URDFError` each time."""
+    try:
+        stat = os.stat(path)
+    except OSError:  # the reader names the problem in its own words
+        return _read(path, floating_base)
+    key = (str(Path(path).resolve()), bool(floating_base), stat.st_mtime_ns, stat.st_size)
+    if key not in _LAST_MODEL:
+        model = _read(path, floating_base)  # a refusal raises here, keeping nothing
+        _LAST_MODEL.clear()
+        _LAST_MODEL[key] = model
+    return _LAST_MODEL[key]
+
+
+_LAST_MODEL: dict = {}  # {(resolved path, floating base, mtime, size): model} of the last URDF read_model read
+
+
+def _read(path, floating_base: bool):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return rd.load_urdf(path, floating_base)
 
 
 def sample_states(model, n: int, seed: int) -> list[State]:

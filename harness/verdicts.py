@@ -23,8 +23,7 @@ from harness.diagnosis import EngineDiagnosis, diagnose_engine
 from harness.engines import engine_class
 from harness.envs import parse_spec
 from harness.results import TaskResult
-from harness.engines.base import read_model
-from harness.sampling import sample_states
+from harness.sampling import read_model, sample_states
 
 # what the runner writes as the failure of a worker that never finished (a crash or a hang) or never
 # started (a pinned version without an environment): failures of the run, not refusals of the engine

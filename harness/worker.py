@@ -35,7 +35,6 @@ import numpy as np
 
 import reference as rd
 from harness import engines, envs
-from harness.engines.base import read_model
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
 from harness.results import ArrayFile, TaskResult
@@ -123,7 +122,9 @@ def run_timing(task: dict) -> TaskResult:
     rounds: ``result.timings[engine]`` holds that engine's ``timings`` (through the adapter),
     ``timings_native`` and ``timings_batch`` as a :class:`TaskResult` of the engine would."""
     result = TaskResult(task)
-    model = read_model(task["urdf"], task["floating_base"])  # the engines loaded below share this reading
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rd.load_urdf(task["urdf"], task["floating_base"])
     states = sample_states(model, TIMING_STATES, task["seed"])
     link = model.leaf_links[0]
     loaded, calls, out = {}, {}, {}

@@ -12,7 +12,6 @@ import pytest
 
 import reference as rd
 from harness import engines, sampling, worker
-from harness.engines.base import read_model
 from harness.results import ArrayFile, TaskResult
 from reference.dynamics import dense_cholesky_is_faster
 from models import synthetic
@@ -123,10 +122,10 @@ def test_an_adapter_holds_no_nv_by_nv_table(tmp_path, name):
 
 def test_a_urdf_is_read_once_while_it_is_unchanged(tmp_path):
     path = _chain(tmp_path, 3)
-    first = read_model(path)
-    assert read_model(str(path)) is first and read_model(path, True) is not first
+    first = sampling.read_model(path)
+    assert sampling.read_model(str(path)) is first and sampling.read_model(path, True) is not first
     path.write_text(path.read_text() + " ")  # another size: read again
-    assert read_model(path) is not first
+    assert sampling.read_model(path) is not first
 
 
 def test_a_task_result_carries_its_workers_peak_memory_and_time(tmp_path):

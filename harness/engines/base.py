@@ -27,10 +27,8 @@ import os
 import re
 import sys
 import tempfile
-import warnings
 from collections.abc import Callable
 from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 
@@ -41,36 +39,6 @@ from reference.tree import as_index
 MODES = ("aligned", "as_loaded")
 # m/s², in world (CONVENTIONS.md): what every adapter gives its engine, never the reference's model's value
 GRAVITY = np.array([0.0, 0.0, -9.81])
-
-
-def read_model(path, floating_base: bool = False):
-    """The reference's reading of the URDF at ``path`` (:func:`reference.load_urdf`, its warnings not
-    shown: the engines' tasks report what matters), kept for the last file read while that file is
-    unchanged (same size and modification time): one process checking a URDF (the CLI's validation,
-    the runner's state count, the verdicts' states) reads it once, not three times (3 s and 120 MB
-    each at 5000 links), and the engines a timing task loads on one robot share one reading (the reference's
-    and six adapters': 0.3 s a robot on talos_reduced). The model is shared, so nothing may change it in place
-    (nothing does: a changed model is a new one, ``dataclasses.replace`` or ``Model.with_body_inertia``).
-    A URDF the reader refuses raises its :class:`reference.URDFError` each time."""
-    try:
-        stat = os.stat(path)
-    except OSError:  # the reader names the problem in its own words
-        return _read(path, floating_base)
-    key = (str(Path(path).resolve()), bool(floating_base), stat.st_mtime_ns, stat.st_size)
-    if key not in _LAST_MODEL:
-        model = _read(path, floating_base)  # a refusal raises here, keeping nothing
-        _LAST_MODEL.clear()
-        _LAST_MODEL[key] = model
-    return _LAST_MODEL[key]
-
-
-_LAST_MODEL: dict = {}  # {(resolved path, floating base, mtime, size): model} of the last URDF read_model read
-
-
-def _read(path, floating_base: bool):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return rd.load_urdf(path, floating_base)
 
 
 class EngineError(RuntimeError):
@@ -100,7 +68,7 @@ class Engine:
         self.urdf_path, self.floating_base, self.mode = str(urdf_path), floating_base, mode
         self.robot = robot or str(urdf_path).rsplit("/", 1)[-1].removesuffix(".urdf")
         # the project's joint order, links and coordinates, read once from the URDF
-        self.model = read_model(urdf_path, floating_base)
+        self.model = rd.load_urdf(urdf_path, floating_base=floating_base)
         # what this adapter had to change or could not match, in words, for the report
         self.notes: list[str] = []
 
