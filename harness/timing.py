@@ -94,8 +94,8 @@ def _statistics(per_call: np.ndarray) -> dict:
     return {"median": float(median), "q1": float(q1), "q3": float(q3), "min": float(per_call.min())}
 
 
-def loop_overhead(args: list[tuple], block_seconds: float = 0.02, blocks: int = 7) -> dict:
-    """The same measurement around a function that does nothing."""
+def loop_overhead(args: list[tuple], block_seconds: float = 0.005, blocks: int = 7) -> dict:
+    """The same measurement around a function that does nothing (blocks of 5 ms: tens of thousands of calls each)."""
     return time_per_call(_noop, args, block_seconds, blocks)
 
 

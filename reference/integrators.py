@@ -44,7 +44,6 @@ from functools import partial
 import numpy as np
 import scipy.linalg
 from numba import njit
-from scipy.integrate import solve_ivp
 
 from .dynamics import crba_passes, forward_dynamics, rnea_passes, spatial_velocities, tree_state
 from .kinematics import difference, integrate
@@ -305,6 +304,10 @@ def dop853_solution(system: System, q0, v0, times, rtol: float = 1e-12, atol: fl
     def rhs(_, y):
         q = normalize_quaternions(model, y[:nq])
         return np.concatenate([configuration_rate(model, q, y[nq:]), system.acceleration(q, y[nq:])])
+
+    # imported here: every engine's worker imports this module (its schemes), and scipy.integrate adds
+    # 0.3 s of CPU to each process's start while only simulate's ground truth calls it
+    from scipy.integrate import solve_ivp
 
     times = np.asarray(times, float)
     sol = solve_ivp(rhs, (0.0, times[-1]), np.concatenate([q0, v0]), method="DOP853", t_eval=times,
