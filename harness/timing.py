@@ -182,9 +182,9 @@ def _still_timed(calls, baseline: dict, done: set) -> set:
 
 
 def _ratio(times: dict, key, base) -> np.ndarray:
-    """Per-round ratios over the rounds both were timed in (a call leaves the rounds no later than its baseline)."""
-    t = np.array(times[key])
-    return t / np.array(times[base][:len(t)])
+    """Per-round ratios over the rounds both were timed in (both from the first round on, one may leave first)."""
+    m = min(len(times[key]), len(times[base]))
+    return np.array(times[key][:m]) / np.array(times[base][:m])
 
 
 def _within(ratios: np.ndarray, target: float) -> bool:
