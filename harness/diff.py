@@ -191,7 +191,7 @@ def _ratio_intervals(report: Report) -> dict[tuple, tuple[float, float, float]]:
         base = report.timings[report.timings["engine"] == TIMING_BASELINE]
         spread = {(b.robot, b.mode, b.quantity, b.path): (b.q1_us / b.median_us, b.q3_us / b.median_us)
                   for b in base.itertuples(index=False)}
-        path = t["path"].map(lambda p: "native" if p == "batch1024" else p)
+        path = t["path"].map(lambda p: "native" if p.startswith("batch") else p)  # older reports: "batch1024"
         keys = list(zip(t["robot"], t["mode"], t["quantity"], path))
         lo = lo / [spread.get(k, (1.0, 1.0))[1] for k in keys]
         hi = hi / [spread.get(k, (1.0, 1.0))[0] for k in keys]

@@ -111,16 +111,18 @@ def median_ci(x, z: float = 1.96) -> tuple[float, float, float]:
     return float(np.median(x)), float(x[lo]), float(x[hi])
 
 
-def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: float = 0.0002, sub_blocks: int = 5,
-                target: float = 0.03, min_rounds: int = 9, max_rounds: int = 41, budget_seconds: float = 20.0,
-                seed: int = 0) -> dict:
+def time_rounds(calls: dict, baseline: dict, groups: dict, *, brief=frozenset(), block_seconds: float = 0.0002,
+                sub_blocks: int = 5, target: float = 0.03, min_rounds: int = 9, max_rounds: int = 41,
+                budget_seconds: float = 20.0, seed: int = 0) -> dict:
     """Interleaved timing of ``calls`` (``{key: (fn, args)}``).
 
     ``baseline[key]``: the key each call's ratio is taken to (``None``: no ratio); ``groups[key]``:
     the calls timed next to each other in a round (one quantity), in a fresh random order each round.
     After ``min_rounds``, a call leaves the rounds once the 95 % interval of its median ratio is
     within ±``target`` (a baseline stays while a call is still taken to it; a call with no ratio
-    leaves at once), so the rounds left go to the calls still uncertain. Returns per key the
+    leaves at once), so the rounds left go to the calls still uncertain. The calls in ``brief`` are timed
+    in the first ``min_rounds`` rounds only, whatever their interval (their time is wanted, not a ratio
+    to ±``target``; a baseline of theirs stays no longer for them). Returns per key the
     statistics of :func:`time_per_call` over its rounds, plus ``ratio``, ``ratio_lo``, ``ratio_hi``
     (median of the per-round ratios and its 95 % interval) where there is a baseline, and
     ``converged`` (its interval within ±``target``; else the cap or the budget stopped it).
@@ -160,8 +162,8 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
             if r + 1 >= min_rounds:
                 gc.collect(0)  # between rounds, not inside a block; the youngest generation only (a full
                 # collection took 0.17 s a round with seven engines loaded: a quarter of the rounds' time)
-                done |= {k for k in active if baseline.get(k) and _within(_ratio(times, k, baseline[k]), target)}
-                active = _still_timed(calls, baseline, done)
+                done |= {k for k in active - brief if baseline.get(k) and _within(_ratio(times, k, baseline[k]), target)}
+                active = _still_timed(calls, baseline, done | brief)
                 if not active or time.process_time() - start > budget_seconds:
                     break
     finally:
@@ -175,9 +177,9 @@ def time_rounds(calls: dict, baseline: dict, groups: dict, *, block_seconds: flo
     return out
 
 
-def _still_timed(calls, baseline: dict, done: set) -> set:
-    """The calls still uncertain, and the baselines they are taken to."""
-    open_ = {k for k in calls if baseline.get(k) and k not in done}
+def _still_timed(calls, baseline: dict, left: set) -> set:
+    """The calls still uncertain (not in ``left``), and the baselines they are taken to."""
+    open_ = {k for k in calls if baseline.get(k) and k not in left}
     return open_ | {baseline[k] for k in open_}
 
 

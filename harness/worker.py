@@ -43,7 +43,10 @@ from harness.timing import loop_overhead, time_rounds
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
 TIMING_STATES = 8  # the prepared states a timing cycles through
-BATCH = 1024
+# the reference's batch when timed: 256 states. Per state it is as fast as 1024 or faster (its results stay in
+# the cache: talos_reduced's crba 4.3 µs a state at 256, 7.1 at 1024; panda's 0.85 and 1.04), and a round's call is
+# a quarter as long (at 1024 the three batch calls were about a third of panda's rounds)
+BATCH = 256
 TIMING_BUDGET = 2.5  # CPU seconds of rounds per robot at most (the report states where it stopped short of ±3 %)
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
 # a task's thread stack: Pinocchio's URDF reader recurses once per link and overflows the main thread's
@@ -105,7 +108,7 @@ def _timing_calls(engine, states: list, link: str) -> tuple[dict, dict]:
 
 
 def _reference_batch(model, states: list) -> dict:
-    """The reference given a batch of 1024 states at once (its time per state: the time / 1024)."""
+    """The reference given a batch of :data:`BATCH` states at once (its time per state: the time / BATCH)."""
     reps = -(-BATCH // len(states))
     q = np.array([s.q for s in states] * reps)[:BATCH]
     v = np.array([s.v for s in states] * reps)[:BATCH]
@@ -143,8 +146,8 @@ def run_timing(task: dict) -> TaskResult:
             for (path, q), reason in errors.items():
                 out[name][PATH_FIELD[path]][q] = {"error": reason}
         base = {k: _baseline(k, calls) for k in calls}
-        stats = time_rounds(calls, base, {k: k[2] for k in calls}, seed=task["seed"],
-                            budget_seconds=task.get("budget_seconds", TIMING_BUDGET))
+        stats = time_rounds(calls, base, {k: k[2] for k in calls}, brief={k for k in calls if k[1] == "adapter"},
+                            seed=task["seed"], budget_seconds=task.get("budget_seconds", TIMING_BUDGET))
     finally:
         for engine in loaded.values():
             engine.close()

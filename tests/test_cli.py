@@ -98,8 +98,8 @@ def test_report_files_and_resume(capsys, tmp_path):
     assert "data:image/png;base64," in html and "http" not in html.split("<style>")[0]
     with (out_dir / "timings.csv").open() as fh:
         timings = list(csv.DictReader(fh))
-    assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 1024)"}
-    assert {t["path"] for t in timings} == {"native", "adapter", "batch1024"}
+    assert {t["engine"] for t in timings} >= {"pinocchio", "mujoco", "reference", "reference (batch 256)"}
+    assert {t["path"] for t in timings} == {"native", "adapter", "batch"}
     assert all(float(t["median_us"]) > 0 for t in timings)
     accuracy = lambda: {p: p.stat().st_mtime_ns for p in cache.iterdir() if "__timing__" not in p.name}  # noqa: E731
     written = accuracy()

@@ -104,7 +104,7 @@ def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
                        timings_batch={"mass_matrix": {"median": 2e-6, "q1": 1e-6, "q3": 3e-6, "min": 1e-6}})
     rows = timing_rows(timed_panda + [batch])
     key = {(r["engine"], r["path"], r["quantity"]): r for r in rows}
-    assert {r["path"] for r in rows} == {"native", "adapter", "batch1024"}
+    assert {r["path"] for r in rows} == {"native", "adapter", "batch"}
     ratio = "ratio_to_" + BASELINE
     for path in ("native", "adapter"):
         for name in TIMED:
@@ -113,7 +113,7 @@ def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
             # the median of the per-round ratios, inside its interval, near the ratio of the medians
             assert other["ratio_lo"] <= other[ratio] <= other["ratio_hi"]
             assert other[ratio] == pytest.approx(other["median_us"] / base["median_us"], rel=0.5)
-    batch_row = key["reference (batch 1024)", "batch1024", "mass_matrix"]
+    batch_row = key["reference (batch 256)", "batch", "mass_matrix"]
     assert batch_row[ratio] == pytest.approx(2.0 / key[BASELINE, "native", "mass_matrix"]["median_us"])
 
 
@@ -178,3 +178,26 @@ def test_blocks_go_on_through_the_states_never_repeating_one():
         mine = [i for i in seen if offset <= i < offset + 8]
         assert all(a != b for a, b in zip(mine, mine[1:])), mine
         assert set(mine) == set(range(offset, offset + 8))
+
+
+def test_a_brief_call_is_timed_in_the_first_rounds_only():
+    """A call in ``brief`` (an adapter's path: its time is wanted, not a ratio to ±3 %) leaves after
+    ``min_rounds`` though its interval is wide, with its ratio over those rounds; its baseline, taken
+    to by no other open call, leaves with it, while an erratic call and its own baseline go on."""
+    work = np.random.default_rng(0).normal(size=(40, 40))
+    draw = np.random.default_rng(1)
+
+    def call(k):
+        for _ in range(int(k)):
+            work @ work
+
+    calls = {"base": (lambda: call(200), [()]), "erratic": (lambda: call(draw.uniform(200, 800)), [()]),
+             "adapter_base": (lambda: call(200), [()]),
+             "adapter": (lambda: call(draw.uniform(200, 800)), [()])}
+    baseline = {"base": None, "erratic": "base", "adapter_base": None, "adapter": "adapter_base"}
+    groups = {"base": "q", "erratic": "q", "adapter_base": "a", "adapter": "a"}
+    out = time_rounds(calls, baseline, groups, brief={"adapter_base", "adapter"}, min_rounds=9, max_rounds=20,
+                      budget_seconds=30)
+    assert out["adapter"]["blocks"] == out["adapter_base"]["blocks"] == 9
+    assert not out["adapter"]["converged"] and out["adapter"]["ratio_lo"] <= out["adapter"]["ratio"]
+    assert out["erratic"]["blocks"] == out["base"]["blocks"] == 20

@@ -29,15 +29,15 @@ from harness.envs import parse_spec
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import figures, page
 from harness.report.files import atomic, write_text
-from harness.worker import TIMING_BUDGET
+from harness.worker import BATCH, TIMING_BUDGET
 from harness.results import TaskResult
 
 BASELINE = "pinocchio"  # timings are reported as ratios to this engine, measured in the same run
 # a worker report's timings -> their path: the engine's own calls, through the adapter, the reference batched
-TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch": "batch1024"}
+TIMING_PATHS = {"timings_native": "native", "timings": "adapter", "timings_batch": "batch"}
 # the baseline's path a row's ratio is taken to: the row's own; a batch's, the engine's native call
-RATIO_PATH = {"native": "native", "adapter": "adapter", "batch1024": "native"}
-NATIVE_PATHS = ("native", "batch1024")  # what the engine (or the batched reference) itself costs
+RATIO_PATH = {"native": "native", "adapter": "adapter", "batch": "native"}
+NATIVE_PATHS = ("native", "batch")  # what the engine (or the batched reference) itself costs
 FAILURE_COLUMNS = ["robot", "engine", "mode", "quantity", "kind", "reason"]
 RESULT_COLUMNS = ["robot", "mode", "quantity", "engine_a", "engine_b", "max_abs", "max_rel", "median_rel", "tolerance",
                   "passed", "samples", "worst_sample"]
@@ -88,13 +88,13 @@ def failures(results: list[TaskResult]) -> list[dict]:
 def timing_rows(results: list[TaskResult]) -> list[dict]:
     """Median time per call per robot × engine × mode × quantity × ``path`` (``native``: the engine's
     own call, inputs already in its format; ``adapter``: through the harness's adapter, conversions
-    included; ``batch1024``: the reference's time per state in a batch of 1024), with the ratio to
+    included; ``batch``: the reference's time per state in a batch of :data:`~harness.worker.BATCH`), with the ratio to
     :data:`BASELINE` on the same robot, mode and path (a batch: to the baseline's native call)."""
     rows = []
     for r in results:
         t = r.task
         for key, path in TIMING_PATHS.items():
-            engine = t["engine"] + (" (batch 1024)" if path == "batch1024" else "")
+            engine = t["engine"] + (f" (batch {BATCH})" if path == "batch" else "")
             for q, s in getattr(r, key).items():
                 if "median" in s:
                     rows.append({"robot": t["robot"], "engine": engine, "path": path, "mode": t["mode"], "quantity": q,
@@ -409,7 +409,7 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
              "to and from the project's convention at every call (joint order, quaternions, frames, loops over "
              "links), what a call through the harness costs. PyBullet has no forward dynamics: its native time is "
              "its M and bias, then a numpy solve. The reference's batch column: time per state in a batch of "
-             f"1024, ratio to {BASELINE}'s native call."]
+             f"{BATCH}, ratio to {BASELINE}'s native call."]
     quantities = list(dict.fromkeys(r["quantity"] for r in timings if r["quantity"] != "_loop_overhead"))
     engines = list(dict.fromkeys(r["engine"] for r in timings))
     index = _timing_index(timings, mode)
@@ -421,18 +421,21 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
     if over:
         parts.append(f"Empty-loop overhead of the timing loop: {np.median(over) * 1e3:.0f} ns per call (median), "
                      "included in the times above. Spread (interquartile range) per cell: timings.csv.")
-    paired = [t for t in timings if t.get("rounds") and t.get("ratio_lo") is not None and t["engine"] != BASELINE]
+    paired = [t for t in timings if t.get("rounds") and t.get("ratio_lo") is not None and t["engine"] != BASELINE
+              and t["path"] in NATIVE_PATHS]
     if paired:
         rounds = [t["rounds"] for t in paired]
         wide = sum(max(t["ratio_hi"] - t["ratio_to_" + BASELINE], t["ratio_to_" + BASELINE] - t["ratio_lo"])
                    > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
         parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
                      f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
-                     "after 9 rounds a call leaves them once its interval is within ±3 %, and they end when "
-                     f"none is left, else at 41 rounds or {budget:g} CPU s of rounds per robot" +
+                     "after 9 rounds an engine's call leaves them once its interval is within ±3 %, and they end "
+                     f"when none is left, else at 41 rounds or {budget:g} CPU s of rounds per robot" +
                      (f" (less than the {TIMING_BUDGET:g} s by default: fewer rounds, wider "
                                             "intervals)" if budget < TIMING_BUDGET else "") +
-                     f": {wide} of {len(paired)} intervals are wider than ±3 %.")
+                     f": {wide} of {len(paired)} intervals are wider than ±3 %. A call through the adapter is timed "
+                     "in the first 9 rounds only: it is the engine's call plus the conversions, and the engines are "
+                     "compared on their native calls.")
     return parts
 
 
