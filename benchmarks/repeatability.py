@@ -4,8 +4,9 @@
 separate ``harness report`` (aligned mode, no identities/simulate/loops sections) with its own empty
 cache, so every timing is measured again in new processes. For every (robot, engine, path,
 quantity) timed in both runs, the change of ``ratio_to_pinocchio`` between the first run and each
-later one; printed: how many ratios moved less than ±10 % (issue 12's target: ≥ 90 %), the median
-and 90th-percentile change, and the ratios that moved most. ``--json FILE`` writes the same.
+later one; printed: how many ratios moved less than ±10 % (issue 12's target: ≥ 90 %; also apart: the
+engines' native calls with the reference's batch, and the adapters' paths, timed in 9 rounds only), the
+median and 90th-percentile change, and the ratios that moved most. ``--json FILE`` writes the same.
 """
 
 from __future__ import annotations
@@ -59,8 +60,11 @@ def main(argv=None) -> int:
     for i, later in enumerate(frames[1:], start=2):
         both = compare(frames[0], later)
         change = both["change"].abs()
+        native = both["path"] != "adapter"
         rows.append({"runs": f"1 vs {i}", "ratios": len(both), "within_10pct": float((change <= WITHIN).mean()),
-                     "median_change": float(change.median()), "p90_change": float(change.quantile(0.9))})
+                     "median_change": float(change.median()), "p90_change": float(change.quantile(0.9)),
+                     "native_within_10pct": float((change[native] <= WITHIN).mean()),
+                     "adapter_within_10pct": float((change[~native] <= WITHIN).mean())})
         worst = both.reindex(change.sort_values(ascending=False).index).head(8)
         print(f"run 1 vs run {i}: the ratios that moved most\n{worst.to_string(index=False)}\n")
     table = pd.DataFrame(rows)
