@@ -171,6 +171,30 @@ def test_as_loaded_panda_uses_collision_inertias():
     assert pb.notes
 
 
+def test_as_loaded_visual_meshes_do_not_enter_the_dynamics():
+    """As loaded, the adapter skips the visual meshes (``URDF_IGNORE_VISUAL_SHAPES``: most of the load's
+    time): z1's mass matrix and every link's mass, friction and local inertial frame are the same, bit
+    for bit, as with PyBullet's plain default flags (its meshes: .dae/.stl visual and collision)."""
+    from harness.engines.pybullet import AS_LOADED_FLAGS, p
+    from harness.urdf_prep import prepare_urdf
+
+    path = prepare_urdf(get("z1").path, strip_geometry=False, strip_joint_dynamics=False, strip_mimic=False)
+    seen = []
+    for flags in (0, AS_LOADED_FLAGS):
+        client = p.connect(p.DIRECT)
+        try:
+            body = p.loadURDF(str(path), useFixedBase=True, flags=flags, physicsClientId=client)
+            n = p.getNumJoints(body, physicsClientId=client)
+            q = list(np.linspace(0.1, 0.6, sum(p.getJointInfo(body, j, physicsClientId=client)[2] != p.JOINT_FIXED
+                                               for j in range(n))))
+            seen.append((np.array(p.calculateMassMatrix(body, q, physicsClientId=client)),
+                         [p.getDynamicsInfo(body, j, physicsClientId=client)[:5] for j in range(-1, n)]))
+        finally:
+            p.disconnect(client)
+    assert AS_LOADED_FLAGS == p.URDF_IGNORE_VISUAL_SHAPES
+    assert np.array_equal(seen[0][0], seen[1][0]) and seen[0][1] == seen[1][1]
+
+
 WELDED_BASE = """<?xml version="1.0"?>
 <robot name="welded_base">
   <link name="root">{root}</link>

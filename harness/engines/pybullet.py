@@ -6,6 +6,7 @@ Quirks converted here (each checked on pybullet 3.2.7):
 - aligned mode loads with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise a link with collision geometry
   gets the inertia of its shapes' bounding box) and explicit zero masses (otherwise a link without
   ``<inertial>`` gets 1 kg and unit inertia); ``URDF_MERGE_FIXED_LINKS`` is not used (it loses mass);
+  as loaded, the default flags and ``URDF_IGNORE_VISUAL_SHAPES`` (:data:`AS_LOADED_FLAGS`);
 - DoFs are the non-fixed joints in PyBullet's joint-index order: coordinates are mapped by joint name;
 - PyBullet's bodies sit in the links' *inertial* frames (principal axes; the base's origin at its
   centre of mass). The base state is its inertial frame C's pose, so the free-flyer pose is composed
@@ -59,6 +60,10 @@ with native_output():  # its C code prints its build time on stdout (noise in ``
     import pybullet as p  # noqa: E402  (the adapter imports only its own engine)
 
 BASE = -1  # PyBullet's link index of the base; row 0 of the per-link arrays below
+# as loaded: the default flags but for the visual meshes, which never enter the dynamics (M and every link's
+# getDynamicsInfo bitwise the same with and without, tests/test_engine_pybullet.py) and cost most of the
+# load: go1's 2.75 -> 0.02 s, z1's 0.74 -> 0.13 s
+AS_LOADED_FLAGS = p.URDF_IGNORE_VISUAL_SHAPES
 CLOSURE_SOLVER_ITERATIONS = 10_000  # PGS sweeps a step with a loop closure (simulate_closed)
 CLOSURE_MAX_FORCE = 1e12  # N, a loop closure's force cap (PyBullet's default 500 N holds no robot arm)
 
@@ -106,7 +111,7 @@ class PybulletEngine(Engine):
                 path = self._weld_onto_massless_root(path)
         else:  # the documentation's plain call; geometry kept (it sets the inertias), meshes found
             path, flags = prepare_urdf(self.urdf_path, strip_geometry=False, strip_joint_dynamics=False,
-                                       strip_mimic=False), 0
+                                       strip_mimic=False), AS_LOADED_FLAGS
             self.notes += ["default flags: a link with collision geometry gets the inertia of its shapes' "
                            "bounding box (about the URDF's inertial frame) instead of the URDF's",
                            "a link without <inertial> gets 1 kg and unit inertia", "<mimic> is ignored"]
