@@ -16,6 +16,8 @@ engine in its own worker process) and are diagnosed by :func:`harness.diagnosis.
 
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 import time
 import types
@@ -70,6 +72,14 @@ def diagnose_results(results) -> dict[tuple, EngineDiagnosis]:
     return out
 
 
+def _scratch(prefix: str) -> str:
+    """A temporary folder that lives as long as this process (a :class:`Run`'s results are read from its
+    runs folder on demand), then is removed: a test suite calling :func:`run` leaves nothing in ``/tmp``."""
+    path = tempfile.mkdtemp(prefix=prefix)
+    atexit.register(shutil.rmtree, path, ignore_errors=True)
+    return path
+
+
 def run(urdf, engines=None, floating_base: bool = False, mode: str = "aligned", samples: int = 20, seed: int = 0,
         timeout: float = 300.0, cache_dir=None) -> Run:
     """Run ``engines`` (default: every installed one) and the reference on ``urdf`` and diagnose each.
@@ -82,7 +92,7 @@ def run(urdf, engines=None, floating_base: bool = False, mode: str = "aligned", 
     chosen = engines or [e for e, v in engine_registry.available().items() if v]
     cfg = RunConfig(robots=[robot], engines=["reference"] + [e for e in chosen if e != "reference"], modes=[mode],
                     samples=samples, seed=seed, timing=False, timeout=timeout,
-                    cache_dir=Path(cache_dir or tempfile.mkdtemp(prefix="rbd-harness-runs-")))
+                    cache_dir=Path(cache_dir or _scratch("rbd-harness-runs-")))
     t0 = time.perf_counter()
     results = run_tasks(cfg)
     rows = compare(results, cfg.quantities)
@@ -175,7 +185,7 @@ class UrdfFile(pytest.File):
             return {}
         from harness import diff, report
 
-        out_dir = Path(out_dir or tempfile.mkdtemp(prefix="rbd-harness-report-"))
+        out_dir = Path(out_dir or _scratch("rbd-harness-report-"))
         report.write_report(out_dir, result.cfg, result.results, result.rows, result.seconds,
                             f"pytest --rbd-urdf {self.path}")
         if not baseline:

@@ -4,8 +4,10 @@ engines in aligned mode (issue 8)."""
 
 from __future__ import annotations
 
+import atexit
 import functools
 import json
+import shutil
 import tempfile
 import types
 import warnings
@@ -57,7 +59,9 @@ def _without_inertial(robot) -> Path:
     root = etree.parse(str(robot.path)).getroot()
     element = next(el for el in root.iter("link") if el.get("name") == link)
     element.remove(element.find("inertial"))
-    out = Path(tempfile.mkdtemp(prefix="rbd-diagnosis-")) / Path(robot.path).name
+    folder = tempfile.mkdtemp(prefix="rbd-diagnosis-")  # cached for the session (robot_setup), removed at its end
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    out = Path(folder) / Path(robot.path).name
     out.write_bytes(etree.tostring(root))
     return out
 

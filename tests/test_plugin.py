@@ -42,8 +42,10 @@ def project(tmp_path_factory):
     assert ROOT not in folder.parents
     shutil.copy(get("ur5").path, folder / "my_robot.urdf")
     (folder / "test_robot.py").write_text(TESTS)
+    (folder / "tmp").mkdir()
     p = pytest_in(folder, "--rbd-urdf", "my_robot.urdf", "--rbd-engines", "pinocchio,fault_mass", "--rbd-samples", "5",
-                  "-k", "test_agree or test_disagree or mass_matrix or link_position", "--junitxml", "junit.xml")
+                  "-k", "test_agree or test_disagree or mass_matrix or link_position", "--junitxml", "junit.xml",
+                  env={"TMPDIR": str(folder / "tmp")})
     cases = {c.get("name"): c for c in ET.parse(folder / "junit.xml").getroot().iter("testcase")}
     return folder, p, cases
 
@@ -52,6 +54,15 @@ def test_assert_engines_agree_passes_on_an_agreeing_urdf(project):
     _, p, cases = project
     assert p.returncode == 1  # test_disagree fails
     assert cases["test_agree"].find("failure") is None and cases["test_agree"].find("skipped") is None
+
+
+def test_the_runs_leave_nothing_in_the_temporary_folder(project):
+    """Three runs (two ``assert_engines_agree``, one ``--rbd-urdf``), each with its own runs folder in
+    ``$TMPDIR``: all removed when the session's process ends."""
+    folder, p, _ = project
+    assert p.returncode == 1 and "engines_agree" in p.stdout
+    left = [f.name for f in (folder / "tmp").iterdir()]
+    assert not [name for name in left if name.startswith(("rbd-harness-runs-", "rbd-harness-report-"))], left
 
 
 def test_assert_engines_agree_fails_with_the_findings(project):
