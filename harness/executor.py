@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness import envs
-from harness.results import write_atomic
+from harness.results import ArrayFile, write_atomic
 
 WORKER_ENV = {"PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
@@ -160,6 +160,8 @@ class LocalExecutor:
                                       seconds=elapsed)
                 else:
                     continue
+                if outcome.failure:
+                    ArrayFile.remove_partial(jobs[i].stem)
                 workers.remove(w)
                 done(i, outcome)
 

@@ -53,9 +53,20 @@ class ArrayFile:
     STORED_BYTES = 64 * 2**20
 
     def __init__(self, stem):
-        fd, self.tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=".tmp-")
+        fd, self.tmp = tempfile.mkstemp(dir=os.path.dirname(f"{stem}.npz") or ".", prefix=self.prefix(stem))
         self.file = os.fdopen(fd, "w+b")
         self.zip = zipfile.ZipFile(self.file, "w", allowZip64=True)
+
+    @staticmethod
+    def prefix(stem) -> str:
+        """The name its file has until it is complete: a worker that crashes leaves it (:meth:`remove_partial`)."""
+        return f".tmp-{os.path.basename(stem)}-"
+
+    @classmethod
+    def remove_partial(cls, stem) -> None:
+        """Remove what a worker that crashed or hung wrote of ``stem``'s arrays (nothing else matches)."""
+        for path in Path(os.path.dirname(f"{stem}.npz") or ".").glob(f"{cls.prefix(stem)}*"):
+            path.unlink(missing_ok=True)
 
     def add(self, name: str, array) -> None:
         """``array`` as the member ``name`` (read back by ``np.load`` under that name)."""

@@ -84,11 +84,13 @@ def test_one_worker_per_engine_serves_task_after_task(tmp_path, tree_urdf, monke
 def test_a_crash_costs_one_task_and_the_next_gets_a_new_worker(tmp_path, tree_urdf, monkeypatch):
     monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
     robots = [robot(tree_urdf, "a"), robot(tree_urdf, "b")]
-    results = run_tasks(config(tmp_path, robots, ["crashing", "reference"], modes=["aligned"]))
+    cfg = config(tmp_path, robots, ["crashing", "reference"], modes=["aligned"])
+    results = run_tasks(cfg)
     by = {(r.task["robot"], r.engine): r for r in results}
     for name in ("a", "b"):  # each crash is its own task's, not the next one's
         assert by[name, "crashing"].failure.startswith("the worker process crashed (killed by signal 6)")
         assert by[name, "reference"].failure is None
+    assert not list(cfg.cache_dir.glob(".tmp-*"))  # what the crashed workers had begun to write is removed
 
 
 def test_corrupt_cache_entries_are_named_discarded_and_recomputed(tmp_path, tree_urdf, capfd):
