@@ -38,7 +38,7 @@ from harness import engines, envs
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
 from harness.results import ArrayFile, TaskResult
-from harness.sampling import sample_states, stacked
+from harness.sampling import read_model, sample_states, stacked
 from harness.timing import loop_overhead, time_rounds
 
 TIMED = ["mass_matrix", "bias", "gravity", "inverse_dynamics", "forward_dynamics", "link_poses", "jacobian"]
@@ -125,9 +125,7 @@ def run_timing(task: dict) -> TaskResult:
     rounds: ``result.timings[engine]`` holds that engine's ``timings`` (through the adapter),
     ``timings_native`` and ``timings_batch`` as a :class:`TaskResult` of the engine would."""
     result = TaskResult(task)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = rd.load_urdf(task["urdf"], task["floating_base"])
+    model = read_model(task["urdf"], task["floating_base"])
     states = sample_states(model, TIMING_STATES, task["seed"])
     link = model.leaf_links[0]
     loaded, calls, out = {}, {}, {}
