@@ -193,16 +193,35 @@ def run_tasks(cfg: RunConfig, progress=None, before_timing=None) -> list[TaskRes
     for i, task in enumerate(todo):
         if task["engine"] in unbuilt:
             accuracy_done(i, TaskResult(task, failure=unbuilt[task["engine"]]), 0.0)
-    ready = [i for i, t in enumerate(todo) if t["engine"] not in unbuilt]
+    same = _same_in_every_mode(todo)
+    ready = [i for i, t in enumerate(todo) if t["engine"] not in unbuilt and i not in same]
     stems = [_stem(cfg, todo[i], code) for i in ready]
     _execute(cfg, accuracy_executor(cfg), [todo[i] for i in ready], stems, lambda t: t["engine"],
              lambda j, result, seconds: accuracy_done(ready[j], result, seconds))
+    for i, j in same.items():
+        accuracy_done(i, dataclasses.replace(results[j], task=todo[i], notes=list(results[j].notes)), 0.0)
     out = [results[i] for i in range(len(todo))]
     if before_timing is not None:
         before_timing(out)
     if timed:
         timing = LocalExecutor(jobs=1, timeout=cfg.timeout, log_dir=Path(cfg.cache_dir))  # alone: honest timings
         _run_timings(cfg, timing, timed, out, code, progress, total)
+    return out
+
+
+def _same_in_every_mode(todo: list[dict]) -> dict[int, int]:
+    """``{i: j}``: task ``i`` is task ``j`` in another mode, for the reference, whose one URDF reader has
+    no import modes (its results in both are the same): run once, its result given to both."""
+    first: dict = {}
+    out = {}
+    for i, t in enumerate(todo):
+        if t["engine"] != "reference":
+            continue
+        key = json.dumps({k: v for k, v in t.items() if k != "mode"}, sort_keys=True)
+        if key in first:
+            out[i] = first[key]
+        else:
+            first[key] = i
     return out
 
 

@@ -81,6 +81,37 @@ def test_one_worker_per_engine_serves_task_after_task(tmp_path, tree_urdf, monke
     assert sorted(k for k, _ in spawned) == ["pinocchio", "reference"]
 
 
+def test_the_reference_runs_once_for_both_modes(tmp_path, monkeypatch):
+    """The reference has one URDF reader and no import modes: its quantities on panda are bitwise the
+    same loaded aligned or as loaded, so the runner runs its task once and gives the result to both
+    modes (each under its own task), while every engine still runs once per mode."""
+    from harness import executor
+    from harness.quantities import QUANTITIES, evaluate
+    from harness.sampling import sample_states
+    from models.catalog import get
+
+    panda = get("panda")
+    aligned, as_loaded = (engines.load("reference", panda.path, False, mode) for mode in ("aligned", "as_loaded"))
+    for state in sample_states(aligned.model, 2, 0):
+        for name in QUANTITIES:
+            try:
+                ours = evaluate(aligned, name, state, aligned.model.leaf_links)
+            except engines.Unsupported:
+                continue
+            assert np.array_equal(ours, evaluate(as_loaded, name, state, as_loaded.model.leaf_links)), name
+    ran = []
+    real = executor.LocalExecutor.run
+    monkeypatch.setattr(executor.LocalExecutor, "run", lambda self, jobs, done: (ran.extend(j.task for j in jobs),
+                                                                                  real(self, jobs, done)))
+    results = run_tasks(config(tmp_path, [robot(panda.path, "panda")], ["reference", "pinocchio"]))
+    assert sorted((t["engine"], t["mode"]) for t in ran) == [("pinocchio", "aligned"), ("pinocchio", "as_loaded"),
+                                                             ("reference", "aligned")]
+    by = {(r.engine, r.task["mode"]): r for r in results}
+    assert set(by) == {(e, m) for e in ("reference", "pinocchio") for m in ("aligned", "as_loaded")}
+    one, other = by["reference", "aligned"], by["reference", "as_loaded"]
+    assert other.task["mode"] == "as_loaded" and other.arrays.keys() == one.arrays.keys() and one.arrays
+
+
 def test_a_crash_costs_one_task_and_the_next_gets_a_new_worker(tmp_path, tree_urdf, monkeypatch):
     monkeypatch.setenv("RBD_HARNESS_ENGINES", PLUGINS)
     robots = [robot(tree_urdf, "a"), robot(tree_urdf, "b")]
