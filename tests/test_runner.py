@@ -125,7 +125,7 @@ def test_a_crash_costs_one_task_and_the_next_gets_a_new_worker(tmp_path, tree_ur
 
 
 def test_corrupt_cache_entries_are_named_discarded_and_recomputed(tmp_path, tree_urdf, capfd):
-    cfg = config(tmp_path, [robot(tree_urdf)], ["reference", "pinocchio"])
+    cfg = config(tmp_path, [robot(tree_urdf, "a"), robot(tree_urdf, "b")], ["reference", "pinocchio"], modes=["aligned"])
     first = run_tasks(cfg)
     stems = sorted(str(p)[:-5] for p in cfg.cache_dir.glob("*.json") if not p.name.endswith(".task.json"))
     assert len(stems) == 4
@@ -142,7 +142,7 @@ def test_corrupt_cache_entries_are_named_discarded_and_recomputed(tmp_path, tree
     for stem in (truncated, garbled, altered):
         assert f"warning: {stem}.json:" in err and "discarded, computing it again" in err
     assert f"{intact}.json" not in err
-    cached = {r.task["engine"] + r.task["mode"]: r.cached for r in again}
+    cached = {r.task["robot"] + r.task["engine"]: r.cached for r in again}
     assert sum(cached.values()) == 1  # only the intact entry was used
     for a, b in zip(first, again):
         assert a.arrays.keys() == b.arrays.keys()
