@@ -161,6 +161,8 @@ def report_code(verdicts: list[Verdict]) -> int:
 LABELS = {"agree": "agrees", "expected": "differs only by named, expected importer behaviour",
           "explained": "differs by named causes not listed as expected of it", "disagree": "differs UNEXPLAINED",
           "failed": "FAILED", "refused": "refused"}
+# one mark per verdict (the report's robots × engines matrix; its HTML colours each)
+VERDICT_MARKS = {"agree": "✓", "expected": "≈", "explained": "!", "disagree": "✗", "failed": "✗✗", "refused": "–"}
 
 
 def label(v: Verdict) -> str:

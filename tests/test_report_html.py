@@ -1,7 +1,8 @@
 """``report.html`` in a real browser: headless Chromium (Debian's ``chromium`` package, driven by
 Playwright through ``executable_path``: no browser download) opens a small generated report and
 finds no console error, every figure decoded, no literal markdown left, every table with rows, a
-heatmap whose cells say which engine pair they stand for, and a working row filter."""
+heatmap whose cells say which engine pair they stand for, verdict marks coloured by verdict,
+and a working row filter."""
 
 from __future__ import annotations
 
@@ -69,6 +70,16 @@ def test_heatmap_cells_name_their_engine_pair(page):
     titles = tab.eval_on_selector_all("table.heatmap td", "tds => tds.map(td => td.title)")
     assert titles and all(re.search(r"worst pair \w+/\w+|not compared", t) for t in titles), titles[:3]
     assert any("reference/pinocchio" in t for t in titles)
+
+
+def test_verdict_marks_are_coloured_by_verdict(page):
+    """The robots × engines matrix: double_pendulum's Pinocchio agrees in both modes, two green marks
+    in a cell with the agreeing background."""
+    tab, _ = page
+    cells = tab.eval_on_selector_all("td:has(span[class^='v-'])",
+                                     "tds => tds.map(td => [td.className, Array.from(td.children, s => s.className)])")
+    assert cells == [["good", ["v-agree", "v-agree"]]], cells
+    assert tab.eval_on_selector("span.v-agree", "s => getComputedStyle(s).color") == "rgb(23, 112, 26)"
 
 
 def test_long_tables_filter_their_rows(page):

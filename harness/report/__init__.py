@@ -264,17 +264,14 @@ def _verdict_section(judged, results) -> str:
                       "*Findings* below; every verdict in summary.json (`verdicts`)."])
 
 
-VERDICT_MARKS = {"agree": "✓", "expected": "≈", "explained": "!", "disagree": "✗", "failed": "✗✗", "refused": "–"}
-
-
 def _verdict_matrix(judged) -> str:
     """Robots × engines, each cell the engine's verdict in every mode (aligned first), as marks."""
     modes = list(dict.fromkeys(v.mode for v in judged))
     engines = list(dict.fromkeys(v.engine for v in judged))
-    marks = {(v.robot, v.engine, v.mode): VERDICT_MARKS[verdicts.label(v)] for v in judged}
+    marks = {(v.robot, v.engine, v.mode): verdicts.VERDICT_MARKS[verdicts.label(v)] for v in judged}
     body = [[robot] + [" ".join(marks.get((robot, e, m), " ") for m in modes) for e in engines]
             for robot in dict.fromkeys(v.robot for v in judged)]
-    legend = "; ".join(f"{mark} {verdicts.LABELS[k]}" for k, mark in VERDICT_MARKS.items())
+    legend = "; ".join(f"{mark} {verdicts.LABELS[k]}" for k, mark in verdicts.VERDICT_MARKS.items())
     return (md_table(pd.DataFrame(body, columns=["robot"] + engines)) +
             f"\n\nEach cell: {', then '.join(modes)}. {legend}.")
 

@@ -8,6 +8,7 @@ jinja2 page, self-contained (figures inline as base64 PNGs, no external resource
   header gives its quantity's tolerance, cells above it are outlined and marked ✗, the colour bar
   under it marks every tolerance, and robots an engine refused are marked with the engines' names;
 - the other sections, each followed by its own figures;
+- the verdict matrix's marks coloured by verdict, each cell's background by the worst of them;
 - a filter box above every long table, hiding the rows that do not contain the typed text (a robot,
   an engine, a quantity).
 """
@@ -20,6 +21,8 @@ import re
 import jinja2
 from markdown_it import MarkdownIt
 
+from harness.verdicts import VERDICT_MARKS
+
 FILTER_ROWS = 8  # tables with more rows than this get a filter box
 
 TEMPLATE = jinja2.Environment(autoescape=True).from_string("""<!doctype html>
@@ -27,7 +30,8 @@ TEMPLATE = jinja2.Environment(autoescape=True).from_string("""<!doctype html>
 <style>
 body{font-family:sans-serif;max-width:1400px;margin:2em auto;font-size:14px}
 table{border-collapse:collapse;margin:1em 0;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}
-td.bad{background:#fdd}td.good{background:#efe}img{max-width:100%;display:block;margin:1em 0}
+td.bad{background:#fdd}td.good{background:#efe}td.warn{background:#fff3d6}
+.v-agree,.v-expected{color:#17701a}.v-explained{color:#9a5b00}.v-disagree,.v-failed{color:#b00;font-weight:bold}.v-refused{color:#666}img{max-width:100%;display:block;margin:1em 0}
 table.heatmap td{text-align:center;min-width:2.5em}input.filter{margin-top:1em;width:24em}
 table.heatmap td.over{outline:3px solid #900;outline-offset:-3px;font-weight:bold}
 th small,.refused{font-weight:normal;color:#900;font-size:11px}
@@ -52,7 +56,15 @@ compared. Outlined and ✗: above the quantity's tolerance (under its name). A r
 {% for f in pictures %}<img alt="figure: {{ f.title }}" src="data:image/png;base64,{{ f.png }}">
 {% endfor %}{% endfor %}
 <script>
+const MARKS = {{ marks | tojson }};  // verdict mark -> verdict (the robots × engines matrix)
 for (const td of document.querySelectorAll("table:not(.heatmap) td")) {
+  const tokens = td.textContent.trim().split(/\s+/);
+  if (tokens.some(t => t !== "–") && tokens.every(t => t in MARKS)) {  // verdict marks ("–" alone: a gap), each coloured
+    td.innerHTML = tokens.map(t => `<span class="v-${MARKS[t]}">${t}</span>`).join(" ");
+    const worst = ["failed", "disagree", "explained"].find(v => tokens.some(t => MARKS[t] === v));
+    td.classList.add(worst === "explained" ? "warn" : worst ? "bad" : "good");
+    continue;
+  }
   if (td.textContent.includes("✗")) td.classList.add("bad");
   else if (td.textContent.includes("✓")) td.classList.add("good");
 }
@@ -135,5 +147,6 @@ def render(markdown: str, heatmaps: list[dict], figures: list[tuple[str, str]], 
         (placed[where] if where is not None else loose).append({"title": name, "png": png})
     rest = [("", loose)] + [(s, placed[i]) for i, s in enumerate(others)]
     return TEMPLATE.render(title=title + h1_end, verdict=verdict, facts=facts, agreement=agreement,
-                           heatmaps=heatmaps, colorbar=colorbar(tolerances), rest=rest, filter_rows=FILTER_ROWS)
+                           heatmaps=heatmaps, colorbar=colorbar(tolerances), rest=rest, filter_rows=FILTER_ROWS,
+                           marks={mark: verdict for verdict, mark in VERDICT_MARKS.items()})
 
