@@ -160,6 +160,23 @@ class Model:
                 return j
         raise KeyError(f"{self.name}: no joint {name!r}; joints are {self.joint_names}")
 
+    def joints_moving_no_inertia(self) -> list[str]:
+        """The joints whose column of M(q) is zero at every q, so that M(q) is singular at every q and
+        forward dynamics is not defined: the joint's own body has no inertia along the joint's motion
+        (``I_i S_i = 0``: massless, or a point mass on a revolute joint's axis) and every body below it
+        none at all (a zero spatial inertia), so the subtree's composite inertia ``I_c S_i`` is zero
+        whatever the joints below do. Exact zeros only: a tiny inertia makes M ill-conditioned, not
+        singular. romeo.urdf: its 24 finger joints (LHand, LFinger12, …, RThumb3), whose links state
+        mass 0 and a zero tensor."""
+        n = self.n_bodies
+        empty = ~self.body_inertia.reshape(n, 36).any(axis=1)
+        empty_below = np.ones(n, dtype=bool)  # no inertia in any body strictly below
+        for i in range(n - 1, -1, -1):  # depth-first order: a body comes after its parent
+            if self.parents[i] >= 0:
+                empty_below[self.parents[i]] &= empty_below[i] & empty[i]
+        return [j.name for i, j in enumerate(self.joints)
+                if empty_below[i] and not (self.body_inertia[i] @ j.motion_subspace).any()]
+
     @property
     def mass(self) -> float:
         """Total mass of the moving bodies (links welded to the world are excluded)."""

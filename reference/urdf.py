@@ -436,19 +436,11 @@ def load_urdf(path, floating_base: bool = False) -> Model:
         _finite(path, f"joint {m.joint!r} <mimic>", "multiplier", m.multiplier)
         _finite(path, f"joint {m.joint!r} <mimic>", "offset", m.offset)
     body_inertia = np.array(inertias) if inertias else np.zeros((0, 6, 6))
-    _warn_massless_subtrees(path, joints, body_inertia)
-    return Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
-
-
-def _warn_massless_subtrees(path, joints: list[Joint], body_inertia: np.ndarray) -> None:
-    """Warn for each joint whose subtree has no mass (its column of M(q) is zero)."""
-    subtree_mass = body_inertia[:, 5, 5].copy()
-    for i in range(len(joints) - 1, -1, -1):  # depth-first order: a body comes after its parent
-        if joints[i].parent >= 0:
-            subtree_mass[joints[i].parent] += subtree_mass[i]
-    for i in np.flatnonzero(subtree_mass <= 0):
-        warnings.warn(f"{path}: joint {joints[i].name!r}: moves no mass, so M(q) is singular",
-                      URDFWarning, stacklevel=3)
+    model = Model(robot.name, str(path), floating_base, root, joints, body_inertia, links, mimic)
+    for name in model.joints_moving_no_inertia():  # kept as written: forward dynamics is refused there
+        warnings.warn(f"{path}: joint {name!r}: moves no inertia (its column of M(q) is zero), so M(q) is "
+                      "singular at every q", URDFWarning, stacklevel=2)
+    return model
 
 
 def _transform_inertia(T_body_link: np.ndarray, I_link: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -77,9 +79,31 @@ def test_triangle_inequality_is_a_warning_not_a_fix(tmp_path):
 
 def test_massless_link_and_singular_joint(tmp_path):
     path = urdf(tmp_path, '<link name="a"/><link name="b"/>' + joint("j", "a", "b"))
-    with pytest.warns(rd.URDFWarning, match="moves no mass"):
+    with pytest.warns(rd.URDFWarning, match="joint 'j': moves no inertia"):
         model = rd.load_urdf(path)
     assert model.mass == 0.0  # no <inertial>: massless, as the URDF specification says
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_joints_moving_no_inertia_are_those_whose_column_of_M_is_zero_at_every_q():
+    with pytest.warns(rd.URDFWarning, match="singular at every q"):
+        model = rd.load_urdf(DATA / "massless_hand.urdf")
+    singular = model.joints_moving_no_inertia()
+    assert singular == ["elbow", "wrist", "finger"]  # a point mass on the elbow's axis, then a massless hand
+    M = rd.crba(model, rd.random_configuration(model, np.random.default_rng(3), 5))
+    zero = [model.joint(name).v_index for name in singular]
+    # zero columns but for CRBA's rounding (5e-18 for the elbow's point mass), the shoulder's not
+    assert np.abs(M[:, :, zero]).max() < 1e-15 * np.abs(M).max() and (M[:, 0, 0] > 0.1).all()
+
+
+def test_a_massless_link_with_inertia_about_its_joint_keeps_M_regular(tmp_path):
+    # mass 0 but a rotational inertia (MuJoCo refuses such a body): its joint's column is not zero
+    hand = '<link name="b"><inertial><mass value="0"/><inertia ixx="0.005" ixy="0" ixz="0" iyy="0.005" iyz="0" izz="0.01"/></inertial></link>'
+    model = rd.load_urdf(urdf(tmp_path, LINK.format("a") + hand + joint("j", "a", "b")))
+    assert model.joints_moving_no_inertia() == []
+    assert rd.crba(model, np.zeros(1))[0, 0] == pytest.approx(0.01)
 
 
 def test_joint_order_is_depth_first_in_document_order(tmp_path):
