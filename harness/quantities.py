@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -58,10 +59,18 @@ class Quantity:
 
     # what the reference must also compute for this quantity's comparison
     needs_from_reference: tuple[str, ...] = ()
+    # what the model must have for the quantity to be defined at all (:func:`undefined_on`)
+    needs: tuple[str, ...] = ()
 
     def of(self, engine, state, links: list[str]) -> np.ndarray:
         """This quantity of ``engine`` at ``state`` (project convention); ``links``: the leaf links."""
         return np.asarray(self.compute(engine, state, links))
+
+    def undefined_on(self, model) -> str | None:
+        """Why this quantity is not defined on ``model`` (a :class:`reference.model.Model`) whatever the
+        engine, in words naming the URDF; None where it is. Every engine, the reference included, is then
+        refused it with this reason instead of being asked (an answer would be arbitrary)."""
+        return next((why for why in (NEEDS[need](model) for need in self.needs) if why), None)
 
     def errors(self, a: np.ndarray, b: np.ndarray, reference: dict | None = None):
         """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``."""
@@ -101,6 +110,30 @@ class BackwardError(Quantity):
         return Quantity.errors(self, a, b)
 
 
+def _singular_mass_matrix(model) -> str | None:
+    """M(q) singular at every q: joints whose subtree has no inertia along them
+    (:meth:`reference.model.Model.joints_moving_no_inertia`), the first three named."""
+    joints = model.joints_moving_no_inertia()
+    if not joints:
+        return None
+    named = ", ".join(map(repr, joints[:3])) + (f" and {len(joints) - 3} more" if len(joints) > 3 else "")
+    return (f"not defined for {Path(model.path).name}: M(q) is singular at every q, {len(joints)} joint"
+            f"{'s' if len(joints) > 1 else ''} moving no inertia ({named}: their columns of M are zero, their links "
+            "having no mass, or none about the joint)")
+
+
+def _no_moving_mass(model) -> str | None:
+    """No mass moves: the moving links' centre of mass is 0 / 0."""
+    if model.mass > 0:
+        return None
+    return (f"not defined for {Path(model.path).name}: no moving link has mass (links welded to the world are "
+            "left out), so the centre of mass is 0/0")
+
+
+# what a quantity can need of the model (Quantity.needs) -> why it is not defined without it, or None
+NEEDS: dict[str, Callable] = {"regular_mass_matrix": _singular_mass_matrix, "moving_mass": _no_moving_mass}
+
+
 QUANTITIES = {q.name: q for q in [
     Absolute("link_position", DOUBLE_PRECISION, "forward kinematics in double precision", "m",
              lambda e, s, links: _poses(e, s.q)[:, :3, 3]),
@@ -116,13 +149,13 @@ QUANTITIES = {q.name: q for q in [
              lambda e, s, links: e.inverse_dynamics(s.q, s.v, s.a)),
     BackwardError("forward_dynamics", DOUBLE_PRECISION,
                   "compared as M_ref Δq̈ (backward error): cond(M) would amplify Δq̈", "relative",
-                  lambda e, s, links: e.forward_dynamics(s.q, s.v, s.tau)),
+                  lambda e, s, links: e.forward_dynamics(s.q, s.v, s.tau), needs=("regular_mass_matrix",)),
     Quantity("kinetic_energy", DOUBLE_PRECISION, "½ q̇ᵀ M q̇ or a sum over bodies", "relative",
              lambda e, s, links: e.kinetic_energy(s.q, s.v)),
     Quantity("potential_energy", DOUBLE_PRECISION, "Σ m g h over the moving bodies", "relative",
              lambda e, s, links: e.potential_energy(s.q)),
     Quantity("center_of_mass", DOUBLE_PRECISION, "mass-weighted body centres, metres relative to the robot's size",
-             "relative", lambda e, s, links: e.center_of_mass(s.q)),
+             "relative", lambda e, s, links: e.center_of_mass(s.q), needs=("moving_mass",)),
 ]}
 
 

@@ -170,8 +170,13 @@ def _baseline(key: tuple, calls: dict) -> tuple | None:
 
 def _evaluate(engine, name: str, states: list, links: list[str]) -> np.ndarray:
     """A quantity at every state: the reference at once for :data:`BATCHED` (checked against its
-    single-state value at the first state; else, and for every other engine, state by state)."""
+    single-state value at the first state; else, and for every other engine, state by state).
+    Unsupported, the engine not asked, where the quantity is not defined on the robot
+    (:meth:`~harness.quantities.Quantity.undefined_on`: romeo's forward dynamics)."""
     quantity = QUANTITIES[name]
+    undefined = quantity.undefined_on(engine.model)
+    if undefined:
+        raise engines.Unsupported(engine.name, engine.robot, undefined)
     first = quantity.of(engine, states[0], links)
     if engine.name == "reference" and name in BATCHED and 1 < len(states) <= BATCH_BYTES // max(first.nbytes, 1):
         try:

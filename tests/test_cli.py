@@ -11,6 +11,7 @@ import pty
 import struct
 import sys
 import termios
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,3 +157,25 @@ def test_progress_bar_on_a_terminal_unless_quiet(tmp_path):
     assert "tasks: 100%" in shown and "2/2" in shown and "reference/pinocchio" in shown
     quiet = _on_a_terminal(argv + ["--quiet"])
     assert "tasks:" not in quiet and "reference/pinocchio" in quiet
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def _not_compared(out: str, quantity: str) -> str:
+    """check's "not compared: <engines> (<mode>) <quantity>: <reason>" line for ``quantity``."""
+    return next(line for line in out.splitlines() if line.startswith("not compared:") and f") {quantity}: " in line)
+
+
+def test_forward_dynamics_is_refused_for_every_engine_where_M_is_singular_at_every_q(capsys, tmp_path):
+    # romeo.urdf's class: a hand whose links state mass 0 and a zero tensor (Pinocchio answers NaN, Drake,
+    # iDynTree and the reference raise, DART answers something): refused with the reason, not failed
+    code, out, err = run(capsys, "check", str(DATA / "massless_hand.urdf"), "--engines",
+                         "pinocchio,pybullet,dart,drake,idyntree", "--samples", "2", "--cache", str(tmp_path / "c"))
+    assert code == 0, out + err
+    line = _not_compared(out, "forward_dynamics")
+    assert all(e in line.split(")")[0] for e in ("reference", "pinocchio", "pybullet", "dart", "drake", "idyntree"))
+    assert ("forward_dynamics: not defined for massless_hand.urdf: M(q) is singular at every q, 3 joints moving no "
+            "inertia ('elbow', 'wrist', 'finger'") in line, line  # the line is cut at 240 characters
+    assert "FAILED" not in out and any(line.startswith("mass_matrix") and "agree" in line for line in out.splitlines())
+
