@@ -179,3 +179,14 @@ def test_forward_dynamics_is_refused_for_every_engine_where_M_is_singular_at_eve
             "inertia ('elbow', 'wrist', 'finger'") in line, line  # the line is cut at 240 characters
     assert "FAILED" not in out and any(line.startswith("mass_matrix") and "agree" in line for line in out.splitlines())
 
+
+def test_pybullet_on_a_floating_body_without_moving_joints_compares_what_exists(capsys, tmp_path):
+    # iris_simple's and quadrotor_base's class: PyBullet's calculateJacobian raises on a body without DoF
+    code, out, err = run(capsys, "check", str(DATA / "one_link.urdf"), "--floating-base", "--engines", "pybullet",
+                         "--samples", "2", "--cache", str(tmp_path / "c"))
+    assert code == 0, out + err
+    assert _not_compared(out, "jacobian") == (
+        "not compared: pybullet (aligned) jacobian: calculateJacobian refuses a body without moving joints "
+        "(\"[numDof] needs to be positive\": its count of DoF leaves out a floating base's six)")
+    compared = {line.split()[0] for line in out.splitlines() if "reference/pybullet" in line and "agree" in line}
+    assert {"mass_matrix", "bias", "forward_dynamics", "link_position", "center_of_mass"} <= compared, out

@@ -111,11 +111,17 @@ def test_robot_without_moving_joints_compares_what_exists(capsys, tmp_path):
     from pathlib import Path
 
     urdf = Path(__file__).parent / "data" / "all_fixed.urdf"
-    code, out, err = run(capsys, "check", urdf, "--engines", "pinocchio", "--samples", "2", "--cache", tmp_path / "c")
-    # the poses are compared (no exception on the empty Jacobians and matrices); Pinocchio's centre of
-    # mass of a robot whose every link is welded is NaN, which is a failure of that quantity, said so
-    assert code in (0, 1) and "Traceback" not in err, out + err
+    code, out, err = run(capsys, "check", urdf, "--engines", "pinocchio,pybullet", "--samples", "2",
+                         "--cache", tmp_path / "c")
+    # the poses are compared (no exception on the empty Jacobians and matrices); the centre of mass of a
+    # robot whose every link is welded is 0/0 (Pinocchio's NaN): refused for every engine with the reason,
+    # as is PyBullet's inverse dynamics (calculateInverseDynamics answers None): no row fails
+    assert code == 0 and "Traceback" not in err, out + err
     assert any(line.split()[:1] == ["link_position"] and "agree" in line for line in out.splitlines()), out
+    assert ("not compared: reference, pinocchio, pybullet (aligned) center_of_mass: not defined for all_fixed.urdf: "
+            "no moving link has mass (links welded to the world are left out), so the centre of mass is 0/0") in out
+    assert ("not compared: pybullet (aligned) bias: calculateInverseDynamics returns None on a fixed body without "
+            "moving joints") in out
 
 
 def test_report_opens_with_verdict_and_exits_1_on_unexplained(capsys, tmp_path, plugins):

@@ -23,6 +23,11 @@ Quirks converted here (each checked on pybullet 3.2.7):
 - ``calculateJacobian``'s ``localPosition`` is measured from the body's origin, in its inertial
   axes; a link's body origin is its joint pivot (the URDF link origin), the base's its centre of mass;
 - no forward-dynamics call: ``M a = τ - b`` is solved here with M and b from PyBullet;
+- a body without moving joints (one link, or every joint fixed; iris_simple and quadrotor_base float):
+  ``calculateJacobian`` raises "[numDof] needs to be positive" (its count of DoF leaves out a floating
+  base's six), so Jacobians are unsupported there; on a fixed base ``calculateInverseDynamics`` returns
+  None, so the bias, gravity and inverse and forward dynamics are too (its mass matrix is still given:
+  6 × 6 and regular on a floating one, empty on a fixed one);
 - ``getLinkState``'s URDF link frame ([4], [5]) is composed on the client side in float32
   (``b3Transform``: the wheel defines ``BT_USE_DOUBLE_PRECISION`` but not
   ``B3_USE_DOUBLE_PRECISION``), errors ~1e-7; link frames are composed here in double from the
@@ -52,7 +57,7 @@ from reference.integrators import record
 from reference.spatial import fused_inertia, quat_multiply, quat_rotate, quat_to_matrix, skew
 
 from ..urdf_prep import prepare_urdf, store
-from .base import GRAVITY, Engine, cross3, free_flyer_split, native_output, urdf_rigid_bodies
+from .base import GRAVITY, Engine, Unsupported, cross3, free_flyer_split, native_output, urdf_rigid_bodies
 
 
 with native_output():  # its C code prints its build time on stdout (noise in ``harness check``)
@@ -259,7 +264,11 @@ class PybulletEngine(Engine):
         """PyBullet's inverse dynamics in its own coordinates (a free base's force linear-first)."""
         if gravity is not None:
             self._set_gravity(gravity)
-        return self._call(p.calculateInverseDynamics, positions, u, u_dot)
+        tau = self._call(p.calculateInverseDynamics, positions, u, u_dot)
+        if tau is None:  # a fixed body without moving joints: PyBullet answers None, raising nothing
+            raise self.error("calculateInverseDynamics returns None on a fixed body without moving joints",
+                             Unsupported)
+        return tau
 
     def _jacobian_inputs(self, q, link) -> tuple:
         """``calculateJacobian``'s link index, point (the link origin: measured from the body's origin,
@@ -332,6 +341,9 @@ class PybulletEngine(Engine):
         if frame not in ("world", "local"):
             raise ValueError(f"frame must be 'world' or 'local', not {frame!r}")
         self.check_links(link)
+        if not self.dof_joints:
+            raise self.error("calculateJacobian refuses a body without moving joints (\"[numDof] needs to be "
+                             "positive\": its count of DoF leaves out a floating base's six)", Unsupported)
         lin, ang = self._call(p.calculateJacobian, *self._jacobian_inputs(q, link))
         R = self._R_wc(q)  # C's axes -> world
         if frame == "local":
