@@ -190,3 +190,16 @@ def test_pybullet_on_a_floating_body_without_moving_joints_compares_what_exists(
         "(\"[numDof] needs to be positive\": its count of DoF leaves out a floating base's six)")
     compared = {line.split()[0] for line in out.splitlines() if "reference/pybullet" in line and "agree" in line}
     assert {"mass_matrix", "bias", "forward_dynamics", "link_position", "center_of_mass"} <= compared, out
+
+
+def test_report_on_romeo_refuses_its_forward_dynamics_in_one_line_and_passes(capsys, tmp_path):
+    # romeo.urdf's 24 finger joints move links of mass 0 and a zero tensor: before, 4 engines' rows failed
+    out_dir = tmp_path / "r"
+    code, out, _ = run(capsys, "report", "--robots", "romeo", "--engines", "pinocchio", "--modes", "aligned",
+                       "--samples", "2", "--no-timing", "--skip", "identities,simulate,loops", "--out", str(out_dir),
+                       "--cache", str(tmp_path / "c"))
+    assert code == 0 and out.splitlines()[-1].startswith("PASS: aligned: 1 agree"), out
+    md = (out_dir / "report.md").read_text()
+    assert ("- forward_dynamics is not compared on any engine (not defined for romeo.urdf: M(q) is singular at every "
+            "q, 24 joints moving no inertia ('LHand', 'LFinger12', 'LFinger13' and 21 more: ") in md
+    assert "does not provide forward_dynamics" not in md

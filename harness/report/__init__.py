@@ -344,7 +344,13 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     for f in fails:
         if f["kind"] == "unsupported":
             missing.setdefault((f["engine"], f["quantity"], f["reason"]), set()).add(f["robot"])
+    # what the reference itself refuses is not defined on the robot (Quantity.undefined_on): one line, every engine
+    undefined = {(q, reason): robots_ for (engine, q, reason), robots_ in missing.items() if engine == "reference"}
+    for (q, reason), robots_ in sorted(undefined.items()):
+        parts.append(f"- {q} is not compared on any engine ({reason}): {', '.join(sorted(robots_))}.")
     for (engine, q, reason), robots_ in sorted(missing.items()):
+        if (q, reason) in undefined:
+            continue
         which = "every robot" if set(robots_) >= set(robots) else ", ".join(sorted(robots_))
         parts.append(f"- {engine} does not provide {q} ({reason}): {which}.")
     if timings:
