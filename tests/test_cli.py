@@ -11,6 +11,7 @@ import pty
 import struct
 import sys
 import termios
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,3 +157,49 @@ def test_progress_bar_on_a_terminal_unless_quiet(tmp_path):
     assert "tasks: 100%" in shown and "2/2" in shown and "reference/pinocchio" in shown
     quiet = _on_a_terminal(argv + ["--quiet"])
     assert "tasks:" not in quiet and "reference/pinocchio" in quiet
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def _not_compared(out: str, quantity: str) -> str:
+    """check's "not compared: <engines> (<mode>) <quantity>: <reason>" line for ``quantity``."""
+    return next(line for line in out.splitlines() if line.startswith("not compared:") and f") {quantity}: " in line)
+
+
+def test_forward_dynamics_is_refused_for_every_engine_where_M_is_singular_at_every_q(capsys, tmp_path):
+    # romeo.urdf's class: a hand whose links state mass 0 and a zero tensor (Pinocchio answers NaN, Drake,
+    # iDynTree and the reference raise, DART answers something): refused with the reason, not failed
+    code, out, err = run(capsys, "check", str(DATA / "massless_hand.urdf"), "--engines",
+                         "pinocchio,pybullet,dart,drake,idyntree", "--samples", "2", "--cache", str(tmp_path / "c"))
+    assert code == 0, out + err
+    line = _not_compared(out, "forward_dynamics")
+    assert all(e in line.split(")")[0] for e in ("reference", "pinocchio", "pybullet", "dart", "drake", "idyntree"))
+    assert ("forward_dynamics: not defined for massless_hand.urdf: M(q) is singular at every q, 3 joints moving no "
+            "inertia ('elbow', 'wrist', 'finger'") in line, line  # the line is cut at 240 characters
+    assert "FAILED" not in out and any(line.startswith("mass_matrix") and "agree" in line for line in out.splitlines())
+
+
+def test_pybullet_on_a_floating_body_without_moving_joints_compares_what_exists(capsys, tmp_path):
+    # iris_simple's and quadrotor_base's class: PyBullet's calculateJacobian raises on a body without DoF
+    code, out, err = run(capsys, "check", str(DATA / "one_link.urdf"), "--floating-base", "--engines", "pybullet",
+                         "--samples", "2", "--cache", str(tmp_path / "c"))
+    assert code == 0, out + err
+    assert _not_compared(out, "jacobian") == (
+        "not compared: pybullet (aligned) jacobian: calculateJacobian refuses a body without moving joints "
+        "(\"[numDof] needs to be positive\": its count of DoF leaves out a floating base's six)")
+    compared = {line.split()[0] for line in out.splitlines() if "reference/pybullet" in line and "agree" in line}
+    assert {"mass_matrix", "bias", "forward_dynamics", "link_position", "center_of_mass"} <= compared, out
+
+
+def test_report_on_romeo_refuses_its_forward_dynamics_in_one_line_and_passes(capsys, tmp_path):
+    # romeo.urdf's 24 finger joints move links of mass 0 and a zero tensor: before, 4 engines' rows failed
+    out_dir = tmp_path / "r"
+    code, out, _ = run(capsys, "report", "--robots", "romeo", "--engines", "pinocchio", "--modes", "aligned",
+                       "--samples", "2", "--no-timing", "--skip", "identities,simulate,loops", "--out", str(out_dir),
+                       "--cache", str(tmp_path / "c"))
+    assert code == 0 and out.splitlines()[-1].startswith("PASS: aligned: 1 agree"), out
+    md = (out_dir / "report.md").read_text()
+    assert ("- forward_dynamics is not compared on any engine (not defined for romeo.urdf: M(q) is singular at every "
+            "q, 24 joints moving no inertia ('LHand', 'LFinger12', 'LFinger13' and 21 more: ") in md
+    assert "does not provide forward_dynamics" not in md
