@@ -21,7 +21,7 @@ INSTALLED = [e for e, v in engines.available().items() if v]
 TOL = 1e-9  # exact statements about O(1) numbers, through double-precision engines
 # engines without an energy call (the rules on energies cannot be checked on them)
 NO_ENERGY = {"pybullet": "PyBullet has no call for kinetic or potential energy",
-             "idyntree": "iDynTree's KinDynComputations has no call for kinetic or potential energy"}
+             "idyntree": "iDynTree has no call for kinetic or potential energy"}
 
 
 def load(engine, robot):

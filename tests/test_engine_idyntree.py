@@ -15,6 +15,7 @@ pytest.importorskip("idyntree")
 
 import reference as rd  # noqa: E402
 from harness import engines  # noqa: E402
+from harness.engines.base import GRAVITY  # noqa: E402
 from harness.sampling import sample_states  # noqa: E402
 from harness.worker import TIMED  # noqa: E402
 from models.catalog import get  # noqa: E402
@@ -76,13 +77,41 @@ def test_aligned_body_parameters_are_the_urdfs(robot):
             assert_close(got[body][key], want[body][key], RTOL, f"{robot} {body} {key}", scale=1.0)
 
 
-def test_velocity_representation_is_body_fixed():
-    """The adapter switches KinDynComputations from its default (MIXED) to BODY_FIXED."""
+def test_the_free_functions_give_what_kindyncomputations_gives():
+    """The adapter runs the algorithms KinDynComputations runs, body-fixed, without it (which would
+    allocate three (6 + n)² matrices on loading): on solo12 (a floating base) its native mass matrix,
+    bias, gravity and inverse dynamics are KinDynComputations' in its BODY_FIXED representation, bit for
+    bit, and its body-fixed Jacobian of each leaf is KinDynComputations' ``getFrameFreeFloatingJacobian``."""
     import idyntree.bindings as idt
 
-    assert idt.KinDynComputations().getFrameVelocityRepresentation() == idt.MIXED_REPRESENTATION
-    idyn, _ = pair("solo12")
-    assert idyn.kd.getFrameVelocityRepresentation() == idt.BODY_FIXED_REPRESENTATION
+    idyn, ref = pair("solo12")
+    assert not any(isinstance(x, idt.KinDynComputations) for x in vars(idyn).values())
+    kd = idt.KinDynComputations()
+    assert kd.loadRobotModel(idyn.idm) and kd.setFloatingBase(idyn.base_link)
+    kd.setFrameVelocityRepresentation(idt.BODY_FIXED_REPRESENTATION)
+    s = sample_states(ref.model, 1, 5)[0]
+    pose, joints, twist, rates, _ = idyn._state(s.q, s.v)
+    kd.setRobotState(pose, joints, twist, rates, idt.Vector3.FromPython(GRAVITY))
+    native = idyn.native_calls(s.q, s.v, s.a, s.tau)
+    M = idt.MatrixDynSize(6 + idyn.n, 6 + idyn.n)
+    assert kd.getFreeFloatingMassMatrix(M) and np.array_equal(native["mass_matrix"]().toNumPy(), M.toNumPy())
+    torques = idt.FreeFloatingGeneralizedTorques(idyn.idm)
+    base_acc, joint_acc = (np.r_[idyn.Ad @ s.a[:6]], np.asarray(s.a[6:]))  # solo12: the free joint first
+    joint_acc = joint_acc[np.argsort(idyn.dof)]
+    for name, call in [("bias", lambda: kd.generalizedBiasForces(torques)),
+                       ("gravity", lambda: kd.generalizedGravityForces(torques)),
+                       ("inverse_dynamics", lambda: kd.inverseDynamics(
+                           idt.Vector6.FromPython(base_acc), idt.VectorDynSize.FromPython(joint_acc),
+                           idt.LinkWrenches(idyn.idm), torques))]:
+        assert call()
+        got = native[name]()
+        assert np.array_equal(got.baseWrench().toNumPy(), torques.baseWrench().toNumPy()), name
+        assert np.array_equal(got.jointTorques().toNumPy(), torques.jointTorques().toNumPy()), name
+    J = idt.MatrixDynSize(6, 6 + idyn.n)
+    for leaf in ref.model.leaf_links:
+        assert kd.getFrameFreeFloatingJacobian(leaf, J)
+        want = idyn.C.columns(J.toNumPy())
+        assert_close(idyn.jacobian(s.q, leaf, "local"), np.vstack([want[3:], want[:3]]), RTOL, leaf)
 
 
 def test_link_named_world_is_a_frame_at_the_world():
@@ -167,10 +196,11 @@ def test_zero_mass_link_loses_its_inertia_as_loaded():
 
 def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure sets iDynTree's state: the same result again after another state's closures
-    ran, a different one from the other state's. KinDynComputations has no forward dynamics."""
+    ran, a different one from the other state's. No forward dynamics (iDynTree's moves every base), no
+    Jacobian (the bindings have no free function for it)."""
     idyn, ref = pair("solo12")
     first, second = (idyn.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
-    assert set(first) == set(TIMED) - {"forward_dynamics"}
+    assert set(first) == set(TIMED) - {"forward_dynamics", "jacobian"}
 
     def arrays(out):
         if isinstance(out, list):  # Transforms

@@ -1,9 +1,19 @@
-"""iDynTree adapter (``KinDynComputations``, body-fixed velocity representation).
+"""iDynTree adapter: iDynTree's free-function algorithms on its model, body-fixed, without ``KinDynComputations``.
 
-Quirks converted here: ``KinDynComputations`` defaults to the MIXED velocity representation (base
-velocity of the base origin in world axes, angular velocity in world axes); with
-``BODY_FIXED_REPRESENTATION``, set here, the base twist is [v, ω] in the base frame, linear-first,
-as in the convention, and its generalized forces are [force, torque] in the base frame. Every model
+What it calls, and why: ``KinDynComputations`` allocates three (6 + n)² double matrices on loading a
+model whatever is asked (its mass matrix, Coriolis matrix and mass-matrix derivative buffers: 574 MB
+at n = 5000) and keeps its own copy of the model (117 MB there): its worker peaked at 1313 MB on the
+5000-link chain (``benchmarks/deep_chain.py``). The adapter calls the algorithms KinDynComputations
+itself runs, on buffers sized O(n) (a mass matrix only while one is asked): ``ForwardPositionKinematics``
+(link poses), ``ForwardVelAccKinematics`` then ``RNEADynamicPhase`` (bias, gravity at zero velocity,
+inverse dynamics; gravity enters as the base's proper acceleration, ``a_base − [ᴮR_W g; 0]``, as in
+KinDynComputations), ``CompositeRigidBodyAlgorithm`` (the mass matrix; the centre of mass from its
+base composite inertia, as ``getCenterOfMassPosition`` takes it), all on a ``Traversal`` rooted at the
+base link. Their base velocity and wrench are body-fixed, [v, ω] linear-first in the base link frame,
+as in the convention (KinDynComputations' BODY_FIXED representation: no conversion). The bindings
+expose no free Jacobian function: the frame Jacobian is ``FreeFloatingJacobianUsingLinkPos``'s loop
+(iDynTree's ``Jacobians.cpp``) written here over iDynTree's own objects: the adjoint of iDynTree's link
+poses times each joint's ``getMotionSubspaceVector``. Every model
 is free-floating: a fixed base is the joint block of the free-floating quantities at zero base
 velocity and acceleration, the base placed where the URDF root frame is the world. Joint
 coordinates are mapped by name (each joint's DOF offset). iDynTree's URDF parser turns a link
@@ -11,19 +21,19 @@ without mass that hangs off a fixed joint (a leaf, or a massless root such as a 
 ``world``) into an *additional frame* of the link it is welded to, and drops its rotational
 inertia; the floating base is the link that holds the URDF root frame, and its pose and twist are
 moved there by the constant transform between them (twists by the adjoint, forces by its
-transpose). Jacobians come body-fixed and linear-first: rows swapped to [ω; v] and, for the world
-frame, rotated by the link's orientation. ``getCenterOfMassPosition`` counts the links welded to the
-world (taken out here). KinDynComputations has no forward dynamics (iDynTree's lower-level
-``ArticulatedBodyAlgorithm`` takes a free-floating state and no gravity), no kinetic or potential
-energy and no time stepping: forward dynamics solves iDynTree's M v̇ = τ − b (Cholesky), ``simulate`` runs the
+transpose). Jacobians come linear-first, of the link frame in its own axes or world-aligned: rows
+swapped to [ω; v]. The base composite inertia counts the links welded to the world (taken out of
+the centre of mass here). iDynTree's forward dynamics, ``ArticulatedBodyAlgorithm``, moves the base
+of every model (a fixed base too), and iDynTree has no kinetic or potential energy and no time
+stepping: forward dynamics solves iDynTree's M v̇ = τ − b (Cholesky), ``simulate`` runs the
 project's integrators on it, energies are unsupported. Its dynamics have no joint damping,
 friction or mimic coupling, whatever the URDF says.
 
 Import behaviour (``as_loaded`` reports it per body in ``notes``): a link with zero mass but
 non-zero rotational inertia (bolt's feet) becomes a frame, its inertia dropped. ``aligned`` writes
 the URDF's inertias, fused per body (read with yourdfpy; on the iDynTree link that holds the body's
-first link frame, zero on the links welded to it) into the model before ``KinDynComputations`` loads
-it, which brings such an inertia back.
+first link frame, zero on the links welded to it) into the model before any algorithm runs on it,
+which brings such an inertia back.
 """
 
 from __future__ import annotations
@@ -39,7 +49,6 @@ from .base import GRAVITY, CoordinateMap, Engine, free_flyer_split, native_outpu
 
 import idyntree.bindings as idt  # noqa: E402  (the adapter imports only its own engine)
 
-BODY_FIXED = idt.BODY_FIXED_REPRESENTATION
 
 
 class IdyntreeEngine(Engine):
@@ -47,15 +56,15 @@ class IdyntreeEngine(Engine):
     # iDynTree has no time stepping: the project's explicit schemes on iDynTree's forward dynamics
     integrators = ("semi_implicit_euler", "explicit_euler", "rk4")
     converts = (
-        "Velocity representation set to BODY_FIXED (iDynTree's default is MIXED): base twist [v, ω] in the "
-        "base frame, as in the convention.",
+        "iDynTree's free functions take and give the base twist and wrench body-fixed, [v, ω] in the base "
+        "link frame, as in the convention (KinDynComputations' default, MIXED, is not used).",
         "Joint coordinates are mapped by name (each joint's DOF offset).",
         "A fixed base is the joint block of iDynTree's free-floating quantities at rest, the URDF root frame "
         "placed at the world.",
         "Links iDynTree's parser makes additional frames (massless links on fixed joints) are read through "
         "the link that holds them; a floating base is moved there by a constant adjoint.",
-        "Jacobians: body-fixed and linear-first, swapped to angular-first and rotated into world axes.",
-        "Forward dynamics solves iDynTree's M v̇ = τ − b (KinDynComputations has none).",
+        "Jacobians: linear-first, swapped to angular-first.",
+        "Forward dynamics solves iDynTree's M v̇ = τ − b (its ArticulatedBodyAlgorithm moves every base).",
     )
     known_traits = {
         "inertia_zeroed": "iDynTree's parser turns a link with zero mass on a fixed joint into a frame and "
@@ -82,17 +91,19 @@ class IdyntreeEngine(Engine):
         self._map_frames()
         if mode == "aligned":
             self._put_back_inertias()
-        self.kd = idt.KinDynComputations()
-        if not self.kd.loadRobotModel(self.idm) or not self.kd.setFloatingBase(self.base_link):
-            raise self.error("KinDynComputations cannot load iDynTree's model")
-        self.kd.setFrameVelocityRepresentation(BODY_FIXED)
+        self.traversal = idt.Traversal()
+        if not self.idm.computeFullTreeTraversal(self.traversal, self.idm.getLinkIndex(self.base_link)):
+            raise self.error(f"iDynTree cannot build a traversal of its model from {self.base_link!r}")
         self._map_joints()
         self.n = self.idm.getNrOfDOFs()
-        self._bias = idt.FreeFloatingGeneralizedTorques(self.idm)
-        self._wrenches = idt.LinkWrenches(self.idm)
-        self._wrenches.zero()
-        self._J = idt.MatrixDynSize(6, 6 + self.n)
-        self._gravity = idt.Vector3.FromPython(GRAVITY)
+        m = self.idm  # the algorithms' buffers, each O(n)
+        self._pos, self._vel, self._acc = idt.FreeFloatingPos(m), idt.FreeFloatingVel(m), idt.FreeFloatingAcc(m)
+        self._link_pos, self._link_vel, self._link_acc = idt.LinkPositions(m), idt.LinkVelArray(m), idt.LinkAccArray(m)
+        self._wrenches, self._internal = idt.LinkWrenches(m), idt.LinkWrenches(m)
+        self._wrenches.zero()  # no external wrench
+        self._crb = idt.LinkInertias(m)
+        self._paths = {}  # link index -> its path to the base (_path)
+        self._out = idt.FreeFloatingGeneralizedTorques(m)
         self._set(rd.neutral_configuration(self.model))
         self._welded = self._welded_to_world()
         if mode == "as_loaded":
@@ -168,8 +179,9 @@ class IdyntreeEngine(Engine):
 
     # -- conversions at the boundary
     def _state(self, q, v=None):
-        """``setRobotState``'s arguments as iDynTree objects (from numpy arrays the bindings take ~20 µs
-        more a call): base pose, joint positions, body-fixed base twist, joint velocities, gravity."""
+        """iDynTree's state objects: base link pose, joint positions, body-fixed base twist, joint velocities,
+        and the proper acceleration of gravity in the base link frame, ``[−ᴮR_W g; 0]`` (what the base's
+        acceleration is offset by: iDynTree's RNEA takes no gravity)."""
         q = np.asarray(q, float)
         v = np.zeros(self.nv) if v is None else np.asarray(v, float)
         s, ds = np.zeros(self.n), np.zeros(self.n)
@@ -180,51 +192,66 @@ class IdyntreeEngine(Engine):
             p, (x, y, z, w), v_base, omega = free_flyer_split(q[i:i + 7], v[c:c + 6])
             world_T_root[:3, :3], world_T_root[:3, 3] = quat_to_matrix(np.array([x, y, z, w])), p
             twist = self.Ad @ np.r_[v_base, omega]
-        world_T_base = idt.Transform()
-        world_T_base.fromHomogeneousTransform(idt.Matrix4x4(world_T_root @ self.root_T_base))
-        return (world_T_base, idt.VectorDynSize.FromPython(s), idt.Twist.FromPython(twist),
-                idt.VectorDynSize.FromPython(ds), self._gravity)
+        world_T_base = world_T_root @ self.root_T_base
+        pose = idt.Transform()
+        pose.fromHomogeneousTransform(idt.Matrix4x4(world_T_base))
+        gravity = np.r_[-world_T_base[:3, :3].T @ GRAVITY, np.zeros(3)]
+        return (pose, idt.JointPosDoubleArray.FromPython(s), idt.Twist.FromPython(twist),
+                idt.JointDOFsDoubleArray.FromPython(ds), gravity)
 
     def _set(self, q, v=None):
-        self.kd.setRobotState(*self._state(q, v))
+        """Writes the state into iDynTree's position and velocity objects; returns gravity's proper acceleration."""
+        pose, s, twist, ds, gravity = self._state(q, v)
+        self._pos.worldBasePos, self._pos.jointPos, self._vel.baseVel, self._vel.jointVel = pose, s, twist, ds
+        return gravity
 
-    def _accelerations(self, a):
-        """``inverseDynamics``'s base acceleration (body-fixed) and joint accelerations."""
-        a = np.asarray(a, float)
-        base_acc, dds = np.zeros(6), np.zeros(self.n)
-        dds[self.dof] = a[self.v_scalar]
-        if self.free is not None:
-            c = self.free[1]
-            base_acc = self.Ad @ a[c:c + 6]  # a constant transform: no velocity-product term
-        return idt.Vector6.FromPython(base_acc), idt.VectorDynSize.FromPython(dds)
+    def _accelerations(self, a, gravity):
+        """iDynTree's proper accelerations: the base link's, body-fixed, offset by ``gravity``
+        (:meth:`_state`), and the joints'."""
+        base_acc, dds = gravity.copy(), np.zeros(self.n)
+        if a is not None:
+            a = np.asarray(a, float)
+            dds[self.dof] = a[self.v_scalar]
+            if self.free is not None:
+                c = self.free[1]
+                base_acc += self.Ad @ a[c:c + 6]  # a constant transform: no velocity-product term
+        return idt.SpatialAcc.FromPython(base_acc), idt.JointDOFsDoubleArray.FromPython(dds)
 
-    def _generalized(self, base, joints):
+    def _rnea(self, base_acc, dds):
+        """iDynTree's inverse dynamics at the state set: ``ForwardVelAccKinematics`` (link twists and
+        proper accelerations), ``RNEADynamicPhase`` (no external wrench) into ``self._out``."""
+        self._acc.baseAcc, self._acc.jointAcc = base_acc, dds
+        idt.ForwardVelAccKinematics(self.idm, self.traversal, self._pos, self._vel, self._acc, self._link_vel,
+                                    self._link_acc)
+        idt.RNEADynamicPhase(self.idm, self.traversal, self._pos.jointPos, self._link_vel, self._link_acc,
+                             self._wrenches, self._internal, self._out)
+        return self._out
+
+    def _crba(self):
+        """iDynTree's ``CompositeRigidBodyAlgorithm`` at the position set: its (6 + n)² mass matrix, made
+        here and not kept (200 MB at n = 5000), and each link's composite inertia in ``self._crb``."""
+        M = idt.FreeFloatingMassMatrix(self.idm)
+        idt.CompositeRigidBodyAlgorithm(self.idm, self.traversal, self._pos.jointPos, self._crb, M)
+        return M
+
+    def _generalized(self, out):
         """The convention's generalized force from iDynTree's base wrench (base link) and joint torques
         (the base's: the dual of v_b = Ad v_r)."""
-        return self.C.force(np.r_[base, joints])
+        return self.C.force(np.r_[out.baseWrench().toNumPy(), out.jointTorques().toNumPy()])
 
     # -- quantities
     def mass_matrix(self, q):
         self._set(q)
-        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)  # not kept: (6 + n)² doubles, 200 MB at n = 5000
-        self.kd.getFreeFloatingMassMatrix(M)
-        return self.C.congruence(M.toNumPy())
+        return self.C.congruence(self._crba().toNumPy())  # iDynTree's buffer freed on return
 
     def bias(self, q, v):
-        self._set(q, v)
-        self.kd.generalizedBiasForces(self._bias)
-        return self._generalized(self._bias.baseWrench().toNumPy(), self._bias.jointTorques().toNumPy())
+        return self.inverse_dynamics(q, v, None)
 
     def gravity(self, q):
-        self._set(q)
-        self.kd.generalizedGravityForces(self._bias)
-        return self._generalized(self._bias.baseWrench().toNumPy(), self._bias.jointTorques().toNumPy())
+        return self.inverse_dynamics(q, None, None)  # at zero velocity
 
     def inverse_dynamics(self, q, v, a):
-        self._set(q, v)
-        out = idt.FreeFloatingGeneralizedTorques(self.idm)
-        self.kd.inverseDynamics(*self._accelerations(a), self._wrenches, out)
-        return self._generalized(out.baseWrench().toNumPy(), out.jointTorques().toNumPy())
+        return self._generalized(self._rnea(*self._accelerations(a, self._set(q, v))))
 
     def forward_dynamics(self, q, v, tau):
         """iDynTree's M v̇ = τ − b solved by Cholesky, M factorized in place (one copy of it: 200 MB at nv = 5000)."""
@@ -241,86 +268,132 @@ class IdyntreeEngine(Engine):
         system = schemes.System(self.model, self.forward_dynamics, np.asarray(tau, float))
         return schemes.simulate(system, q0, v0, dt, steps, self._integrator(integrator))
 
+    def _link_poses(self):
+        """iDynTree's ``ForwardPositionKinematics`` at the position set into ``self._link_pos``."""
+        idt.ForwardPositionKinematics(self.idm, self.traversal, self._pos, self._link_pos)
+        return self._link_pos
+
+    def _world_T(self, link):
+        """The URDF ``link``'s world pose (4 × 4) from iDynTree's pose of the link that holds its frame."""
+        k, link_T_frame = self.holder[link]
+        return self._link_pos(k).asHomogeneousTransform().toNumPy() @ link_T_frame
+
     def link_poses(self, q):
         self._set(q)
-        return {name: self.kd.getWorldTransform(name).asHomogeneousTransform().toNumPy() for name in self.link_names}
+        self._link_poses()
+        return {name: self._world_T(name) for name in self.link_names}
 
-    def jacobian(self, q, link, frame="world"):
-        self._set(q)
-        if not self.kd.getFrameFreeFloatingJacobian(link, self._J):
-            raise self.error(f"link {link!r} has no iDynTree frame")
-        J = self.C.columns(self._J.toNumPy())
-        J = np.vstack([J[3:], J[:3]])  # linear-first -> angular-first, both in the link's axes
-        if frame == "world":
-            R = self.kd.getWorldTransform(link).getRotation().toNumPy()
-            J = np.vstack([R @ J[:3], R @ J[3:]])
+    def _path(self, k):
+        """``[(link, its parent joint's first column, the joint's motion subspace vectors)]`` from link
+        ``k`` up to the base, in iDynTree's traversal (kept per link: a third of the Jacobian's time on panda)."""
+        if k not in self._paths:
+            traversal, path, link = self.traversal, [], k
+            while link != traversal.getBaseLink().getIndex():
+                parent = traversal.getParentLinkFromLinkIndex(link).getIndex()
+                joint = traversal.getParentJointFromLinkIndex(link)
+                path.append((link, 6 + joint.getDOFsOffset(),
+                             [joint.getMotionSubspaceVector(i, link, parent) for i in range(joint.getNrOfDOFs())]))
+                link = parent
+            self._paths[k] = path
+        return self._paths[k]
+
+    def _jacobian(self, k, jac_X_world):
+        """iDynTree's ``FreeFloatingJacobianUsingLinkPos`` (``Jacobians.cpp``; the Python bindings do not
+        expose it), at the link poses computed, of a frame on link ``k`` seen from ``jac_X_world`` (an
+        iDynTree Transform): the base columns the adjoint of ``jac_X_world · world_H_base`` (a body-fixed
+        base twist), each joint's on the path to the base ``jac_X_world · world_H_child`` applied to the
+        joint's ``getMotionSubspaceVector``; linear-first, over iDynTree's 6 + n coordinates."""
+        poses = self._link_pos
+        J = np.zeros((6, 6 + self.n))
+        J[:, :6] = (jac_X_world * poses(self.traversal.getBaseLink().getIndex())).asAdjointTransform().toNumPy()
+        for link, column, subspace in self._path(k):
+            X = jac_X_world * poses(link)
+            for i, S in enumerate(subspace):
+                J[:, column + i] = (X * S).toNumPy()
         return J
 
-    def center_of_mass(self, q):
-        """iDynTree's centre of mass of all links, with the links welded to the world taken out."""
+    def _frame_jacobian(self, link, frame):
+        """:meth:`_jacobian` of the URDF ``link``'s frame at the position set, in the frame's own axes
+        (``frame="local"``) or in world axes at its origin (``"world"``)."""
+        self._link_poses()
+        world_T_frame = self._world_T(link)
+        jac_T_world = np.eye(4)
+        if frame == "world":
+            jac_T_world[:3, 3] = -world_T_frame[:3, 3]
+        else:
+            jac_T_world = np.linalg.inv(world_T_frame)
+        X = idt.Transform()
+        X.fromHomogeneousTransform(idt.Matrix4x4(jac_T_world))
+        return self._jacobian(self.holder[link][0], X)
+
+    def jacobian(self, q, link, frame="world"):
+        if link not in self.holder:
+            raise self.error(f"link {link!r} has no iDynTree frame")
         self._set(q)
+        J = self.C.columns(self._frame_jacobian(link, frame))
+        return np.vstack([J[3:], J[:3]])  # linear-first -> angular-first
+
+    def center_of_mass(self, q):
+        """iDynTree's centre of mass of all links (the base link's composite inertia from
+        ``CompositeRigidBodyAlgorithm``, as KinDynComputations' ``getCenterOfMassPosition`` takes it),
+        with the links welded to the world taken out."""
+        self._set(q)
+        self._crba()
+        X = self._pos.worldBasePos.asHomogeneousTransform().toNumPy()
+        base = self._crb(self.traversal.getBaseLink().getIndex())
         m_welded, first_moment = self._welded
-        m = self.idm.getTotalMass()
-        return (m * self.kd.getCenterOfMassPosition().toNumPy() - first_moment) / (m - m_welded)
+        com = X[:3, :3] @ base.getCenterOfMass().toNumPy() + X[:3, 3]
+        return (base.getMass() * com - first_moment) / (base.getMass() - m_welded)
 
     def _welded_to_world(self):
-        """``(mass, Σ m c)`` of the iDynTree links holding links welded to the world (fixed base only)."""
+        """``(mass, Σ m c)`` of the iDynTree links holding links welded to the world (fixed base only), at
+        the state set."""
         links = {self.holder[name][0] for name, (b, _) in self.model.links.items() if b < 0}
-        m, first = 0.0, np.zeros(3)
+        poses, m, first = self._link_poses(), 0.0, np.zeros(3)
         for k in links:
             inertia = self.idm.getLink(k).getInertia()
-            X = self.kd.getWorldTransform(k).asHomogeneousTransform().toNumPy()
+            X = poses(k).asHomogeneousTransform().toNumPy()
             mass = inertia.getMass()
             m, first = m + mass, first + mass * (X[:3, :3] @ inertia.getCenterOfMass().toNumPy() + X[:3, 3])
         return m, first
 
     def native_calls(self, q, v, a, tau, link=None):
-        """iDynTree's KinDynComputations on its own state (``setRobotState`` with the base pose, joint
-        positions, body-fixed base twist, joint velocities and gravity, converted once into iDynTree's
-        types; each closure sets it): ``getFreeFloatingMassMatrix``, ``generalizedBiasForces``,
-        ``generalizedGravityForces``, ``inverseDynamics``, every link's ``getWorldTransform``,
-        ``getFrameFreeFloatingJacobian`` (body-fixed); each returns the iDynTree object it filled. No
-        forward dynamics: KinDynComputations has none."""
-        kd, J, bias, wrenches = self.kd, self._J, self._bias, self._wrenches
-        M = idt.MatrixDynSize(6 + self.n, 6 + self.n)
-        state, (base_acc, dds) = self._state(q, v), self._accelerations(a)
-        out = idt.FreeFloatingGeneralizedTorques(self.idm)
-        names, link = list(self.link_names), self._native_link(link)
+        """iDynTree's algorithms as the adapter calls them, on iDynTree's state objects converted once
+        (base pose, joint positions, body-fixed base twist, joint velocities; each closure writes them
+        into iDynTree's position and velocity objects): ``CompositeRigidBodyAlgorithm`` (a new (6 + n)²
+        mass matrix each call, as the adapter makes it), ``ForwardVelAccKinematics`` and
+        ``RNEADynamicPhase`` (bias, gravity at zero velocity, inverse dynamics),
+        ``ForwardPositionKinematics`` and every link's pose; each returns the iDynTree object it filled. No
+        Jacobian: the bindings have no free function for it (the adapter's, :meth:`_jacobian`, is a Python
+        loop over iDynTree's transforms, 60-120 µs on panda where KinDynComputations' took 3 µs: not
+        iDynTree's cost). No forward dynamics: iDynTree's moves every base."""
+        pos, vel = self._pos, self._vel
+        moving, at_rest = self._state(q, v), self._state(q)
+        gravity = moving[-1]
+        frames = [(self.holder[name][0], self.idm.getFrameTransform(self.idm.getFrameIndex(name)))
+                  for name in self.link_names]
 
-        def at():
-            kd.setRobotState(*state)
+        def at(state):
+            pos.worldBasePos, pos.jointPos, vel.baseVel, vel.jointVel = state[:4]
 
         def mass_matrix():
-            at()
-            kd.getFreeFloatingMassMatrix(M)
-            return M
+            at(moving)
+            return self._crba()
 
-        def bias_forces():
-            at()
-            kd.generalizedBiasForces(bias)
-            return bias
-
-        def gravity_forces():
-            at()
-            kd.generalizedGravityForces(bias)
-            return bias
-
-        def inverse_dynamics():
-            at()
-            kd.inverseDynamics(base_acc, dds, wrenches, out)
-            return out
+        def rnea(state, accelerations):
+            def call():
+                at(state)
+                return self._rnea(*accelerations)
+            return call
 
         def link_poses():
-            at()
-            return [kd.getWorldTransform(name) for name in names]
+            at(moving)
+            poses = self._link_poses()
+            return [poses(j) * X for j, X in frames]
 
-        def jacobian():
-            at()
-            kd.getFrameFreeFloatingJacobian(link, J)
-            return J
-
-        return {"mass_matrix": mass_matrix, "bias": bias_forces, "gravity": gravity_forces,
-                "inverse_dynamics": inverse_dynamics, "link_poses": link_poses, "jacobian": jacobian}
+        return {"mass_matrix": mass_matrix, "bias": rnea(moving, self._accelerations(None, gravity)),
+                "gravity": rnea(at_rest, self._accelerations(None, gravity)),
+                "inverse_dynamics": rnea(moving, self._accelerations(a, gravity)), "link_poses": link_poses}
 
     def body_parameters(self):
         """Per reference body, the iDynTree links holding its links, fused: Σ Xᵀ I X of each holder's
