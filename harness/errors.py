@@ -1,4 +1,5 @@
-"""One helper for every layer (adapters included): an exception as one line of a report or table."""
+"""Helpers for every layer (adapters included): an exception as one line of a report or table, and
+how far apart two arrays are, measured without an array of their size beside them."""
 
 from __future__ import annotations
 
@@ -21,9 +22,28 @@ def abs_max(x, axis=None):
     return np.maximum(np.max(x, axis=axis), -np.min(x, axis=axis)) + 0.0  # + 0.0: no -0.0 where x is zero
 
 
-def relative_error(a, b, axis=None):
+# numbers of a difference taken at once (8 MB): a 5000-link chain's a - b was 200 MB in the CLI's process
+BLOCK = 1 << 20
+
+
+def abs_max_difference(a, b, axis=None):
+    """``abs_max(a - b, axis)`` (``axis``: None, or every axis but the first: one maximum per sample)
+    with ``a - b`` taken :data:`BLOCK` numbers at a time, never as a whole: rows of one sample at once."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size <= BLOCK or a.ndim < 2 or a.shape != b.shape or axis not in (None, tuple(range(1, a.ndim))):
+        return abs_max(a - b, axis)
+    if axis is None:
+        return abs_max_difference(a, b, tuple(range(1, a.ndim))).max()
+    rows = max(1, BLOCK // max(1, a[0, 0].size))
+    return np.array([max(abs_max(x[j:j + rows] - y[j:j + rows]) for j in range(0, len(x), rows))
+                     for x, y in zip(a, b)])
+
+
+def relative_error(a, b, axis=None, difference=None):
     """``max |a - b| / max(max |a|, max |b|)`` (over ``axis``, default all): the largest difference
-    relative to the larger magnitude of the two (one temporary array, ``a - b``)."""
+    relative to the larger magnitude of the two, ``difference`` (:func:`abs_max_difference`) where
+    the caller has it; no array of the size of ``a`` is made."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     scale = np.maximum(abs_max(a, axis), abs_max(b, axis))
-    return abs_max(a - b, axis) / np.maximum(scale, 1e-300)
+    difference = abs_max_difference(a, b, axis) if difference is None else difference
+    return difference / np.maximum(scale, 1e-300)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from harness.errors import abs_max, relative_error
+from harness.errors import abs_max_difference, relative_error
 
 # two correct double-precision implementations of one rigid-body model agree to this, relative
 # (or in metres and radians for poses)
@@ -66,7 +66,8 @@ class Quantity:
     def errors(self, a: np.ndarray, b: np.ndarray, reference: dict | None = None):
         """Per sample (first axis): ``(max absolute error, error relative to the larger magnitude)``."""
         per_sample = tuple(range(1, np.ndim(a)))  # not reshaped: an engine's F-ordered M would be copied
-        return abs_max(a - b, per_sample), relative_error(a, b, axis=per_sample)
+        difference = abs_max_difference(a, b, per_sample)
+        return difference, relative_error(a, b, per_sample, difference)
 
 
 @dataclass(frozen=True)

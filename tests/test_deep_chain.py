@@ -80,6 +80,35 @@ def test_a_worker_writes_each_quantitys_values_as_they_come_and_keeps_none(tmp_p
     assert all(np.array_equal(read[k], held[k]) for k in held)
 
 
+@pytest.mark.parametrize("layout", ["C", "F"])
+def test_two_engines_values_are_compared_without_an_array_of_their_size(layout):
+    """The CLI compares each pair's mass matrices (200 MB each at nv = 5000) block by block: the error
+    measures (absolute, relative; per sample) are those of the whole a - b, and what is allocated at
+    once is one block's difference (8 MB), not one of the array's size (that was 200 MB of the CLI's
+    peak on the 5000-link chain)."""
+    import tracemalloc
+
+    from harness.errors import BLOCK, abs_max, abs_max_difference
+    from harness.quantities import QUANTITIES
+
+    rng = np.random.default_rng(0)
+    a = np.asarray(rng.normal(size=(2, 1200, 1200)), order=layout)
+    b = a + rng.normal(size=a.shape) * 1e-12
+    b[1, 1199, 3] += 1.0  # in the last block of the second sample
+    assert a[0].size > BLOCK  # more than one block a sample
+    want = abs_max(a - b, (1, 2))
+    tracemalloc.start()
+    try:
+        abs_err, rel_err = QUANTITIES["mass_matrix"].errors(a, b)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert np.array_equal(abs_err, want) and abs_err[1] == pytest.approx(1.0)
+    assert np.allclose(rel_err, want / np.maximum(abs_max(a, (1, 2)), abs_max(b, (1, 2))), rtol=1e-15)
+    assert abs_max_difference(a, b) == want.max()
+    assert peak <= 1.05 * 8 * BLOCK < a.nbytes / 2, peak
+
+
 def test_the_reference_mass_matrix_and_forward_dynamics_build_no_table_of_every_entry(tmp_path):
     """CRBA's M and the dense forward dynamics of a chain (M full) walk the tree: the packed pattern's
     row and col of every entry (12.5 million each at 5000 links) are never built."""
