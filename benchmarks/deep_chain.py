@@ -72,6 +72,8 @@ def run(links: int, engines: str, out=sys.stdout) -> dict:
     for engine, w in workers.items():
         verdict = data["verdicts"].get("aligned", {}).get(engine, {}).get("verdict", "(the reference)")
         print(f"    {engine:10} {w['seconds']:6.1f} s  peak {w['peak_rss_mb']:6.0f} MB  {verdict}", file=out)
+        if w.get("memory"):
+            print(f"      {w['memory']}", file=out)
     print(f"  states compared: {data['samples']}" + (f" ({data['fewer_states']})" if data.get("fewer_states") else ""),
           file=out)
     print(f"  the CLI's own process: {cli_peak:.0f} MB peak resident (the largest of the run: {largest:.0f} MB)",

@@ -581,7 +581,8 @@ def cmd_check(args) -> int:
     judged = verdicts.judge(results)
     code, line = verdicts.exit_code(judged, args.strict)
     samples, fewer = results[0].task["samples"], results[0].task.get("fewer_states")  # as many for every task
-    workers = {m: {r.engine: {"seconds": r.seconds, "peak_rss_mb": r.peak_rss_mb} for r in results
+    workers = {m: {r.engine: {"seconds": r.seconds, "peak_rss_mb": r.peak_rss_mb}
+                   | ({"memory": r.memory} if r.memory else {}) for r in results
                    if r.task["mode"] == m and r.peak_rss_mb is not None} for m in args.modes}
     if args.json:
         _write_json(args.json, {"urdf": str(path), "floating_base": args.floating_base, "samples": samples,
@@ -603,6 +604,9 @@ def cmd_check(args) -> int:
         if measured:
             print(f"workers ({mode}; a task's time, peak resident memory): "
                   + ", ".join(f"{e} {w['seconds']:.1f} s {w['peak_rss_mb']:.0f} MB" for e, w in measured.items()))
+            for engine, w in measured.items():
+                if "memory" in w:
+                    print(f"  {engine}: {w['memory']}")
     print(line, file=sys.stderr if code == 2 else sys.stdout)
     return code
 

@@ -94,6 +94,7 @@ class TaskResult:
     timings_batch: dict = field(default_factory=dict)
     traceback: str | None = None
     peak_rss_mb: float | None = None  # the worker process's peak resident memory during the task
+    memory: str | None = None  # the engine's own large allocation, as its adapter measured it (Engine.memory)
     seconds: float | None = None  # the task's wall time in its worker
     arrays: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     cached: bool = False  # read back from an earlier run's files, not measured by this one

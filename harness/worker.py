@@ -225,7 +225,7 @@ def run_task(task: dict, arrays: ArrayFile | None = None) -> TaskResult:
             body: {k: np.asarray(v).tolist() for k, v in p.items()} for body, p in engine.body_parameters().items()}
     except Exception as exc:  # noqa: BLE001
         result.body_parameters_error = one_line(exc)
-    result.notes = list(engine.notes)
+    result.notes, result.memory = list(engine.notes), engine.memory
     engine.close()
     return result
 

@@ -205,6 +205,21 @@ def test_the_idyntree_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000):
     assert chain5000["workers"]["idyntree"]["peak_rss_mb"] < GB
 
 
+@pytest.mark.skipif("drake" not in engines.available(), reason="Drake is not installed")
+def test_drake_says_what_its_system_jacobian_holds_where_it_is_large(tmp_path, monkeypatch):
+    """Drake's plant declares a 6·bodies × nv "system Jacobian" cache entry whatever is asked (1144 MB,
+    twice, at 5000 links): the adapter says so in ``memory`` (``harness check`` prints it beside the
+    worker's peak) where the entry is over ``LARGE_BYTES``, with what Finalize and the context took."""
+    from harness.engines import drake
+
+    path = _chain(tmp_path, 200)
+    assert engines.load("drake", path).memory is None  # 1.8 MB: not said (201 bodies: the root link welded to the world too)
+    monkeypatch.setattr(drake, "LARGE_BYTES", 1024**2)
+    said = engines.load("drake", path).memory
+    assert "6 × 201 × 200 doubles (2 MB)" in said and "held by the plant and again by its context" in said
+    assert "Finalize and the context took" in said
+
+
 @pytest.mark.skipif("pybullet" not in engines.available(), reason="PyBullet is not installed")
 def test_pybullet_refuses_a_body_whose_state_it_cannot_report(tmp_path):
     """PyBullet loads a chain of 128 joints but fails getBasePositionAndOrientation on it (127: fine): a

@@ -71,6 +71,9 @@ class Engine:
         self.model = rd.load_urdf(urdf_path, floating_base=floating_base)
         # what this adapter had to change or could not match, in words, for the report
         self.notes: list[str] = []
+        # where the engine itself holds a large share of its worker's memory whatever is asked: why, in
+        # words, with what the adapter measured (``harness check`` prints it beside the worker's peak)
+        self.memory: str | None = None
 
     # -- the project's coordinates
     @property

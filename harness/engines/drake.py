@@ -52,6 +52,8 @@ from pydrake.multibody.plant import MultibodyPlant  # noqa: E402
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces, SpatialInertia, UnitInertia  # noqa: E402
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator  # noqa: E402
 
+# a declared "system Jacobian" cache entry this large is said in Engine.memory
+LARGE_BYTES = 256 * 2**20
 # Drake's URDF diagnostics: "<file>:<line>: warning: <text>"
 DIAGNOSTIC = re.compile(r"^(?P<file>.*?):(?P<line>\d+): (?P<level>warning|error): (?P<text>.*)$", re.S)
 DENSITY = 1000.0  # kg/m³, the density of the sphere Drake's parser substitutes for an invalid inertia
@@ -64,6 +66,15 @@ class _Collect(logging.Handler):
 
     def emit(self, record):
         self.messages.append(record.getMessage())
+
+
+def _resident_mb() -> float | None:
+    """This process's resident memory now, MB (VmRSS; None where /proc has none)."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:"))
+    except (OSError, StopIteration):
+        return None
 
 
 def drake_inertia(mass: float, com, inertia_com) -> SpatialInertia:
@@ -121,8 +132,10 @@ class DrakeEngine(Engine):
         elif not floating_base:
             plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root))
         plant.mutable_gravity_field().set_gravity_vector(GRAVITY)
+        before = _resident_mb()
         plant.Finalize()
         self.context = plant.CreateDefaultContext()
+        self._say_system_jacobian(before)
         self._map_joints()
         self.bodies = {link: self._body(link) for link in self.link_names}
         self._force_port = plant.get_applied_generalized_force_input_port()
@@ -132,6 +145,24 @@ class DrakeEngine(Engine):
         else:
             self._note_as_loaded(path, messages)
         self._welded = self._welded_to_world()
+
+    def _say_system_jacobian(self, before: float | None) -> None:
+        """``memory``, where Drake's "system Jacobian" is large: ``MultibodyTreeSystem`` declares that cache
+        entry in ``Finalize`` whatever is asked (``multibody/tree/multibody_tree_system.cc``, Drake 1.51.1
+        and its master of August 2026 alike; no option of the plant leaves it out), one 6·bodies × nv
+        block per tree of the forest, allocated and zeroed: the plant keeps it as the entry's model value
+        and every context gets its own copy. On the 5000-link chain that is 6 × 5000 × 5000 doubles,
+        1144 MB twice (Finalize's peak 2413 MB, with its copy being made; 2446 MB after the context,
+        measured), of a worker's 2905 MB. Said with what Finalize and the context took of this process
+        (its resident memory before and after, Linux), where the entry is over :data:`LARGE_BYTES`."""
+        bodies, nv = self.plant.num_bodies() - 1, self.plant.num_velocities()  # not the world; at most one tree
+        if 6 * bodies * nv * 8 <= LARGE_BYTES:
+            return
+        after = _resident_mb()
+        took = "" if before is None or after is None else f"; Finalize and the context took {after - before:.0f} MB here"
+        self.memory = (f"Drake's MultibodyPlant declares a 'system Jacobian' cache entry of up to 6 × {bodies} × {nv} "
+                       f"doubles ({6 * bodies * nv * 8 / 2**20:.0f} MB) whatever is asked, held by the plant and "
+                       f"again by its context (no option leaves it out){took}")
 
     def _parse(self, path) -> list[str]:
         """Parse ``path`` into the plant; Drake's diagnostics are collected (not printed) and returned.
