@@ -14,6 +14,7 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,30 @@ class ArrayFile:
         """The complete file, open, for hashing."""
         self.zip.close()
         return self.file
+
+
+class StoredArrays(Mapping):
+    """A result's arrays as :meth:`TaskResult.read` gives them where some are large: those up to
+    :attr:`ArrayFile.STORED_BYTES` held, each larger one (stored uncompressed; a 5000-link chain's mass
+    matrix, 200 MB) read from the file at each access and not kept, so that a process comparing several
+    engines holds the pair it compares, not every engine's (the CLI held three mass matrices with Drake)."""
+
+    def __init__(self, path, held: dict, large: list[str]):
+        self.path, self._held, self._large = str(path), held, large
+
+    def __getitem__(self, name):
+        if name in self._held:
+            return self._held[name]
+        if name not in self._large:
+            raise KeyError(name)
+        with np.load(self.path) as z:
+            return z[name]
+
+    def __iter__(self):
+        return iter([*self._held, *self._large])
+
+    def __len__(self):
+        return len(self._held) + len(self._large)
 
 
 @dataclass
@@ -140,7 +165,8 @@ class TaskResult:
             try:
                 npz.seek(0)
                 with np.load(npz) as z:
-                    arrays = dict(z)
-                return cls(**body, arrays=arrays)
+                    large = [k for k in z.files if z.zip.getinfo(f"{k}.npy").file_size > ArrayFile.STORED_BYTES]
+                    held = {k: z[k] for k in z.files if k not in large}
+                return cls(**body, arrays=StoredArrays(f"{stem}.npz", held, large) if large else held)
             except (OSError, ValueError, TypeError) as exc:
                 raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc

@@ -264,15 +264,26 @@ def compare(results: list[TaskResult], quantities=None) -> list[dict]:
         ref = by_key.get((robot, mode, "reference"))  # its mass matrix weighs forward-dynamics errors
         for qname in quantities or QUANTITIES:
             for a, b in itertools.combinations(present, 2):
-                A, B = by_key[(robot, mode, a)].arrays, by_key[(robot, mode, b)].arrays
-                if qname not in A or qname not in B or A[qname].shape != B[qname].shape or not A[qname].size:
-                    continue
-                quantity = QUANTITIES[qname]
-                abs_err, rel_err = quantity.errors(A[qname], B[qname], ref and ref.arrays)
-                worst = float(rel_err.max())
-                rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b,
-                             "max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
-                             "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
-                             "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))})
+                row = _pair(qname, by_key[(robot, mode, a)].arrays, by_key[(robot, mode, b)].arrays, ref)
+                if row is not None:
+                    rows.append({"robot": robot, "mode": mode, "quantity": qname, "engine_a": a, "engine_b": b, **row})
     return rows
+
+
+def _pair(qname: str, A, B, ref) -> dict | None:
+    """The worst-pair table's measures of quantity ``qname`` between two engines' arrays (None where
+    either lacks it, or their shapes differ, or it is empty). Each array is read once, and let go on
+    return: a large one is read from its file at each access (:class:`~harness.results.StoredArrays`),
+    and a process comparing several engines holds one pair."""
+    if qname not in A or qname not in B:
+        return None
+    values_a, values_b = A[qname], B[qname]
+    if values_a.shape != values_b.shape or not values_a.size:
+        return None
+    quantity = QUANTITIES[qname]
+    abs_err, rel_err = quantity.errors(values_a, values_b, ref and ref.arrays)
+    worst = float(rel_err.max())
+    return {"max_abs": float(abs_err.max()), "max_rel": worst, "median_rel": float(np.median(rel_err)),
+            "tolerance": quantity.tolerance, "passed": bool(worst <= quantity.tolerance),
+            "samples": int(len(rel_err)), "worst_sample": int(np.argmax(rel_err))}
 

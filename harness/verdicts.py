@@ -83,6 +83,7 @@ def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
     reference was not run on are not judged); with ``cache_dir``, each diagnosis is stored there and read back next time."""
     refs = {(r.task["robot"], r.task["mode"]): r for r in results if r.engine == "reference"}
     setups: dict = {}
+    ref_arrays: dict = {}  # the reference's arrays once a robot and mode (large ones are read at each access)
     out = []
     for r in results:
         key = (r.task["robot"], r.task["mode"])
@@ -105,7 +106,9 @@ def judge(results: list[TaskResult], cache_dir=None) -> list[Verdict]:
         if drawn not in setups:
             setups[drawn] = _setup(refs[key])
         model, states = setups[drawn]
-        ref = _compared(refs[key].arrays)
+        if key not in ref_arrays:
+            ref_arrays[key] = _compared(refs[key].arrays)
+        ref = ref_arrays[key]
         d = diagnose_engine(model, r.task["urdf"], r.engine, states, ref, _compared(r.arrays),
                             body_parameters=r.body_parameters, notes=r.notes, known_traits=traits, cache_dir=cache_dir)
         if status is not None:  # failed on a quantity: the findings stay, the verdict says it failed
