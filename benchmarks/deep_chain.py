@@ -5,15 +5,19 @@ wall time, the time of each phase, and each engine's worker: its task's time and
     .venv/bin/python -m benchmarks.deep_chain [--links 5000] [--engines reference,pinocchio,mujoco,idyntree]
 
 Measured on the 5000-link chain (shared 2-core VM, one state; a worker's memory does not depend on the
-load, times do): the reference's worker peaks at 604 MB, Pinocchio's 367 MB and MuJoCo's 329 MB (both
-refuse), iDynTree's 1376 MB (it agrees; its KinDynComputations allocates three (6 + n)² matrices whatever
-is asked, 574 MB, its model 117 MB, and M comes back twice, its buffer and ``toNumPy``'s copy, 382 MB);
-the CLI's own process 1056 MB. The engines left out by default: Drake agrees but its worker peaks at
-3.0 GB (its MultibodyPlant declares a "system Jacobian" cache entry of 6n × nv doubles per tree, 1.14 GB
-here, held by the plant and again by its context); PyBullet refuses (no body of 128 joints or more: it
-cannot report its state; 952 MB); DART refuses (deeper than 2000 bodies; its loader took 183 s at 3000
-links). With every engine the CLI peaks at 1382 MB. ``--engines`` takes any of them. Exits with the
-check's exit code.
+load, times do): the reference's worker peaks at 542 MB, Pinocchio's 272 MB and MuJoCo's 245 MB (both
+refuse), iDynTree's 726-740 MB (it agrees; its adapter calls iDynTree's algorithms without
+KinDynComputations, whose three (6 + n)² buffers, 574 MB, made it 1313 MB; its peak is M twice, iDynTree's
+buffer and its numpy copy); the CLI's own process 783 MB (914 MB while it held both engines' M and their
+whole difference). The engines left out by default: Drake agrees but its worker peaks at 2.9 GB (its
+MultibodyPlant declares a "system Jacobian" cache entry of 6n × nv doubles per tree, 1145 MB here,
+whatever is asked, held by the plant and again by its context: printed under the engine's line);
+PyBullet refuses (no body of 128 joints or more: it cannot report its state; 870 MB); DART refuses
+(deeper than 2000 bodies; its loader took 183 s at 3000 links). With every engine the CLI peaks at 887
+MB (1261 MB while it held every agreeing engine's M and their whole differences). Wall times, this
+session: the default four 52 s at load 3.4-3.6 (74 s at 5.5); every engine 57 s at load 2.9-3.0, 83 s
+at 3.6-4.0, 96 s at 3.4-5.9 (144 s at load 8 with KinDynComputations and the CLI holding every M).
+``--engines`` takes any of them. Exits with the check's exit code.
 """
 
 from __future__ import annotations

@@ -213,18 +213,19 @@ def test_harness_check_compares_two_engines_on_a_5000_link_chain(chain5000):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ["reference", "pinocchio", "mujoco"])
+@pytest.mark.parametrize("engine", ["reference", "pinocchio", "mujoco", "idyntree"])
 def test_each_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000, engine):
+    """iDynTree's among them since its adapter calls iDynTree's algorithms without KinDynComputations
+    (whose three (6 + n)² buffers made its worker 1313 MB): 726-740 MB measured."""
     assert chain5000["workers"][engine]["peak_rss_mb"] < GB
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="iDynTree's KinDynComputations allocates three (6 + n)² matrices whatever is "
-                                       "asked (mass matrix, Coriolis matrix, mass-matrix derivative: 574 MB at nv = "
-                                       "5000, measured), its model 117 MB, and M comes back twice (its buffer and "
-                                       "toNumPy's copy, 382 MB): 1376 MB peak")
-def test_the_idyntree_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000):
-    assert chain5000["workers"]["idyntree"]["peak_rss_mb"] < GB
+def test_the_cli_stays_under_1_gb_on_a_5000_link_chain(chain5000):
+    """The CLI holds the reference's and iDynTree's results, reads each 200 MB mass matrix from its file
+    when it compares it and takes a - b block by block: 783 MB measured (914 MB holding both and the
+    whole difference)."""
+    assert chain5000["cli_peak_mb"] < GB
 
 
 @pytest.mark.skipif("drake" not in engines.available(), reason="Drake is not installed")

@@ -3,8 +3,12 @@
 What it calls, and why: ``KinDynComputations`` allocates three (6 + n)² double matrices on loading a
 model whatever is asked (its mass matrix, Coriolis matrix and mass-matrix derivative buffers: 574 MB
 at n = 5000) and keeps its own copy of the model (117 MB there): its worker peaked at 1313 MB on the
-5000-link chain (``benchmarks/deep_chain.py``). The adapter calls the algorithms KinDynComputations
-itself runs, on buffers sized O(n) (a mass matrix only while one is asked): ``ForwardPositionKinematics``
+5000-link chain (``benchmarks/deep_chain.py``), 726-740 MB with this adapter (measured in one process:
+imports 125 MB, the reference's reading of the URDF 96 MB, iDynTree's model and buffers 163 MB, then
+382 MB more while the mass matrix is asked, iDynTree's buffer and its numpy copy, as much for forward
+dynamics, M and its factor, 209 MB for the centre of mass, the CRBA's buffer, under 1 MB for the rest).
+The adapter calls the algorithms KinDynComputations itself runs, on buffers sized O(n) (a mass matrix
+only while one is asked): ``ForwardPositionKinematics``
 (link poses), ``ForwardVelAccKinematics`` then ``RNEADynamicPhase`` (bias, gravity at zero velocity,
 inverse dynamics; gravity enters as the base's proper acceleration, ``a_base − [ᴮR_W g; 0]``, as in
 KinDynComputations), ``CompositeRigidBodyAlgorithm`` (the mass matrix; the centre of mass from its
