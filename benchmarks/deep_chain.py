@@ -15,8 +15,9 @@ whatever is asked, held by the plant and again by its context: printed under the
 PyBullet refuses (no body of 128 joints or more: it cannot report its state; 870 MB); DART refuses
 (deeper than 2000 bodies; its loader took 183 s at 3000 links). With every engine the CLI peaks at 887
 MB (1261 MB while it held every agreeing engine's M and their whole differences). Wall times, this
-session: the default four 52 s at load 3.4-3.6 (74 s at 5.5); every engine 57 s at load 2.9-3.0, 83 s
-at 3.6-4.0, 96 s at 3.4-5.9 (144 s at load 8 with KinDynComputations and the CLI holding every M).
+session: the default four 39 s at load 2.6-2.9, 52 s at 3.4-3.6, 74 s at 5.5; every engine 54 s at load
+2.6-2.7, 57 s at 2.9-3.0, 83 s at 3.6-4.0, 96 s at 3.4-5.9 (144 s at load 8 with KinDynComputations and
+the CLI holding every M).
 ``--engines`` takes any of them. Exits with the check's exit code.
 """
 
