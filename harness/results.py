@@ -14,6 +14,7 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,6 +83,30 @@ class ArrayFile:
         return self.file
 
 
+class StoredArrays(Mapping):
+    """A result's arrays as :meth:`TaskResult.read` gives them where some are large: those up to
+    :attr:`ArrayFile.STORED_BYTES` held, each larger one (stored uncompressed; a 5000-link chain's mass
+    matrix, 200 MB) read from the file at each access and not kept, so that a process comparing several
+    engines holds the pair it compares, not every engine's (the CLI held three mass matrices with Drake)."""
+
+    def __init__(self, path, held: dict, large: list[str]):
+        self.path, self._held, self._large = str(path), held, large
+
+    def __getitem__(self, name):
+        if name in self._held:
+            return self._held[name]
+        if name not in self._large:
+            raise KeyError(name)
+        with np.load(self.path) as z:
+            return z[name]
+
+    def __iter__(self):
+        return iter([*self._held, *self._large])
+
+    def __len__(self):
+        return len(self._held) + len(self._large)
+
+
 @dataclass
 class TaskResult:
     """``task``: the task's description (robot, urdf, engine, mode, samples, seed, quantities, timing).
@@ -105,6 +130,7 @@ class TaskResult:
     timings_batch: dict = field(default_factory=dict)
     traceback: str | None = None
     peak_rss_mb: float | None = None  # the worker process's peak resident memory during the task
+    memory: str | None = None  # the engine's own large allocation, as its adapter measured it (Engine.memory)
     seconds: float | None = None  # the task's wall time in its worker
     arrays: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     cached: bool = False  # read back from an earlier run's files, not measured by this one
@@ -150,7 +176,8 @@ class TaskResult:
             try:
                 npz.seek(0)
                 with np.load(npz) as z:
-                    arrays = dict(z)
-                return cls(**body, arrays=arrays)
+                    large = [k for k in z.files if z.zip.getinfo(f"{k}.npy").file_size > ArrayFile.STORED_BYTES]
+                    held = {k: z[k] for k in z.files if k not in large}
+                return cls(**body, arrays=StoredArrays(f"{stem}.npz", held, large) if large else held)
             except (OSError, ValueError, TypeError) as exc:
                 raise CorruptResult(f"{path}: unreadable ({type(exc).__name__}: {exc})") from exc

@@ -80,6 +80,57 @@ def test_a_worker_writes_each_quantitys_values_as_they_come_and_keeps_none(tmp_p
     assert all(np.array_equal(read[k], held[k]) for k in held)
 
 
+@pytest.mark.parametrize("layout", ["C", "F"])
+def test_two_engines_values_are_compared_without_an_array_of_their_size(layout):
+    """The CLI compares each pair's mass matrices (200 MB each at nv = 5000) block by block: the error
+    measures (absolute, relative; per sample) are those of the whole a - b, and what is allocated at
+    once is one block's difference (8 MB), not one of the array's size (that was 200 MB of the CLI's
+    peak on the 5000-link chain)."""
+    import tracemalloc
+
+    from harness.errors import BLOCK, abs_max, abs_max_difference
+    from harness.quantities import QUANTITIES
+
+    rng = np.random.default_rng(0)
+    a = np.asarray(rng.normal(size=(2, 1200, 1200)), order=layout)
+    b = a + rng.normal(size=a.shape) * 1e-12
+    b[1, 1199, 3] += 1.0  # in the last block of the second sample
+    assert a[0].size > BLOCK  # more than one block a sample
+    want = abs_max(a - b, (1, 2))
+    tracemalloc.start()
+    try:
+        abs_err, rel_err = QUANTITIES["mass_matrix"].errors(a, b)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert np.array_equal(abs_err, want) and abs_err[1] == pytest.approx(1.0)
+    assert np.allclose(rel_err, want / np.maximum(abs_max(a, (1, 2)), abs_max(b, (1, 2))), rtol=1e-15)
+    assert abs_max_difference(a, b) == want.max()
+    assert peak <= 1.05 * 8 * BLOCK < a.nbytes / 2, peak
+
+
+def test_a_results_large_arrays_are_read_from_its_file_at_each_access_and_not_kept(tmp_path, monkeypatch):
+    """A result read back holds its small arrays and reads each one stored uncompressed (over
+    ``ArrayFile.STORED_BYTES``: a 5000-link chain's mass matrix) from its file when asked, keeping none:
+    the CLI, comparing three engines' 200 MB mass matrices, holds the pair it compares (with every engine
+    on that chain its peak went 1077 -> 887 MB, measured, where it had held all three)."""
+    from harness.results import ArrayFile, StoredArrays
+
+    monkeypatch.setattr(ArrayFile, "STORED_BYTES", 1024)
+    task = {"robot": "chain", "urdf": str(_chain(tmp_path, 20)), "floating_base": False, "engine": "reference",
+            "mode": "aligned", "samples": 2, "seed": 0, "quantities": ["mass_matrix", "bias"]}
+    held = worker.run(task)
+    held.write(tmp_path / "r")
+    read = TaskResult.read(tmp_path / "r").arrays
+    assert isinstance(read, StoredArrays) and set(read) == {"mass_matrix", "bias"} and len(read) == 2
+    assert "mass_matrix" not in read._held and "bias" in read._held  # 6400 bytes: read at each access
+    first, again = read["mass_matrix"], read["mass_matrix"]
+    assert first is not again and np.array_equal(first, held.arrays["mass_matrix"]) and np.array_equal(first, again)
+    assert read["bias"] is read["bias"]
+    with pytest.raises(KeyError):
+        read["jacobian"]
+
+
 def test_the_reference_mass_matrix_and_forward_dynamics_build_no_table_of_every_entry(tmp_path):
     """CRBA's M and the dense forward dynamics of a chain (M full) walk the tree: the packed pattern's
     row and col of every entry (12.5 million each at 5000 links) are never built."""
@@ -162,18 +213,34 @@ def test_harness_check_compares_two_engines_on_a_5000_link_chain(chain5000):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ["reference", "pinocchio", "mujoco"])
+@pytest.mark.parametrize("engine", ["reference", "pinocchio", "mujoco", "idyntree"])
 def test_each_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000, engine):
+    """iDynTree's among them since its adapter calls iDynTree's algorithms without KinDynComputations
+    (whose three (6 + n)² buffers made its worker 1313 MB): 726-740 MB measured."""
     assert chain5000["workers"][engine]["peak_rss_mb"] < GB
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="iDynTree's KinDynComputations allocates three (6 + n)² matrices whatever is "
-                                       "asked (mass matrix, Coriolis matrix, mass-matrix derivative: 574 MB at nv = "
-                                       "5000, measured), its model 117 MB, and M comes back twice (its buffer and "
-                                       "toNumPy's copy, 382 MB): 1376 MB peak")
-def test_the_idyntree_worker_stays_under_1_gb_on_a_5000_link_chain(chain5000):
-    assert chain5000["workers"]["idyntree"]["peak_rss_mb"] < GB
+def test_the_cli_stays_under_1_gb_on_a_5000_link_chain(chain5000):
+    """The CLI holds the reference's and iDynTree's results, reads each 200 MB mass matrix from its file
+    when it compares it and takes a - b block by block: 783 MB measured (914 MB holding both and the
+    whole difference)."""
+    assert chain5000["cli_peak_mb"] < GB
+
+
+@pytest.mark.skipif("drake" not in engines.available(), reason="Drake is not installed")
+def test_drake_says_what_its_system_jacobian_holds_where_it_is_large(tmp_path, monkeypatch):
+    """Drake's plant declares a 6·bodies × nv "system Jacobian" cache entry whatever is asked (1144 MB,
+    twice, at 5000 links): the adapter says so in ``memory`` (``harness check`` prints it beside the
+    worker's peak) where the entry is over ``LARGE_BYTES``, with what Finalize and the context took."""
+    from harness.engines import drake
+
+    path = _chain(tmp_path, 200)
+    assert engines.load("drake", path).memory is None  # 1.8 MB: not said (201 bodies: the root link welded to the world too)
+    monkeypatch.setattr(drake, "LARGE_BYTES", 1024**2)
+    said = engines.load("drake", path).memory
+    assert "6 × 201 × 200 doubles (2 MB)" in said and "held by the plant and again by its context" in said
+    assert "Finalize and the context took" in said
 
 
 @pytest.mark.skipif("pybullet" not in engines.available(), reason="PyBullet is not installed")
