@@ -124,41 +124,46 @@ def test_median_interval_is_the_order_statistics_of_the_binomial():
     assert median_ci(x) == (15.5, 10.0, 21.0)
 
 
-def test_rounds_interleave_and_stop_once_every_interval_is_within_target():
-    """Two calls doing the same work, the second twice over: each round times both, their ratio comes
-    out near 2 with an interval within ±3 %, and the rounds stop before the cap."""
-    work = np.random.default_rng(0).normal(size=(40, 40))
+@pytest.fixture
+def synthetic_clock(monkeypatch):
+    """Blocks timed on a synthetic clock: each call returns the CPU seconds it stands for, a block's
+    time is their sum. The rounds' logic (interleaving, intervals, who leaves when) is then tested
+    exactly, whatever else loads the machine; real timings are the benchmarks' (benchmarks/repeatability.py)."""
+    from harness import timing
 
-    def call(k):
-        for _ in range(k):
-            work @ work
+    def block(fn, args, n, start):
+        return sum(fn(*args[i % len(args)]) for i in range(start, start + n))
 
-    calls = {"one": (lambda: call(1), [()]), "two": (lambda: call(2), [()])}
+    monkeypatch.setattr(timing, "_block", block)
+
+
+def cost(seconds: float, spread: float = 0.0, seed: int = 0):
+    """A call that costs ``seconds`` times a factor drawn uniformly in [1, 1 + spread] at every call."""
+    draw = np.random.default_rng(seed)
+    return lambda: seconds * draw.uniform(1.0, 1.0 + spread)
+
+
+def test_rounds_interleave_and_stop_once_every_interval_is_within_target(synthetic_clock):
+    """Two calls, the second twice the first's cost, each within 1 %: each round times both, their
+    ratio comes out at 2 with an interval within ±3 %, and the rounds stop at the first check."""
+    calls = {"one": (cost(1e-3, 0.01, 1), [()]), "two": (cost(2e-3, 0.01, 2), [()])}
     out = time_rounds(calls, {"one": None, "two": "one"}, {"one": "q", "two": "q"}, max_rounds=41, budget_seconds=30)
     two = out["two"]
-    assert two["converged"] and two["blocks"] < 41
-    assert two["ratio_lo"] <= two["ratio"] <= two["ratio_hi"] and two["ratio"] == pytest.approx(2, rel=0.25)
+    assert two["converged"] and two["blocks"] == 9
+    assert two["ratio_lo"] <= two["ratio"] <= two["ratio_hi"] and two["ratio"] == pytest.approx(2, rel=0.02)
     assert max(two["ratio"] - two["ratio_lo"], two["ratio_hi"] - two["ratio"]) <= 0.03 * two["ratio"]
     assert out["one"]["blocks"] == two["blocks"]  # the same rounds
 
 
-def test_a_call_leaves_the_rounds_once_its_interval_is_within_target():
-    """A steady call (twice the baseline's work) and an erratic one (1 to 4 times it, drawn at every
-    call; each call is longer than a block, so a round's time is the fastest of three draws): the steady
-    one's interval closes and it leaves the rounds, the erratic one goes on to the cap, and the baseline
-    is timed as long as a call is still taken to it."""
-    work = np.random.default_rng(0).normal(size=(40, 40))
-    draw = np.random.default_rng(1)
-
-    def call(k):
-        for _ in range(int(k)):
-            work @ work
-
-    calls = {"one": (lambda: call(200), [()]), "two": (lambda: call(400), [()]),
-             "erratic": (lambda: call(draw.uniform(200, 800)), [()])}
+def test_a_call_leaves_the_rounds_once_its_interval_is_within_target(synthetic_clock):
+    """A steady call (twice the baseline's cost) and an erratic one (1 to 4 times it at every call): the
+    steady one's interval closes and it leaves the rounds, the erratic one goes on to the cap, and the
+    baseline is timed as long as a call is still taken to it."""
+    calls = {"one": (cost(1e-3, 0.01, 1), [()]), "two": (cost(2e-3, 0.01, 2), [()]),
+             "erratic": (cost(1e-3, 3.0, 3), [()])}
     out = time_rounds(calls, {"one": None, "two": "one", "erratic": "one"}, dict.fromkeys(calls, "q"),
                       max_rounds=25, budget_seconds=30)
-    assert out["two"]["converged"] and out["two"]["blocks"] < 25
+    assert out["two"]["converged"] and out["two"]["blocks"] == 9
     assert not out["erratic"]["converged"] and out["erratic"]["blocks"] == 25
     assert out["one"]["blocks"] == 25
 
@@ -180,20 +185,12 @@ def test_blocks_go_on_through_the_states_never_repeating_one():
         assert set(mine) == set(range(offset, offset + 8))
 
 
-def test_a_brief_call_is_timed_in_the_first_rounds_only():
+def test_a_brief_call_is_timed_in_the_first_rounds_only(synthetic_clock):
     """A call in ``brief`` (an adapter's path: its time is wanted, not a ratio to ±3 %) leaves after
     ``min_rounds`` though its interval is wide, with its ratio over those rounds; its baseline, taken
     to by no other open call, leaves with it, while an erratic call and its own baseline go on."""
-    work = np.random.default_rng(0).normal(size=(40, 40))
-    draw = np.random.default_rng(1)
-
-    def call(k):
-        for _ in range(int(k)):
-            work @ work
-
-    calls = {"base": (lambda: call(200), [()]), "erratic": (lambda: call(draw.uniform(200, 800)), [()]),
-             "adapter_base": (lambda: call(200), [()]),
-             "adapter": (lambda: call(draw.uniform(200, 800)), [()])}
+    calls = {"base": (cost(1e-3, 0.01, 1), [()]), "erratic": (cost(1e-3, 3.0, 2), [()]),
+             "adapter_base": (cost(1e-3, 0.01, 3), [()]), "adapter": (cost(1e-3, 3.0, 4), [()])}
     baseline = {"base": None, "erratic": "base", "adapter_base": None, "adapter": "adapter_base"}
     groups = {"base": "q", "erratic": "q", "adapter_base": "a", "adapter": "a"}
     out = time_rounds(calls, baseline, groups, brief={"adapter_base", "adapter"}, min_rounds=9, max_rounds=20,
