@@ -196,11 +196,14 @@ def test_zero_mass_link_loses_its_inertia_as_loaded():
 
 def test_native_calls_compute_each_quantity_at_their_own_state():
     """Each native closure sets iDynTree's state: the same result again after another state's closures
-    ran, a different one from the other state's. No forward dynamics (iDynTree's moves every base), no
-    Jacobian (the bindings have no free function for it)."""
+    ran, a different one from the other state's. No forward dynamics (iDynTree's moves every base); the
+    Jacobian from KinDynComputations, which only the native calls build (the adapter holds none)."""
+    import idyntree.bindings as idt
+
     idyn, ref = pair("solo12")
     first, second = (idyn.native_calls(s.q, s.v, s.a, s.tau) for s in sample_states(ref.model, 2, 3))
-    assert set(first) == set(TIMED) - {"forward_dynamics", "jacobian"}
+    assert set(first) == set(TIMED) - {"forward_dynamics"}
+    assert not any(isinstance(x, idt.KinDynComputations) for x in vars(idyn).values())
 
     def arrays(out):
         if isinstance(out, list):  # Transforms

@@ -367,10 +367,12 @@ class IdyntreeEngine(Engine):
         into iDynTree's position and velocity objects): ``CompositeRigidBodyAlgorithm`` (a new (6 + n)²
         mass matrix each call, as the adapter makes it), ``ForwardVelAccKinematics`` and
         ``RNEADynamicPhase`` (bias, gravity at zero velocity, inverse dynamics),
-        ``ForwardPositionKinematics`` and every link's pose; each returns the iDynTree object it filled. No
-        Jacobian: the bindings have no free function for it (the adapter's, :meth:`_jacobian`, is a Python
-        loop over iDynTree's transforms, 60-120 µs on panda where KinDynComputations' took 3 µs: not
-        iDynTree's cost). No forward dynamics: iDynTree's moves every base."""
+        ``ForwardPositionKinematics`` and every link's pose; each returns the iDynTree object it filled.
+        The Jacobian: ``KinDynComputations.getFrameFreeFloatingJacobian`` (body-fixed), iDynTree's one call
+        for it (the bindings have no free function; the adapter's, :meth:`_jacobian`, is a Python loop over
+        iDynTree's transforms, not iDynTree's cost), on a KinDynComputations built here, for the timings
+        only: the adapter itself never holds one (its three (6 + n)² buffers). No forward dynamics:
+        iDynTree's moves every base."""
         pos, vel = self._pos, self._vel
         moving, at_rest = self._state(q, v), self._state(q)
         gravity = moving[-1]
@@ -395,9 +397,22 @@ class IdyntreeEngine(Engine):
             poses = self._link_poses()
             return [poses(j) * X for j, X in frames]
 
+        kd = idt.KinDynComputations()
+        if not kd.loadRobotModel(self.idm) or not kd.setFloatingBase(self.base_link):
+            raise self.error("KinDynComputations cannot load iDynTree's model")
+        kd.setFrameVelocityRepresentation(idt.BODY_FIXED_REPRESENTATION)
+        J, frame = idt.MatrixDynSize(6, 6 + self.n), self._native_link(link)
+        world_gravity = idt.Vector3.FromPython(GRAVITY)
+
+        def jacobian():
+            kd.setRobotState(*moving[:4], world_gravity)
+            kd.getFrameFreeFloatingJacobian(frame, J)
+            return J
+
         return {"mass_matrix": mass_matrix, "bias": rnea(moving, self._accelerations(None, gravity)),
                 "gravity": rnea(at_rest, self._accelerations(None, gravity)),
-                "inverse_dynamics": rnea(moving, self._accelerations(a, gravity)), "link_poses": link_poses}
+                "inverse_dynamics": rnea(moving, self._accelerations(a, gravity)), "link_poses": link_poses,
+                "jacobian": jacobian}
 
     def body_parameters(self):
         """Per reference body, the iDynTree links holding its links, fused: Σ Xᵀ I X of each holder's
