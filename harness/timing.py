@@ -34,8 +34,10 @@ the 2-core machine, load 3 to 5): with wall time 94 % of the 170 ratios to Pinoc
 ±10 % and the reference's 4 ms batch calls moved up to 77 %; with CPU time 93-100 % (four pairs of
 runs; median change 0.8-1.6 %, largest 16 %). What still moves is mostly the baseline itself: Pinocchio's
 own time shifts a few percent from one process to the next, and every ratio of that quantity with it.
-With the rounds as they are now (each call leaving at ±3 %, five blocks of 0.2 ms, 2.5 CPU s a robot),
-three runs each: 95 and 99 % at load 1-2, 92 and 96 % at load 4-7; at 2 CPU s a robot 98 and 89 %.
+With the rounds as they were then (each call leaving at ±3 %, five blocks of 0.2 ms, 2.5 CPU s a robot),
+three runs each: 95 and 99 % at load 1-2, 92 and 96 % at load 4-7; at 2 CPU s a robot 98 and 89 %. With
+the adapters' paths in 9 rounds only (``brief``; the worker's choice) and the reference's batch of 256,
+three runs at load 1-2: 97 and 95 % (the native calls 97 and 94 %, the adapters' paths 98 and 95 %).
 """
 
 from __future__ import annotations
