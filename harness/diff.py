@@ -17,8 +17,8 @@ A report is a folder ``harness report`` wrote (or its ``summary.json``; ``result
 - ``version``: engine and project versions (listed);
 - ``timing``: a ratio to Pinocchio whose interval in one report does not overlap its interval in the
   other (each ratio's interval from the measured quartiles, or the run's own ``ratio_lo``/``ratio_hi``
-  where timings.csv has them); slower is a regression only with ``fail_on_slower``: timings from two
-  machines are not comparable.
+  where timings.csv has them) and that moved by more than :data:`TIMING_SHIFT`; slower is a regression
+  only with ``fail_on_slower``: timings from two machines are not comparable.
 """
 
 from __future__ import annotations
@@ -33,6 +33,10 @@ import pandas as pd
 FLOOR = 1e-3  # of a quantity's tolerance: errors below are rounding (they differ by machine), compared as this floor
 RANK = {"agree": 0, "explained": 1, "disagree": 2, "failed": 2, "refused": 2}
 TIMING_BASELINE = "pinocchio"
+# a timing ratio also has to move by more than this to be listed: two identical runs on one machine keep
+# 95-97 % of their ratios within ±10 % (benchmarks/repeatability.py), while one run's own interval is
+# ±3 %, so intervals alone listed 357 of the default report's ratios between two runs of the same code
+TIMING_SHIFT = 0.10
 KINDS = ("coverage", "verdict", "error", "finding", "refusal", "version", "timing")
 
 
@@ -292,7 +296,7 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
     for key in sorted(a.keys() & b.keys()):
         robot, mode, q, engine, path = key
         (r0, lo0, hi0), (r1, lo1, hi1) = a[key], b[key]
-        if lo1 > hi0 or hi1 < lo0:
+        if (lo1 > hi0 or hi1 < lo0) and abs(r1 / r0 - 1) > TIMING_SHIFT:
             slower = lo1 > hi0
             add(Change("timing", robot, mode, q, f"{engine} ({path})", r0, r1, slower and fail_on_slower,
                        f"ratio to {TIMING_BASELINE} {r0:.3g} [{lo0:.3g}, {hi0:.3g}] → {r1:.3g} [{lo1:.3g}, {hi1:.3g}] "

@@ -126,6 +126,27 @@ def test_timing_moved_beyond_its_spread(tmp_path):
     assert harness("diff", ROOT / "reports" / "baseline", edited, "--fail-on-slower").returncode == 1
 
 
+def test_timing_within_run_to_run_variation_is_not_listed(tmp_path):
+    """A ratio 5 % slower, its interval no longer overlapping the baseline's: within what two identical
+    runs vary by (diff.TIMING_SHIFT), so not listed; 15 % slower is."""
+    from harness.diff import TIMING_SHIFT
+
+    edited = tmp_path / "edited"
+    shutil.copytree(ROOT / "reports" / "baseline", edited)
+    t = pd.read_csv(edited / "timings.csv")
+    row = t.index[(t["engine"] == "mujoco") & (t["robot"] == "panda") & (t["path"] == "native")
+                  & (t["quantity"] == "mass_matrix")][0]
+    r = t.loc[row, "ratio_to_pinocchio"]
+    listed = []
+    for factor in (1 + TIMING_SHIFT / 2, 1 + 1.5 * TIMING_SHIFT):
+        t.loc[row, ["ratio_to_pinocchio", "ratio_lo", "ratio_hi"]] = r * factor, r * factor * 0.999, r * factor * 1.001
+        t.to_csv(edited / "timings.csv", index=False)
+        assert t.loc[row, "ratio_lo"] > pd.read_csv(ROOT / "reports" / "baseline" / "timings.csv").loc[row, "ratio_hi"]
+        p = harness("diff", ROOT / "reports" / "baseline", edited, "--json")
+        listed.append([c["engine"] for c in json.loads(p.stdout)["changes"] if c["kind"] == "timing"])
+    assert listed == [[], ["mujoco (native)"]]
+
+
 @pytest.mark.parametrize("case", ["missing", "not_a_report", "not_json", "bad_factor"])
 def test_bad_input_is_one_line_exit_2(tmp_path, case):
     good = ROOT / "reports" / "baseline"
