@@ -582,7 +582,7 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
     such term is (a constraint's, say); with nothing left over, the findings are proven on the
     engine's forward dynamics, or ``([], {})`` when they do not reproduce it. ``joint_dynamics``
     (:func:`urdf_joint_dynamics`): the URDF's damping and friction, for the leftover forces that are
-    a friction constraint's (:func:`_friction_constraint`)."""
+    a constraint's (:func:`_constraint_forces`)."""
     if "forward_dynamics" not in eng or cause.world_velocity:
         return [], {}
     joint_dynamics = joint_dynamics or {}
@@ -619,9 +619,8 @@ def identify_forward_terms(cause: Cause, states, eng: dict, leaf_links, ref_mass
         if f is not None:
             found.append(f)
             trial = f.apply(trial)
-    for joint in [j for j in model.joints if j.name in leftover]:
-        f = _friction_constraint(model, joint, joint_dynamics.get(joint.name), leftover, v, res)
-        if f is not None:
+    for group in _coupled_groups(model, leftover):
+        for f in _constraint_forces(model, group, joint_dynamics, leftover, v, res):
             found.append(f)
             trial = f.apply(trial)
     if leftover:
@@ -668,28 +667,83 @@ def _mimic_constraint(model, mimic, leftover: dict, v, a, res) -> Finding | None
                    reference_value=0.0, apply=_with_forward_terms(terms))
 
 
-def _friction_constraint(model, joint, urdf: dict | None, leftover: dict, v, res) -> Finding | None:
-    """The URDF's ``friction`` as a dry-friction constraint in forward dynamics alone (MuJoCo's
-    ``frictionloss``, solved with the other constraints): joint k's leftover force, after its URDF
-    damping D_k, is one force f per state with ``|f| ≤ F_k`` (the URDF's friction). The finding when
-    every state's f is within that bound (taking the joint off ``leftover``; the forces fitted per
-    state are what the proof adds), else None: a force larger than the friction is something else."""
-    if not urdf or urdf["friction"] <= 0:
-        return None
-    k, D, F = joint.v_index, urdf["damping"], urdf["friction"]
-    force = -res[:, k] - D * v[:, k]  # M q̈ + b - τ = -D q̇ - f
-    slack = QUANTITIES["forward_dynamics"].tolerance * max(1.0, F)
-    if np.abs(force).max() > F + slack:
-        return None
-    del leftover[joint.name]
-    terms = ([("damping", k, D)] if D else []) + [("force", k, -force)]
-    at_bound = int(np.sum(np.abs(force) >= F - slack))
-    return Finding("friction_constraint", f"joint {joint.name!r}: friction {F:g} N m as a constraint in forward "
-                   f"dynamics: a force fitted per state, up to {np.abs(force).max():.3g} N m, within ±{F:g} N m at "
-                   f"every state ({at_bound} of {len(force)} at the bound: sliding)"
-                   + (f", after the URDF's damping {D:g} N m s/rad" if D else ""), joint=joint.name,
-                   parameter="friction force (max |f|)", engine_value=float(np.abs(force).max()), reference_value=F,
-                   apply=_with_forward_terms(terms))
+def _coupled_groups(model, leftover: dict) -> list[list]:
+    """The scalar joints on ``leftover``, grouped by the ``<mimic>`` couplings between them (every
+    joint a mimic ties to another leftover one in the same group; the others alone), in model order."""
+    joints = [j for j in model.joints if j.nv == 1 and j.name in leftover]
+    group = {j.name: {j.name} for j in joints}
+    for mimic in model.mimic:
+        if mimic.joint in group and mimic.mimicked in group and group[mimic.joint] is not group[mimic.mimicked]:
+            merged = group[mimic.joint] | group[mimic.mimicked]
+            for name in merged:
+                group[name] = merged
+    seen, out = set(), []
+    for j in joints:
+        if j.name not in seen:
+            seen |= group[j.name]
+            out.append([k for k in joints if k.name in group[j.name]])
+    return out
+
+
+def _constraint_forces(model, group, joint_dynamics: dict, leftover: dict, v, res) -> list[Finding]:
+    """The constraints MuJoCo solves in forward dynamics alone, on one group of leftover joints
+    (:func:`_coupled_groups`): each ``<mimic>`` q_j = m q_i + offset inside the group a force λ per state
+    along the coupling (λ on j, -m λ on i: a joint equality), each URDF ``friction`` F_k a force f per
+    state on joint k with ``|f| ≤ F_k`` (a ``frictionloss``: a dry-friction constraint), after every
+    joint's URDF damping. The group's leftover forces are one linear system per state, ``G u = M q̈ + b
+    - τ + D q̇`` (one row a joint, one column a constraint, G the same at every state); the findings
+    when G has full column rank (each force is identified), every state's system is solved exactly
+    and every friction force is within its bound (taking the group off ``leftover``), else [].
+    Several mimics of one joint (a gripper's fingers, a finger joint with friction) are one group:
+    fitted a pair at a time, each pair's mimicked row holds the others' forces, and no pair fits."""
+    rows = {j.name: r for r, j in enumerate(group)}
+    couplings = [m for m in model.mimic if m.joint in rows and m.mimicked in rows]
+    dyn = [joint_dynamics.get(j.name, {}) for j in group]
+    bounded = [r for r, d in enumerate(dyn) if d.get("friction", 0) > 0]
+    G = np.zeros((len(group), len(couplings) + len(bounded)))
+    for c, mimic in enumerate(couplings):
+        G[rows[mimic.joint], c], G[rows[mimic.mimicked], c] = 1.0, -mimic.multiplier
+    for c, r in enumerate(bounded, len(couplings)):
+        G[r, c] = 1.0
+    if not G.size or np.linalg.matrix_rank(G) < G.shape[1]:
+        return []
+    index = [j.v_index for j in group]
+    D = np.array([d.get("damping", 0.0) for d in dyn])
+    y = res[:, index] + D * v[:, index]  # M q̈ + b - τ = -D q̇ + (the constraints' forces)
+    u = np.linalg.lstsq(G, y.T, rcond=None)[0].T  # (states, constraints)
+    tol = QUANTITIES["forward_dynamics"].tolerance
+    if np.abs(y - u @ G.T).max() > tol * max(1.0, np.abs(y).max()):
+        return []
+    friction = u[:, len(couplings):]
+    F = np.array([dyn[r]["friction"] for r in bounded])
+    if np.any(np.abs(friction).max(axis=0, initial=0.0) > F + tol * np.maximum(1.0, F)):
+        return []
+    for j in group:
+        del leftover[j.name]
+    out = []
+    for c, mimic in enumerate(couplings):
+        i, j, lam = group[rows[mimic.mimicked]].v_index, group[rows[mimic.joint]].v_index, u[:, c]
+        out.append(Finding("mimic_constraint", f"joint {mimic.joint!r} mimics {mimic.mimicked!r} (multiplier "
+                           f"{mimic.multiplier:g}) through a constraint in forward dynamics: a force along q̇_j - "
+                           f"{mimic.multiplier:g} q̇_i, fitted per state with the {len(G.T) - 1} other constraint(s) "
+                           f"on its {len(group)} joints, up to {np.abs(lam).max():.3g}", joint=mimic.joint,
+                           parameter="constraint force (max |λ|)", engine_value=float(np.abs(lam).max()),
+                           reference_value=0.0,
+                           apply=_with_forward_terms((("force", i, -mimic.multiplier * lam), ("force", j, lam)))))
+    for c, r in enumerate(bounded):
+        k, f, slack = group[r].v_index, friction[:, c], tol * max(1.0, F[c])
+        at_bound = int(np.sum(np.abs(f) >= F[c] - slack))
+        out.append(Finding("friction_constraint", f"joint {group[r].name!r}: friction {F[c]:g} N m as a constraint in "
+                           f"forward dynamics: a force fitted per state, up to {np.abs(f).max():.3g} N m, within "
+                           f"±{F[c]:g} N m at every state ({at_bound} of {len(f)} at the bound: sliding)"
+                           + (f", after the URDF's damping {D[r]:g} N m s/rad" if D[r] else ""), joint=group[r].name,
+                           parameter="friction force (max |f|)", engine_value=float(np.abs(f).max()),
+                           reference_value=float(F[c]),
+                           apply=_with_forward_terms(((("damping", k, D[r]),) if D[r] else ()) + (("force", k, f),))))
+    out += [_joint_finding(model, "damping", group[r].v_index, D[r], " (in forward dynamics only)",
+                           apply=_with_forward_terms((("damping", group[r].v_index, D[r]),)))
+            for r in range(len(group)) if D[r] and r not in bounded]
+    return out
 
 
 def _forward_findings(model, terms) -> list[Finding]:

@@ -38,8 +38,9 @@ class Cause:
     def forward_term(self, kind: str, k: int, value: float) -> "Cause":
         """This cause with ``damping``/``friction``/``armature`` of coordinate ``k`` in forward dynamics
         only (MuJoCo's and DART's as-loaded URDF damping: not in the bias or inverse dynamics; DART's
-        implicit damping D is damping D with armature dt·D; ``force``: a value per state, added)."""
-        rest = tuple(t for t in self.forward_only if t[:2] != (kind, k))
+        implicit damping D is damping D with armature dt·D; ``force``: a value per state, added to
+        the forces already on ``k``: several constraints may act on one joint)."""
+        rest = tuple(t for t in self.forward_only if t[:2] != (kind, k) or kind == "force")  # forces add up
         return replace(self, forward_only=rest + ((kind, k, value),))
 
     def joint_term(self, name: str, k: int, value: float) -> "Cause":
