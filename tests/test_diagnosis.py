@@ -375,6 +375,41 @@ def test_mujocos_as_loaded_friction_is_a_constraint_force_within_the_urdfs_frict
     assert not any(f.kind == "friction_constraint" and f.engine_value > urdf[f.joint] for f in tripled.findings)
 
 
+@pytest.mark.parametrize("robot", ["tiago_pro", "talos_full_v2"])
+def test_mujocos_as_loaded_mimics_of_one_joint_are_solved_together(robot):
+    """tiago_pro's and talos_full_v2's grippers: five or six joints <mimic> one finger joint, which has
+    URDF damping (tiago_pro: 0.03) or damping and friction (talos: a frictionloss). MuJoCo solves the
+    joint equalities and the frictionloss together, so no pair fits alone (each pair's mimicked row
+    holds the others' forces): the group is one linear system a state (tiago_pro: one equation a state
+    more than forces, so a force off the couplings would not fit), every coupling's force named, the
+    friction within ±F, the URDF's damping on the mimicked joint; nothing is left unexplained. talos
+    with three times the friction is not explained so (its forces leave the URDF's bound)."""
+    if not _installed("mujoco"):
+        pytest.skip("mujoco is not installed")
+    d = diagnose(_mujoco_as_loaded(robot), robot)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings if not f.explained]
+    path = robot_setup(robot)[0].path
+    mimics = {j.get("name"): j.find("mimic").get("joint") for j in etree.parse(str(path)).iter("joint")
+              if j.find("mimic") is not None}
+    shared = {m for m in mimics.values() if list(mimics.values()).count(m) > 1}
+    assert shared
+    assert {j for j, m in mimics.items() if m in shared} <= {f.joint for f in d.findings if f.kind == "mimic_constraint"}
+    urdf = urdf_joint_dynamics(path)
+    bounded = {f.joint: f for f in d.findings if f.kind == "friction_constraint"}
+    damped = {f.joint: f.engine_value for f in d.findings if f.kind == "damping"}
+    for joint in shared:
+        if urdf[joint]["friction"]:
+            assert bounded[joint].engine_value <= urdf[joint]["friction"] * (1 + 1e-9)
+            assert f"after the URDF's damping {urdf[joint]['damping']:g} " in bounded[joint].message
+        else:
+            assert damped[joint] == urdf[joint]["damping"]
+    if any(urdf[joint]["friction"] for joint in shared):
+        tripled = diagnose(_mujoco_as_loaded(robot, friction_scale=3.0), robot)
+        assert tripled.verdict == "disagree"
+        assert not any(f.kind == "friction_constraint" and f.engine_value > urdf[f.joint]["friction"] * (1 + 1e-9)
+                       for f in tripled.findings)
+
+
 def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():
     """MuJoCo as loaded on panda: the finger <mimic> is a joint equality, so the fingers' leftover
     force is one force per state along q̇_j - m q̇_i plus each finger's own URDF damping (2 equations a
