@@ -30,6 +30,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from harness.verdicts import short_paths
+
 FLOOR = 1e-3  # of a quantity's tolerance: errors below are rounding (they differ by machine), compared as this floor
 RANK = {"agree": 0, "explained": 1, "disagree": 2, "failed": 2, "refused": 2}
 TIMING_BASELINE = "pinocchio"
@@ -276,8 +278,8 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
     for key in sorted(a.keys() | b.keys()):
         robot, mode, q, engine = key
         o, n = a.get(key), b.get(key)
-        if o and n and o.get("reason") == n.get("reason"):
-            continue
+        if o and n and short_paths(o.get("reason") or "") == short_paths(n.get("reason") or ""):
+            continue  # the same reason, wherever the two runs had their files (a clone's own venv)
         if o and n:
             add(Change("refusal", robot, mode, q, engine, o["reason"], n["reason"], False,
                        f"reason changed: {o['reason']} → {n['reason']}"))

@@ -5,6 +5,7 @@ exits 1 naming robot, quantity, engine and the diagnosis's finding; bad input is
 from __future__ import annotations
 
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -124,6 +125,26 @@ def test_timing_moved_beyond_its_spread(tmp_path):
         ("timing", "panda", "mass_matrix", "mujoco (native)")]
     assert "(slower)" in changes[0]["message"]
     assert harness("diff", ROOT / "reports" / "baseline", edited, "--fail-on-slower").returncode == 1
+
+
+def test_a_refusal_reason_naming_another_folder_is_the_same_reason(tmp_path):
+    """The baseline run somewhere else: its refusal reasons name the URDFs under another folder (another
+    clone's venv), which is no change; a reason that says something else is."""
+    edited = tmp_path / "edited"
+    shutil.copytree(ROOT / "reports" / "baseline", edited)
+    summary = json.loads((edited / "summary.json").read_text())
+    refused = next(f for f in summary["failures"] if "/" in f["reason"])
+    folder = re.search(r"/\S+/", refused["reason"])[0]
+    for f in summary["failures"]:
+        f["reason"] = f["reason"].replace(folder, "/elsewhere/venv/lib/")
+    (edited / "summary.json").write_text(json.dumps(summary))
+    changes = json.loads(harness("diff", ROOT / "reports" / "baseline", edited, "--json").stdout)["changes"]
+    assert [c for c in changes if c["kind"] == "refusal"] == []
+    refused = next(f for f in summary["failures"] if "/" in f["reason"])
+    refused["reason"] += " (and something else)"
+    (edited / "summary.json").write_text(json.dumps(summary))
+    changes = json.loads(harness("diff", ROOT / "reports" / "baseline", edited, "--json").stdout)["changes"]
+    assert [c["engine"] for c in changes if c["kind"] == "refusal"] == [refused["engine"]]
 
 
 def test_timing_within_run_to_run_variation_is_not_listed(tmp_path):
