@@ -37,8 +37,7 @@ own time shifts a few percent from one process to the next, and every ratio of t
 With the rounds as they were then (each call leaving at ±3 %, five blocks of 0.2 ms, 2.5 CPU s a robot),
 three runs each: 95 and 99 % at load 1-2, 92 and 96 % at load 4-7; at 2 CPU s a robot 98 and 89 %. With
 the adapters' paths in 9 rounds only (``brief``; the worker's choice) and the reference's batch of 256,
-three runs at load 1-2: 97 and 95 % (the native calls 97 and 94 %, the adapters' paths 98 and 95 %); at
-2 CPU s a robot (the worker's default since), at load 2-3.5: 92 and 94 % (native 98 and 96 %).
+three runs at load 1-2: 97 and 95 % (the native calls 97 and 94 %, the adapters' paths 98 and 95 %).
 """
 
 from __future__ import annotations

@@ -47,10 +47,10 @@ TIMING_STATES = 8  # the prepared states a timing cycles through
 # the cache: talos_reduced's crba 4.3 µs a state at 256, 7.1 at 1024; panda's 0.85 and 1.04), and a round's call is
 # a quarter as long (at 1024 the three batch calls were about a third of panda's rounds)
 BATCH = 256
-# CPU seconds of rounds per robot at most (the report states where it stopped short of ±3 %): with the adapters'
-# paths in 9 rounds only, 2 s repeat as 2.5 did (benchmarks.repeatability, 3 runs: 92 and 94 % at load 2-3.5,
-# the native calls 98 and 96 %; 2.5 s: 97 and 95 % at load 1-2) and take 5-6 s less of the default report
-TIMING_BUDGET = 2.0
+# CPU seconds of rounds per robot at most (the report states where it stopped short of ±3 %). 2 s was tried with
+# the adapters' paths in 9 rounds: benchmarks.repeatability gave 92 and 94 % of ratios within 10 % at load 2-3.5,
+# then 82 and 83 % (the native calls 72 %) on a quiet machine, under the 90 % asked; 2.5 s: 97 and 95 % at load 1-2
+TIMING_BUDGET = 2.5
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
 # a task's thread stack: Pinocchio's URDF reader recurses once per link and overflows the main thread's
 # 8 MB at a 5000-link chain (signal 11); 256 MB was measured to suffice there. Only the pages used are resident.
