@@ -37,7 +37,9 @@ own time shifts a few percent from one process to the next, and every ratio of t
 With the rounds as they were then (each call leaving at ±3 %, five blocks of 0.2 ms, 2.5 CPU s a robot),
 three runs each: 95 and 99 % at load 1-2, 92 and 96 % at load 4-7; at 2 CPU s a robot 98 and 89 %. With
 the adapters' paths in 9 rounds only (``brief``; the worker's choice) and the reference's batch of 256,
-three runs at load 1-2: 97 and 95 % (the native calls 97 and 94 %, the adapters' paths 98 and 95 %).
+three runs at load 1-2: 97 and 95 % (the native calls 97 and 94 %, the adapters' paths 98 and 95 %); in a
+noisier phase of the VM an hour later 70 and 73 %: every ratio of talos_reduced in one run 25-50 % below the
+other runs', the baseline's own time having moved from one process to the next.
 """
 
 from __future__ import annotations

@@ -49,7 +49,8 @@ TIMING_STATES = 8  # the prepared states a timing cycles through
 BATCH = 256
 # CPU seconds of rounds per robot at most (the report states where it stopped short of ±3 %). 2 s was tried with
 # the adapters' paths in 9 rounds: benchmarks.repeatability gave 92 and 94 % of ratios within 10 % at load 2-3.5,
-# then 82 and 83 % (the native calls 72 %) on a quiet machine, under the 90 % asked; 2.5 s: 97 and 95 % at load 1-2
+# then 82 and 83 % in a later phase of the VM in which 2.5 s gave 70 and 73 % (2.5 s: 95-99 % in its other
+# runs, two sessions; what moved there was Pinocchio's own time from one process to the next, not the rounds)
 TIMING_BUDGET = 2.5
 BASELINE = "pinocchio"  # the engine every timing ratio is taken to
 # a task's thread stack: Pinocchio's URDF reader recurses once per link and overflows the main thread's
