@@ -39,6 +39,16 @@ def abs_max_difference(a, b, axis=None):
                      for x, y in zip(a, b)])
 
 
+def max_row_sum(M):
+    """Per matrix of the stack ``M`` (first axis) the induced max-norm ``‖M‖∞ = max_i Σ_j |M_ij|``,
+    with ``|M|`` taken :data:`BLOCK` numbers at a time, never as a whole: rows of one matrix at once."""
+    M = np.asarray(M, float)
+    if M.size <= BLOCK:
+        return np.abs(M).sum(axis=-1).max(axis=-1)
+    rows = max(1, BLOCK // max(1, M.shape[-1]))
+    return np.array([max(np.abs(m[j:j + rows]).sum(axis=-1).max() for j in range(0, len(m), rows)) for m in M])
+
+
 def relative_error(a, b, axis=None, difference=None):
     """``max |a - b| / max(max |a|, max |b|)`` (over ``axis``, default all): the largest difference
     relative to the larger magnitude of the two, ``difference`` (:func:`abs_max_difference`) where

@@ -9,10 +9,11 @@ implementations of the same rigid-body model can reach, not to make any engine p
   link positions. O(n) recursions in double precision agree to ~1e-14 relative; 1e-9 leaves room
   for the rounding growth on deep trees (talos: ~1e-13) and is far below any modelling difference
   (a wrong mass, axis or frame shows up at 1e-3 or more).
-- forward dynamics is compared in force space, ``M_ref (q̈_a - q̈_b)`` relative to ``M_ref q̈``
-  (the backward error: which torque error would explain the acceleration difference), at ``DOUBLE_PRECISION``:
-  the accelerations themselves differ by up to cond(M) × 1e-16, and cond(M) reaches 1e9 on robots
-  with point-mass links (icub), which says nothing about the engines.
+- forward dynamics is compared by the normwise backward error (Rigal & Gaches; Higham, *Accuracy and
+  Stability of Numerical Algorithms*, Thm 7.1), ``‖M_ref Δq̈‖ / (‖M_ref‖ ‖q̈‖ + ‖M_ref q̈‖)`` in the max
+  norm, at ``DOUBLE_PRECISION`` (:class:`BackwardError`): the accelerations themselves differ by up to
+  cond(M) × 1e-16, and so does ``M_ref Δq̈`` relative to ``‖M_ref q̈‖`` where q̈ lies along M's stiff
+  direction (icub as loaded, cond(M) 9.1e9), which says nothing about the engines.
 - orientation (1e-9 rad): the angle of ``R_a R_bᵀ``; q and -q give the same matrix.
 """
 
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.errors import abs_max_difference, relative_error
+from harness.errors import abs_max, abs_max_difference, max_row_sum, relative_error
 
 # two correct double-precision implementations of one rigid-body model agree to this, relative
 # (or in metres and radians for poses)
@@ -99,16 +100,34 @@ class Orientation(Quantity):
 
 @dataclass(frozen=True)
 class BackwardError(Quantity):
-    """Accelerations compared in force space, ``M_ref q̈`` (the backward error: which torque error
-    would explain the difference), when the reference's mass-matrix samples are given."""
+    """Accelerations compared by the normwise backward error of solving ``M q̈ = τ - b`` (Rigal &
+    Gaches 1967; Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed., Thm 7.1), with the
+    reference's mass-matrix samples ``M``, per sample, in the max norm (``‖M‖∞`` the largest row sum):
+    ``‖M q̈_a - M q̈_b‖ / (‖M‖ max(‖q̈_a‖, ‖q̈_b‖) + max(‖M q̈_a‖, ‖M q̈_b‖))``. Two backward-stable
+    solutions x_a, x_b with backward errors η_a, η_b satisfy ``‖M (x_a - x_b)‖ ≤ (η_a + η_b)(‖M‖ ‖x‖ + ‖b‖)``,
+    so this stays at the solvers' rounding whatever cond(M); dividing by ``‖M q̈‖`` alone does not where
+    q̈ lies along M's stiff direction. Measured (20 states): icub as loaded (cond(M) 9.1e9, its URDF damping
+    driving q̈ to 3.1e8 rad/s²), Drake against the reference given that damping, 1.45e-8 by
+    ``‖M Δq̈‖ / ‖M q̈‖`` (Drake's own residual 1.2e-8 of ‖τ - b‖, Pinocchio's ABA 9.0e-9, the reference's
+    1.1e-9) and 1.4e-17 by this measure. A model difference ΔM shows at ``‖ΔM q̈‖ / (‖M‖ ‖q̈‖)``, at most
+    ``‖ΔM‖ / ‖M‖``, the scale of the mass matrix's own comparison (less at a state whose q̈ lies along M's
+    stiff direction: on M = diag(1, 1e-10) a 1e-3 error in the 1 measures 5e-4 at q̈ = (1, 1), 1e-13 at
+    q̈ = (1, 1e10); the mass matrix's comparison sees it at every state); the seeded faults of
+    tests/fault_engines.py on panda and solo12 measure 1.2e-6 to 0.41 here (7.7e-6 to 1.5 by ``‖M q̈‖``
+    alone), diagnosed the same. Without ``M``: the accelerations' relative error."""
 
     needs_from_reference: tuple[str, ...] = ("mass_matrix",)
 
     def errors(self, a, b, reference=None):
         M = (reference or {}).get("mass_matrix")
-        if M is not None:
-            a, b = np.einsum("nij,nj->ni", M, a), np.einsum("nij,nj->ni", M, b)
-        return Quantity.errors(self, a, b)
+        if M is None:
+            return Quantity.errors(self, a, b)
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        Ma, Mb = np.einsum("nij,nj->ni", M, a), np.einsum("nij,nj->ni", M, b)
+        difference = abs_max_difference(Ma, Mb, (1,))
+        scale = (max_row_sum(M) * np.maximum(abs_max(a, 1), abs_max(b, 1))
+                 + np.maximum(abs_max(Ma, 1), abs_max(Mb, 1)))
+        return difference, difference / np.maximum(scale, 1e-300)
 
 
 def _singular_mass_matrix(model) -> str | None:
@@ -149,7 +168,7 @@ QUANTITIES = {q.name: q for q in [
     Quantity("inverse_dynamics", DOUBLE_PRECISION, "RNEA", "relative",
              lambda e, s, links: e.inverse_dynamics(s.q, s.v, s.a)),
     BackwardError("forward_dynamics", DOUBLE_PRECISION,
-                  "compared as M_ref Δq̈ (backward error): cond(M) would amplify Δq̈", "relative",
+                  "normwise backward error ‖M_ref Δq̈‖ / (‖M_ref‖ ‖q̈‖ + ‖M_ref q̈‖): cond(M) would amplify Δq̈", "relative",
                   lambda e, s, links: e.forward_dynamics(s.q, s.v, s.tau), needs=("regular_mass_matrix",)),
     Quantity("kinetic_energy", DOUBLE_PRECISION, "½ q̇ᵀ M q̇ or a sum over bodies", "relative",
              lambda e, s, links: e.kinetic_energy(s.q, s.v)),
@@ -183,12 +202,13 @@ def errors(name: str, a: np.ndarray, b: np.ndarray, mass_matrix: np.ndarray | No
 # the quantity's own tolerance (a larger error there is a finding, with its cause).
 _HYQ_PYBULLET = ("PyBullet zeroes an inertia that breaks the triangle inequality; hyq_no_sensors states a "
                  "singular 1e-6 kg·m² tensor (eigenvalues 0, 0, 3e-6) for base_link and the feet, so those bodies "
-                 "lose entries of 1e-6 kg·m² (measured, 3 states: M 7.4e-8, bias 2.3e-8, τ 1.8e-8, M_ref Δq̈ 2.9e-7)")
+                 "lose entries of 1e-6 kg·m² (measured, 3 states: M 7.4e-8, bias 2.3e-8, τ 1.8e-8, forward dynamics' "
+                 "backward error 6.3e-8)")
 ADAPTER_TOLERANCES: dict[tuple[str, str, str], tuple[float, str]] = {
     ("pybullet", "hyq_no_sensors", "mass_matrix"): (3e-7, _HYQ_PYBULLET),
     ("pybullet", "hyq_no_sensors", "bias"): (3e-7, _HYQ_PYBULLET),
     ("pybullet", "hyq_no_sensors", "inverse_dynamics"): (3e-7, _HYQ_PYBULLET),
-    ("pybullet", "hyq_no_sensors", "forward_dynamics"): (1e-6, _HYQ_PYBULLET),
+    ("pybullet", "hyq_no_sensors", "forward_dynamics"): (3e-7, _HYQ_PYBULLET),
 }
 
 

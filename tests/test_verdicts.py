@@ -80,6 +80,27 @@ def test_fault_exit_1_names_engine_link_kind_and_value(capsys, tmp_path, tree_ur
                       "message"}
 
 
+def test_drake_on_icub_as_loaded_is_its_urdf_damping_and_nothing_left(capsys, tmp_path):
+    """icub's URDF damping drives Drake's q̈ along M's stiff direction (3.1e8 rad/s², cond(M) 9.1e9): with
+    the damping named, Drake's forward dynamics was 1.45e-8 from the reference's by ‖M Δq̈‖ / ‖M q̈‖
+    (its own rounding: "disagree" at 1e-9), and is 1.4e-17 by the normwise backward error."""
+    from harness.engines import available
+    from harness.diagnosis.parameters import urdf_joint_dynamics
+    from models import catalog
+
+    if not available().get("drake"):
+        pytest.skip("drake is not installed")
+    urdf = catalog.get("icub").path
+    code, out, _ = check(capsys, tmp_path, urdf, "drake", "--floating-base", "--modes", "as_loaded",
+                         "--samples", "20", "--json", tmp_path / "v.json")
+    d = json.loads((tmp_path / "v.json").read_text())["verdicts"]["as_loaded"]["drake"]
+    assert code == 0 and d["verdict"] == "explained" and d["expected"], out
+    damped = {j for j, v in urdf_joint_dynamics(urdf).items() if v["damping"]}
+    assert {f["kind"] for f in d["findings"]} == {"damping"} and {f["joint"] for f in d["findings"]} == damped
+    fd = d["quantities"]["forward_dynamics"]
+    assert fd["error"] > fd["tolerance"] >= d["residual"]["forward_dynamics"]
+
+
 def test_known_trait_exit_0_and_1_with_strict(capsys, tmp_path, tree_urdf, plugins):
     code, out, _ = check(capsys, tmp_path, tree_urdf, "fault_mass_known")
     assert code == 0, out
