@@ -368,7 +368,8 @@ def default_link_inertia(model, link: str) -> np.ndarray:
 
 def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) -> Finding:
     """One link's (or body's) rotational inertia change, sub-classified by what the tensors show
-    (``atol``: the rounding of the engine's tensor)."""
+    (``I_e``, ``I_r``: the engine's and the URDF's, in the link's inertial frame, a body's about its com
+    in its axes; ``atol``: the rounding of the engine's tensor)."""
     w_e, V_e = _eig(I_e)
     w_r, V_r = _eig(I_r)
     tr = max(np.abs(w_r).sum(), np.abs(w_e).sum(), 1e-300)
@@ -396,9 +397,9 @@ def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) ->
     if m_e > 0 and np.abs(I_e - moment * np.eye(3)).max() <= 1e-6 * moment:
         return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {moment:.6g} kg m² "
                        f"(radius {r:.4g} m at {DENSITY:.0f} kg/m³){note}", **base)
-    R = info.get("origin", np.eye(4))[:3, :3]
-    local = R.T @ I_e @ R
-    if info.get("collision") and np.abs(local - np.diag(np.diag(local))).max() <= 1e-7 * tr:
+    # I_e is in the inertial frame already (turning it by that frame's rotation once more, as before,
+    # left alex_sake_hands' finger, inertial frame at yaw 3.142 rad, with products 1e-8 kg m²: generic)
+    if info.get("collision") and np.abs(I_e - np.diag(np.diag(I_e))).max() <= 1e-7 * tr:
         return Finding("inertia_from_geometry", f"{text}: diagonal in the inertial frame, principal moments "
                        f"{vector(w_e, 4)} vs URDF {vector(w_r, 4)} kg m² (from the collision geometry){note}",
                        **base)
