@@ -20,7 +20,7 @@ from lxml import etree
 import reference as rd
 from harness import engines
 from harness.diagnosis import KINDS, diagnose_engine
-from harness.diagnosis.parameters import fused_links, urdf_joint_dynamics, urdf_links
+from harness.diagnosis.parameters import EMPTY_SHAPE_SIDE, fused_links, urdf_joint_dynamics, urdf_links
 from harness.quantities import QUANTITIES, evaluate
 from harness.sampling import sample_states
 
@@ -32,14 +32,18 @@ INERTIAL = {"mass", "com", "inertia", "lost_link", "default_inertia", "inertia_f
             "inertia_zeroed", "inertia_diagonalized"}
 
 
+DATA = Path(__file__).parent / "data"
+
+
 @functools.lru_cache(maxsize=None)
 def robot_setup(name):
     """``(robot, model, states as a list, states stacked, reference arrays)``; ``name+massless``: the
-    robot with the first of its fused links made massless (no ``<inertial>``), for robots that have none."""
+    robot with the first of its fused links made massless (no ``<inertial>``), for robots that have none;
+    a name ending in ``.urdf``: that file of tests/data, on a fixed base."""
     from models.catalog import get
 
     base, _, variant = name.partition("+")
-    robot = get(base)
+    robot = types.SimpleNamespace(path=DATA / base, floating_base=False) if base.endswith(".urdf") else get(base)
     if variant:
         robot = types.SimpleNamespace(path=_without_inertial(robot), floating_base=robot.floating_base)
     with warnings.catch_warnings():
@@ -432,3 +436,68 @@ def test_mujocos_as_loaded_mimic_is_a_constraint_force_along_the_coupling():
     assert all(f"damping {urdf[j]:.6g} on {j}" in coupled[0].message for j in fingers)
     assert {f.joint: f.engine_value for f in d.findings if f.kind == "damping"} == pytest.approx(
         {j: v for j, v in urdf.items() if j not in fingers}, rel=1e-6)
+
+
+GEOMETRY = "pybullet_geometry.urdf"
+
+
+def _box_moments(mass, size):
+    """A solid box's principal moments ``m (l_y² + l_z²) / 12, …``."""
+    l2 = np.asarray(size, float) ** 2
+    return mass / 12 * np.array([l2[1] + l2[2], l2[0] + l2[2], l2[0] + l2[1]])
+
+
+def _pybullet_as_loaded(cls=None):
+    if not _installed("pybullet"):
+        pytest.skip("pybullet is not installed")
+    from harness.engines.pybullet import PybulletEngine
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return (cls or PybulletEngine)(DATA / GEOMETRY, False, "as_loaded")
+
+
+def test_pybullets_as_loaded_inertias_are_named_link_by_link_with_their_geometry():
+    """PyBullet as loaded (default flags) computes each link's tensor from its collision shapes' bounding
+    box, about the URDF's inertial frame (btCompoundShape::calculateLocalInertia): 'arm's one box at its
+    inertial frame is the box itself; the welded 'tip's box, off its inertial frame, is a compound's
+    bounding box, the compound's collision margin (half the empty shape's side) added on each side; 'bare'
+    has no collision geometry: an empty compound, a cube of EMPTY_SHAPE_SIDE. 'arm' and 'tip' are one
+    body: each link is named with its own tensor (taking 'tip' as the URDF has it put both changes on
+    'arm', a generic inertia finding)."""
+    engine = _pybullet_as_loaded()
+    d = diagnose(engine, GEOMETRY)
+    assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
+    found = {f.link: f for f in d.findings}
+    assert {k: f.kind for k, f in found.items()} == {"arm": "inertia_from_geometry", "tip": "inertia_from_geometry",
+                                                     "bare": "inertia_without_geometry"}
+    assert all(f.explained for f in d.findings)
+    margin = EMPTY_SHAPE_SIDE / 2
+    np.testing.assert_allclose(np.diag(found["arm"].engine_value), _box_moments(2, [0.1, 0.2, 0.3]), rtol=1e-9)
+    np.testing.assert_allclose(np.diag(found["tip"].engine_value),
+                               _box_moments(1, np.array([0.04, 0.06, 0.08]) + 2 * margin), rtol=1e-9)
+    cube = 0.5 * EMPTY_SHAPE_SIDE ** 2 / 6
+    np.testing.assert_allclose(found["bare"].engine_value, cube * np.eye(3), rtol=1e-9)
+    assert "link 'tip' (body 'arm')" in found["tip"].message
+    assert f"a {EMPTY_SHAPE_SIDE * 1e3:g} mm cube's m s²/6 = {cube:.6g} kg m²" in found["bare"].message
+
+
+def test_a_wrong_tensor_on_a_link_without_collision_geometry_is_not_called_the_empty_shapes():
+    """The same robot, 'bare's tensor then scaled by 1.5 in PyBullet (changeDynamics): still a cube's,
+    but not the empty shape's; a generic inertia finding, not one of PyBullet's known traits."""
+    import pybullet as p
+
+    from harness.engines.pybullet import PybulletEngine
+
+    class Scaled(PybulletEngine):
+        def _read_links(self, path):
+            super()._read_links(path)
+            k = self.link_index["bare"]
+            self._call(p.changeDynamics, k, localInertiaDiagonal=[1.5 * x for x in self.dyn[k + 1][2]])
+            super()._read_links(path)
+
+    d = diagnose(_pybullet_as_loaded(Scaled), GEOMETRY)
+    found = {f.link: f.kind for f in d.findings}
+    assert found == {"arm": "inertia_from_geometry", "tip": "inertia_from_geometry", "bare": "inertia"}, \
+        [f.message for f in d.findings]
+    assert d.verdict == "explained" and not d.expected

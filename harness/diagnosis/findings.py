@@ -9,8 +9,8 @@ import numpy as np
 
 KINDS = ("mass", "com", "inertia", "armature", "damping", "friction", "gravity", "joint_axis", "joint_origin",
          "joint_order", "velocity_frame", "missing_velocity_terms", "lost_link", "default_inertia",
-         "inertia_from_geometry", "inertia_replaced", "inertia_zeroed", "inertia_diagonalized", "ignored_force",
-         "mimic_constraint", "friction_constraint", "unknown")
+         "inertia_from_geometry", "inertia_without_geometry", "inertia_replaced", "inertia_zeroed",
+         "inertia_diagonalized", "ignored_force", "mimic_constraint", "friction_constraint", "unknown")
 VERDICTS = ("agree", "explained", "disagree", "failed", "refused")
 
 # the quantities each kind of cause can change (a finding is explained when all of them are reproduced)

@@ -27,6 +27,10 @@ from .prove import Cause, predict, quantity_errors, v_permutation, within
 
 ROWS = ("mass_matrix", "gravity", "bias", "inverse_dynamics")
 DENSITY = 1000.0  # kg/m³: the solid sphere Drake replaces an inertia with
+# m: the cube whose inertia PyBullet (default flags) gives a link without collision geometry: an empty
+# btCompoundShape's bounding box is its 1 mm collision margin on each side (BulletUrdfImporter.cpp's
+# gUrdfDefaultCollisionMargin; btCompoundShape::getAabb, calculateLocalInertia)
+EMPTY_SHAPE_SIDE = 0.002
 
 
 # ------------------------------------------------------------------------------------- the URDF's links
@@ -201,13 +205,15 @@ def _differences(ref: tuple, eng: tuple, mass_scale: float, precision: float) ->
 
 
 def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, note: str = "",
-                  precision: float = 1e-12, zeroed_search: bool = True) -> list[Finding]:
+                  precision: float = 1e-12, zeroed_search: bool = True, parts: dict | None = None) -> list[Finding]:
     """Findings for body ``b`` whose engine parameters are ``eng = (mass, com, inertia about com)``.
 
     Every check is made (mass, centre of mass, inertia), one finding per parameter that differs, each
     applicable on its own; links without ``<inertial>`` given 1 kg and a fused link's mass lost are
     named as such (the URDF says which links the body is made of). In a body of several links, the
-    change is put on the link that explains it with the fewest parameters."""
+    change is put on the link that explains it with the fewest parameters; or, given the engine's own
+    links (``parts``: ``link_names``, ``link_mass``, ``link_com``, ``link_inertia``, an engine that keeps
+    welded links apart), a tensor change is named link by link (:func:`_link_inertias`)."""
     name = model.joints[b].child_link
     m_r, c_r, _ = body_parts(model, b)
     m_e, c_e, I_e = float(eng[0]), np.asarray(eng[1], float), np.asarray(eng[2], float)
@@ -246,6 +252,10 @@ def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, not
         options.append(((len(diff), level is None, diff.get("inertia", 0.0), rank),
                         level, diff, ref, mine, where, label, inertia))
     _, level, diff, (m0, c0, I0), (m1, c1, I1), where, label, inertia = min(options, key=lambda o: o[0])
+    if parts is not None and len(parts["link_names"]) > 1 and set(diff) == {"inertia"}:
+        found = _link_inertias(model, links, b, parts, note, precision)
+        if found:
+            return found
     if zeroed_search and inertia is not None and inertia.kind in ("inertia", "inertia_diagonalized") \
             and set(diff) == {"inertia"} and len(massive) > 1:
         replaced = _replaced_links(model, links, b, massive, S_e, total_mass, note, precision)
@@ -270,6 +280,37 @@ def classify_body(model, links: dict, b: int, eng: tuple, total_mass: float, not
 
 
 REPLACED = ("inertia_replaced", "inertia_zeroed")
+
+
+def _link_inertias(model, links, b, parts: dict, note, precision) -> list[Finding]:
+    """Body ``b``'s tensor change link by link, from the engine's own links (``parts``, see
+    :func:`classify_body`): one finding per link whose tensor (in the URDF's inertial frame) differs, each
+    applied as its own change of the body; [] unless every massive link has the URDF's mass and centre of
+    mass. Taking the other links as the URDF has them instead puts their changes on one link (PyBullet as
+    loaded on panda_link7 with panda_hand, both tensors from their collision geometry: principal moments
+    (-0.000342, 0.0034, 0.0036) kg m², a negative one)."""
+    name = model.joints[b].child_link
+    out = []
+    for k, m_e, c_e, I_e in zip(parts["link_names"], parts["link_mass"], parts["link_com"], parts["link_inertia"]):
+        info = links.get(k)
+        if info is None:
+            return []
+        m_e, m_r = float(m_e), info["mass"]
+        if max(m_e, m_r) == 0:
+            continue
+        R, c_r = info["origin"][:3, :3], info["origin"][:3, 3]
+        local = R.T @ np.asarray(I_e, float) @ R
+        diff = _differences((m_r, c_r, info["inertia"]), (m_e, np.asarray(c_e, float), local), max(m_r, 1e-300),
+                            precision)
+        if set(diff) - {"inertia"}:
+            return []
+        if diff:
+            mine = dict(info, inertia=local)
+            delta = link_inertia_in_body(model, k, mine) - link_inertia_in_body(model, k, info)
+            where = f"body {name!r}" if k == name else f"link {k!r} (body {name!r})"
+            out.append(_inertia_finding(where, k, info, local, info["inertia"], diff["inertia"], m_e, note, 0.0,
+                                        lambda c, delta=delta: set_body_inertia(c, b, c.model.body_inertia[b] + delta)))
+    return out
 
 
 def _replaced_links(model, links, b, massive, S_e, total_mass, note, precision) -> list[Finding]:
@@ -397,6 +438,12 @@ def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) ->
     if m_e > 0 and np.abs(I_e - moment * np.eye(3)).max() <= 1e-6 * moment:
         return Finding("inertia_replaced", f"{text}: replaced by a solid sphere's {moment:.6g} kg m² "
                        f"(radius {r:.4g} m at {DENSITY:.0f} kg/m³){note}", **base)
+    cube = m_e * EMPTY_SHAPE_SIDE ** 2 / 6  # about each axis: m (s² + s²) / 12
+    if m_e > 0 and info.get("collision") is False and np.abs(I_e - cube * np.eye(3)).max() <= 1e-9 * cube:
+        return Finding("inertia_without_geometry", f"{text}: no collision geometry, a {EMPTY_SHAPE_SIDE * 1e3:g} mm "
+                       f"cube's m s²/6 = {cube:.6g} kg m² about each axis (an empty compound shape's bounding box: "
+                       f"its collision margin on each side) vs URDF principal moments {vector(w_r, 4)} kg m²{note}",
+                       **base)
     # I_e is in the inertial frame already (turning it by that frame's rotation once more, as before,
     # left alex_sake_hands' finger, inertial frame at yaw 3.142 rad, with products 1e-8 kg m²: generic)
     if info.get("collision") and np.abs(I_e - np.diag(np.diag(I_e))).max() <= 1e-7 * tr:
@@ -413,7 +460,8 @@ def compare_bodies(model, links, body_parameters: dict) -> list[Finding]:
     for b, j in enumerate(model.joints):
         p = body_parameters.get(j.child_link)
         if p is not None:
-            out += classify_body(model, links, b, (p["mass"], p["com"], p["inertia"]), model.mass)
+            parts = p if "link_names" in p else None
+            out += classify_body(model, links, b, (p["mass"], p["com"], p["inertia"]), model.mass, parts=parts)
     return out
 
 

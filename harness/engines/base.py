@@ -230,7 +230,9 @@ class Engine:
 
     def body_parameters(self) -> dict[str, dict]:
         """Per body (named by its URDF link): the engine's imported ``mass``, ``com`` (in the body's
-        link frame) and ``inertia`` (about the com, link axes), for naming causes of disagreement."""
+        link frame) and ``inertia`` (about the com, link axes), for naming causes of disagreement; an
+        engine that keeps a body's welded links apart may add theirs (``link_names``, ``link_mass``,
+        ``link_com`` in each link's frame, ``link_inertia`` about it in link axes)."""
         raise self.unsupported("imported body parameters")
 
 

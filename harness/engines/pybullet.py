@@ -3,8 +3,10 @@
 Quirks converted here (each checked on pybullet 3.2.7):
 - one DIRECT client per adapter, ``physicsClientId`` on every call; gravity is set explicitly
   (PyBullet's default is 0);
-- aligned mode loads with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise a link with collision geometry
-  gets the inertia of its shapes' bounding box) and explicit zero masses (otherwise a link without
+- aligned mode loads with ``URDF_USE_INERTIA_FROM_FILE`` (otherwise a link gets the inertia of the
+  bounding box of its collision shapes, ``btCompoundShape::calculateLocalInertia``, about the URDF's
+  inertial frame: the compound's 1 mm margin on each side, a 2 mm cube for a link without
+  collision geometry; measured equal to the closed form on 62 such links) and explicit zero masses (otherwise a link without
   ``<inertial>`` gets 1 kg and unit inertia); ``URDF_MERGE_FIXED_LINKS`` is not used (it loses mass);
   as loaded, the default flags and ``URDF_IGNORE_VISUAL_SHAPES`` (:data:`AS_LOADED_FLAGS`);
 - DoFs are the non-fixed joints in PyBullet's joint-index order: coordinates are mapped by joint name;
@@ -75,7 +77,7 @@ CLOSURE_MAX_FORCE = 1e12  # N, a loop closure's force cap (PyBullet's default 50
 
 class PybulletEngine(Engine):
     name = "pybullet"
-    known_traits = {"inertia_diagonalized": "the importer diagonalizes a full inertia tensor (btMatrix3x3::diagonalize, Jacobi rotations stopped at 1e-6 × trace)", "inertia_zeroed": "the importer zeroes an inertia breaking the triangle inequality, with only a warning", "default_inertia": "as loaded, a link without <inertial> gets 1 kg and unit inertia", "inertia_from_geometry": "as loaded (default flags), a link with collision geometry gets its shapes' bounding-box inertia"}
+    known_traits = {"inertia_diagonalized": "the importer diagonalizes a full inertia tensor (btMatrix3x3::diagonalize, Jacobi rotations stopped at 1e-6 × trace)", "inertia_zeroed": "the importer zeroes an inertia breaking the triangle inequality, with only a warning", "default_inertia": "as loaded, a link without <inertial> gets 1 kg and unit inertia", "inertia_from_geometry": "as loaded (default flags), a link with collision geometry gets its shapes' bounding-box inertia", "inertia_without_geometry": "as loaded (default flags), a link without collision geometry gets the bounding-box inertia of an empty compound shape: a 2 mm cube (Bullet's 1 mm collision margin on each side)"}
     integrators = ("step",)
     # the versions this adapter is tested on (harness.envs refuses others)
     supported_versions = ">=3.2.7,<3.3"
@@ -118,7 +120,8 @@ class PybulletEngine(Engine):
             path, flags = prepare_urdf(self.urdf_path, strip_geometry=False, strip_joint_dynamics=False,
                                        strip_mimic=False), AS_LOADED_FLAGS
             self.notes += ["default flags: a link with collision geometry gets the inertia of its shapes' "
-                           "bounding box (about the URDF's inertial frame) instead of the URDF's",
+                           "bounding box (about the URDF's inertial frame) instead of the URDF's, a link "
+                           "without the inertia of a 2 mm cube (the compound shape's collision margin)",
                            "a link without <inertial> gets 1 kg and unit inertia", "<mimic> is ignored"]
         try:
             self.body = p.loadURDF(str(path), useFixedBase=not self.floating_base, flags=flags,
@@ -516,16 +519,24 @@ class PybulletEngine(Engine):
 
     def body_parameters(self):
         """PyBullet's imported links (mass, centre of mass, principal inertia) fused into bodies as the
-        reference fuses them; links welded to the world are left out."""
+        reference fuses them; links welded to the world are left out. A fixed joint's child is a link of
+        its own in PyBullet's multibody (``setupFixed``), with its own tensor: each body also lists its
+        links' (``link_names``, ``link_mass``, ``link_com`` in the link frame, ``link_inertia`` about it
+        in link axes), which the diagnosis compares link by link."""
         groups: dict[str, list] = {}
+        names: dict[str, list] = {}
         for name, (head, T_head_link, _) in urdf_rigid_bodies(self.urdf_path, self.model.root_link).items():
             k = self.link_index[name] + 1
             groups.setdefault(head, []).append((T_head_link, self.mass[k], self.r_lc[k],
                                                 self.R_lc[k] @ np.diag(self.dyn[k][2]) @ self.R_lc[k].T))
+            names.setdefault(head, []).append(name)
         out = {}
         for head in self.model.body_names:
             mass, com, inertia = fused_inertia(groups[head])
-            out[head] = {"mass": mass, "com": com, "inertia": inertia}
+            out[head] = {"mass": mass, "com": com, "inertia": inertia, "link_names": names[head],
+                         "link_mass": np.array([m for _, m, _, _ in groups[head]]),
+                         "link_com": np.array([c for _, _, c, _ in groups[head]]),
+                         "link_inertia": np.array([I for _, _, _, I in groups[head]])}
         return out
 
 
