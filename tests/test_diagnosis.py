@@ -462,15 +462,15 @@ def test_pybullets_as_loaded_inertias_are_named_link_by_link_with_their_geometry
     box, about the URDF's inertial frame (btCompoundShape::calculateLocalInertia): 'arm's one box at its
     inertial frame is the box itself; the welded 'tip's box, off its inertial frame, is a compound's
     bounding box, the compound's collision margin (half the empty shape's side) added on each side; 'bare'
-    has no collision geometry: an empty compound, a cube of EMPTY_SHAPE_SIDE. 'arm' and 'tip' are one
-    body: each link is named with its own tensor (taking 'tip' as the URDF has it put both changes on
-    'arm', a generic inertia finding)."""
+    has no collision geometry: an empty compound, a cube of EMPTY_SHAPE_SIDE; the massless 'sensor' gets
+    no tensor. 'arm', 'tip' and 'sensor' are one body: each link is named with its own tensor (taking the
+    others as the URDF has them put every change on 'arm', a generic inertia finding)."""
     engine = _pybullet_as_loaded()
     d = diagnose(engine, GEOMETRY)
     assert d.verdict == "explained" and d.expected, [f.message for f in d.findings]
     found = {f.link: f for f in d.findings}
     assert {k: f.kind for k, f in found.items()} == {"arm": "inertia_from_geometry", "tip": "inertia_from_geometry",
-                                                     "bare": "inertia_without_geometry"}
+                                                     "bare": "inertia_without_geometry", "sensor": "inertia_zeroed"}
     assert all(f.explained for f in d.findings)
     margin = EMPTY_SHAPE_SIDE / 2
     np.testing.assert_allclose(np.diag(found["arm"].engine_value), _box_moments(2, [0.1, 0.2, 0.3]), rtol=1e-9)
@@ -478,6 +478,7 @@ def test_pybullets_as_loaded_inertias_are_named_link_by_link_with_their_geometry
                                _box_moments(1, np.array([0.04, 0.06, 0.08]) + 2 * margin), rtol=1e-9)
     cube = 0.5 * EMPTY_SHAPE_SIDE ** 2 / 6
     np.testing.assert_allclose(found["bare"].engine_value, cube * np.eye(3), rtol=1e-9)
+    assert not np.any(found["sensor"].engine_value) and "(a massless link)" in found["sensor"].message
     assert "link 'tip' (body 'arm')" in found["tip"].message
     assert f"a {EMPTY_SHAPE_SIDE * 1e3:g} mm cube's m s²/6 = {cube:.6g} kg m²" in found["bare"].message
 
@@ -498,6 +499,7 @@ def test_a_wrong_tensor_on_a_link_without_collision_geometry_is_not_called_the_e
 
     d = diagnose(_pybullet_as_loaded(Scaled), GEOMETRY)
     found = {f.link: f.kind for f in d.findings}
-    assert found == {"arm": "inertia_from_geometry", "tip": "inertia_from_geometry", "bare": "inertia"}, \
+    assert found == {"arm": "inertia_from_geometry", "tip": "inertia_from_geometry", "bare": "inertia",
+                     "sensor": "inertia_zeroed"}, \
         [f.message for f in d.findings]
     assert d.verdict == "explained" and not d.expected

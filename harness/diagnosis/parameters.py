@@ -285,25 +285,26 @@ REPLACED = ("inertia_replaced", "inertia_zeroed")
 def _link_inertias(model, links, b, parts: dict, note, precision) -> list[Finding]:
     """Body ``b``'s tensor change link by link, from the engine's own links (``parts``, see
     :func:`classify_body`): one finding per link whose tensor (in the URDF's inertial frame) differs, each
-    applied as its own change of the body; [] unless every massive link has the URDF's mass and centre of
-    mass. Taking the other links as the URDF has them instead puts their changes on one link (PyBullet as
-    loaded on panda_link7 with panda_hand, both tensors from their collision geometry: principal moments
-    (-0.000342, 0.0034, 0.0036) kg m², a negative one)."""
+    applied as its own change of the body (a massless link's tensor too: PyBullet computes none, so
+    bolt's feet, 0 kg with 5.7e-7 kg m² in the URDF, have zero); [] unless every massive link has the
+    URDF's mass and centre of mass. Taking the other links as the URDF has them instead puts their
+    changes on one link (PyBullet as loaded on panda_link7 with panda_hand, both tensors from their
+    collision geometry: principal moments (-0.000342, 0.0034, 0.0036) kg m², a negative one)."""
     name = model.joints[b].child_link
     out = []
     for k, m_e, c_e, I_e in zip(parts["link_names"], parts["link_mass"], parts["link_com"], parts["link_inertia"]):
         info = links.get(k)
         if info is None:
             return []
-        m_e, m_r = float(m_e), info["mass"]
-        if max(m_e, m_r) == 0:
-            continue
+        m_e, m_r, I_r = float(m_e), info["mass"], info["inertia"]
         R, c_r = info["origin"][:3, :3], info["origin"][:3, 3]
         local = R.T @ np.asarray(I_e, float) @ R
-        diff = _differences((m_r, c_r, info["inertia"]), (m_e, np.asarray(c_e, float), local), max(m_r, 1e-300),
-                            precision)
+        diff = _differences((m_r, c_r, I_r), (m_e, np.asarray(c_e, float), local), max(m_r, 1e-300), precision)
         if set(diff) - {"inertia"}:
             return []
+        gap = np.abs(local - I_r).max()
+        if max(m_e, m_r) == 0 and gap > precision * np.abs(I_r).max():  # a massless link's tensor (bolt's feet)
+            diff = {"inertia": float(gap / max(np.abs(I_r).max(), 1e-300))}
         if diff:
             mine = dict(info, inertia=local)
             delta = link_inertia_in_body(model, k, mine) - link_inertia_in_body(model, k, info)
@@ -417,8 +418,8 @@ def _inertia_finding(where, name, info, I_e, I_r, dI, m_e, note, atol, apply) ->
     base = dict(link=name, parameter="inertia", engine_value=I_e, reference_value=I_r, apply=apply)
     text = f"{where} inertia differs by {dI:.3g} relative"
     if np.abs(I_e).max() <= max(1e-12 * tr, atol):
-        return Finding("inertia_zeroed", f"{text}: the engine's tensor is zero (URDF principal moments "
-                       f"{vector(w_r, 4)} kg m²){note}", **base)
+        return Finding("inertia_zeroed", f"{text}: the engine's tensor is zero{' (a massless link)' if m_e == 0 else ''} "
+                       f"(URDF principal moments {vector(w_r, 4)} kg m²){note}", **base)
     if np.abs(w_e - w_r).max() <= 1e-6 * tr:
         # the same tensor in other axes: diagonalized when the engine's is diagonal in the inertial
         # axes and the URDF's is not, or when its principal axes moved by a diagonalization's rounding

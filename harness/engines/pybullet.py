@@ -77,7 +77,7 @@ CLOSURE_MAX_FORCE = 1e12  # N, a loop closure's force cap (PyBullet's default 50
 
 class PybulletEngine(Engine):
     name = "pybullet"
-    known_traits = {"inertia_diagonalized": "the importer diagonalizes a full inertia tensor (btMatrix3x3::diagonalize, Jacobi rotations stopped at 1e-6 × trace)", "inertia_zeroed": "the importer zeroes an inertia breaking the triangle inequality, with only a warning", "default_inertia": "as loaded, a link without <inertial> gets 1 kg and unit inertia", "inertia_from_geometry": "as loaded (default flags), a link with collision geometry gets its shapes' bounding-box inertia", "inertia_without_geometry": "as loaded (default flags), a link without collision geometry gets the bounding-box inertia of an empty compound shape: a 2 mm cube (Bullet's 1 mm collision margin on each side)"}
+    known_traits = {"inertia_diagonalized": "the importer diagonalizes a full inertia tensor (btMatrix3x3::diagonalize, Jacobi rotations stopped at 1e-6 × trace)", "inertia_zeroed": "the importer zeroes an inertia breaking the triangle inequality, with only a warning, and gives a massless link no tensor", "default_inertia": "as loaded, a link without <inertial> gets 1 kg and unit inertia", "inertia_from_geometry": "as loaded (default flags), a link with collision geometry gets its shapes' bounding-box inertia", "inertia_without_geometry": "as loaded (default flags), a link without collision geometry gets the bounding-box inertia of an empty compound shape: a 2 mm cube (Bullet's 1 mm collision margin on each side)"}
     integrators = ("step",)
     # the versions this adapter is tested on (harness.envs refuses others)
     supported_versions = ">=3.2.7,<3.3"
