@@ -6,7 +6,10 @@ cache, so every timing is measured again in new processes. For every (robot, eng
 quantity) timed in both runs, the change of ``ratio_to_pinocchio`` between the first run and each
 later one; printed: how many ratios moved less than ±10 % (issue 12's target: ≥ 90 %; also apart: the
 engines' native calls with the reference's batch, and the adapters' paths, timed in 9 rounds only), the
-median and 90th-percentile change, and the ratios that moved most. ``--json FILE`` writes the same.
+median and 90th-percentile change, and the ratios that moved most. Also per robot how much longer
+Pinocchio's own native calls took in the later run (:func:`harness.diff.baseline_speeds`: this VM's CPU
+runs in speed states, and the engines do not slow alike), and the share within ±10 % apart for the robots
+whose Pinocchio moved by at most ±10 % (one speed of the machine) and the others. ``--json FILE`` writes the same.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import time
 from pathlib import Path
 
 import pandas as pd
+
+from harness.diff import TIMING_SHIFT, baseline_speeds
 
 KEYS = ["robot", "engine", "path", "quantity"]
 WITHIN = 0.10
@@ -61,14 +66,23 @@ def main(argv=None) -> int:
         both = compare(frames[0], later)
         change = both["change"].abs()
         native = both["path"] != "adapter"
+        speeds = {robot: f for (robot, _), (f, _) in baseline_speeds(frames[0], later).items()}
+        same = both["robot"].map(lambda r: max(speeds.get(r, 1.0), 1 / speeds.get(r, 1.0)) <= 1 + TIMING_SHIFT)
         rows.append({"runs": f"1 vs {i}", "ratios": len(both), "within_10pct": float((change <= WITHIN).mean()),
                      "median_change": float(change.median()), "p90_change": float(change.quantile(0.9)),
                      "native_within_10pct": float((change[native] <= WITHIN).mean()),
-                     "adapter_within_10pct": float((change[~native] <= WITHIN).mean())})
+                     "adapter_within_10pct": float((change[~native] <= WITHIN).mean()),
+                     "same_speed_ratios": int(same.sum()),
+                     "same_speed_within_10pct": float((change[same] <= WITHIN).mean()) if same.any() else None,
+                     "other_speed_within_10pct": float((change[~same] <= WITHIN).mean()) if (~same).any() else None,
+                     "pinocchio_speed": {r: round(f, 3) for r, f in sorted(speeds.items())}})
         worst = both.reindex(change.sort_values(ascending=False).index).head(8)
         print(f"run 1 vs run {i}: the ratios that moved most\n{worst.to_string(index=False)}\n")
     table = pd.DataFrame(rows)
-    print(table.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
+    print(table.drop(columns="pinocchio_speed").to_string(index=False, float_format=lambda x: f"{x:.3f}"))
+    for row in rows:
+        print(f"run {row['runs']}: Pinocchio's own native calls took ×"
+              + ", ×".join(f"{f:.2f} ({r})" for r, f in row["pinocchio_speed"].items()) + " the first run's")
     print("seconds per run:", ", ".join(f"{s:.0f}" for s in seconds))
     if args.json:
         Path(args.json).write_text(json.dumps({"robots": args.robots, "seconds": seconds, "comparisons": rows}, indent=1))

@@ -18,7 +18,10 @@ A report is a folder ``harness report`` wrote (or its ``summary.json``; ``result
 - ``timing``: a ratio to Pinocchio whose interval in one report does not overlap its interval in the
   other (each ratio's interval from the measured quartiles, or the run's own ``ratio_lo``/``ratio_hi``
   where timings.csv has them) and that moved by more than :data:`TIMING_SHIFT`; slower is a regression
-  only with ``fail_on_slower``: timings from two machines are not comparable.
+  only with ``fail_on_slower``: timings from two machines are not comparable. Nor from one machine at
+  two speeds: where the baseline's own calls on a robot took more than :data:`TIMING_SHIFT` longer or
+  shorter in one report (:func:`baseline_speeds`), that is listed, and a slower ratio on that robot is
+  not a regression (see :data:`TIMING_SHIFT`).
 """
 
 from __future__ import annotations
@@ -39,6 +42,12 @@ TIMING_BASELINE = "pinocchio"
 # 95-97 % of their ratios within ±10 % (benchmarks/repeatability.py), while one run's own interval is
 # ±3 %, so intervals alone listed 357 of the default report's ratios between two runs of the same code
 TIMING_SHIFT = 0.10
+# ... and only at one speed of the machine. This VM's CPU runs in speed states minutes apart (Pinocchio's
+# crba on talos_reduced 5.2, 7.4 or 9.0 µs in processes a minute apart, the same code, load alike), and the
+# engines do not slow alike: over 36 benchmarks.repeatability-style pairs of timing processes per robot, the
+# native calls' ratios kept within ±10 % 88-90 % of the time when Pinocchio's own times moved less than 5 %,
+# 37-57 % when they moved more than 40 % (panda, talos_reduced, 2026-12-20). So where the baseline's own
+# calls moved by more than TIMING_SHIFT on a robot, its ratios are listed with that, and are not regressions.
 KINDS = ("coverage", "verdict", "error", "finding", "refusal", "version", "timing")
 
 
@@ -182,6 +191,21 @@ def _versions(report: Report) -> dict[str, str]:
     return out
 
 
+def baseline_speeds(old: pd.DataFrame, new: pd.DataFrame) -> dict[tuple, tuple[float, int]]:
+    """``{(robot, mode): (f, n)}`` from two timings tables: how many times longer the baseline engine's own
+    native calls on that robot took in ``new`` than in ``old``, the median of the ``n`` quantities both timed."""
+    def native(t: pd.DataFrame) -> dict:
+        if t.empty or "median_us" not in t.columns:
+            return {}
+        t = t[(t["engine"] == TIMING_BASELINE) & (t["path"] == "native") & (t["median_us"] > 0)]
+        return {(r.robot, r.mode, r.quantity): r.median_us for r in t.itertuples(index=False)}
+    a, b = native(old), native(new)
+    per: dict = {}
+    for key in a.keys() & b.keys():
+        per.setdefault(key[:2], []).append(b[key] / a[key])
+    return {key: (float(pd.Series(f).median()), len(f)) for key, f in per.items()}
+
+
 def _ratio_intervals(report: Report) -> dict[tuple, tuple[float, float, float]]:
     """``{(robot, mode, quantity, engine, path): (ratio, lo, hi)}``: each timing's ratio to
     :data:`TIMING_BASELINE` and its interval (the run's own, or quartile over quartile)."""
@@ -294,13 +318,22 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
             add(Change("version", None, None, None, name, a.get(name), b.get(name), False,
                        f"{name} {a.get(name) or 'absent'} → {b.get(name) or 'absent'}"))
 
+    moved = {}  # (robot, mode): the baseline's own speed factor, where it moved by more than TIMING_SHIFT
+    for (robot, mode), (f, n) in sorted(baseline_speeds(old.timings, new.timings).items()):
+        if both((robot, mode, None, TIMING_BASELINE)) and max(f, 1 / f) > 1 + TIMING_SHIFT:
+            moved[robot, mode] = f
+            add(Change("timing", robot, mode, None, f"{TIMING_BASELINE} (native)", None, f, False,
+                       f"{TIMING_BASELINE}'s own calls took ×{f:.2f} the old report's (median of {n} quantities): "
+                       f"the machine ran at another speed (or {TIMING_BASELINE} changed), and the engines do not "
+                       f"slow alike: this robot's ratios are not compared as regressions"))
     a, b = ({k: v for k, v in _ratio_intervals(r).items() if both(k[:4])} for r in (old, new))
     for key in sorted(a.keys() & b.keys()):
         robot, mode, q, engine, path = key
         (r0, lo0, hi0), (r1, lo1, hi1) = a[key], b[key]
         if (lo1 > hi0 or hi1 < lo0) and abs(r1 / r0 - 1) > TIMING_SHIFT:
             slower = lo1 > hi0
-            add(Change("timing", robot, mode, q, f"{engine} ({path})", r0, r1, slower and fail_on_slower,
+            speed = moved.get((robot, mode))
+            add(Change("timing", robot, mode, q, f"{engine} ({path})", r0, r1, slower and fail_on_slower and not speed,
                        f"ratio to {TIMING_BASELINE} {r0:.3g} [{lo0:.3g}, {hi0:.3g}] → {r1:.3g} [{lo1:.3g}, {hi1:.3g}] "
-                       f"({'slower' if slower else 'faster'})"))
+                       f"({'slower' if slower else 'faster'}" + (f"; {TIMING_BASELINE} itself ×{speed:.2f})" if speed else ")")))
     return out

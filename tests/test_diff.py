@@ -168,6 +168,29 @@ def test_timing_within_run_to_run_variation_is_not_listed(tmp_path):
     assert listed == [[], ["mujoco (native)"]]
 
 
+def test_timing_at_another_machine_speed_is_listed_not_a_regression(tmp_path):
+    """Pinocchio's own native calls on panda made 40 % longer (another speed state of the machine) and one
+    ratio 3× slower: the speed is listed for panda, and the slower ratio, with it, is no regression even with
+    --fail-on-slower; the same ratio at an unchanged Pinocchio is one."""
+    edited = tmp_path / "edited"
+    shutil.copytree(ROOT / "reports" / "baseline", edited)
+    t = pd.read_csv(edited / "timings.csv")
+    row = t.index[(t["engine"] == "mujoco") & (t["robot"] == "panda") & (t["path"] == "native")
+                  & (t["quantity"] == "mass_matrix")][0]
+    t.loc[row, ["ratio_to_pinocchio", "ratio_lo", "ratio_hi"]] *= 3
+    t.to_csv(edited / "timings.csv", index=False)
+    assert harness("diff", ROOT / "reports" / "baseline", edited, "--fail-on-slower").returncode == 1
+    pin = (t["engine"] == "pinocchio") & (t["robot"] == "panda") & (t["path"] == "native")
+    t.loc[pin, ["median_us", "q1_us", "q3_us", "min_us"]] *= 1.4
+    t.to_csv(edited / "timings.csv", index=False)
+    p = harness("diff", ROOT / "reports" / "baseline", edited, "--json", "--fail-on-slower")
+    changes = [c for c in json.loads(p.stdout)["changes"] if c["kind"] == "timing"]
+    assert p.returncode == 0, p.stdout
+    assert [(c["robot"], c["engine"], c["regression"]) for c in changes] == [
+        ("panda", "pinocchio (native)", False), ("panda", "mujoco (native)", False)]
+    assert "×1.40" in changes[0]["message"] and "pinocchio itself ×1.40" in changes[1]["message"]
+
+
 @pytest.mark.parametrize("case", ["missing", "not_a_report", "not_json", "bad_factor"])
 def test_bad_input_is_one_line_exit_2(tmp_path, case):
     good = ROOT / "reports" / "baseline"
