@@ -16,6 +16,6 @@ Layers, each importing only from the layers before it (``tests/test_layers.py`` 
 """
 
 # module (the first part of its name under harness) -> layer; the import-direction test reads it
-LAYERS = {"errors": 0, "urdf_prep": 0, "timing": 0, "engines": 1, "quantities": 2, "sampling": 2, "results": 2,
+LAYERS = {"errors": 0, "urdf_prep": 0, "timing": 0, "memory": 0, "engines": 1, "quantities": 2, "sampling": 2, "results": 2,
           "envs": 2, "diagnosis": 3, "verdicts": 3, "worker": 3, "executor": 3, "runner": 3, "identities": 4,
           "simulate": 4, "loops": 4, "report": 5, "diff": 5, "cli": 6, "testing": 6}

@@ -37,6 +37,7 @@ import reference as rd
 from harness import engines, envs
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
+from harness.memory import status_mb
 from harness.results import ArrayFile, TaskResult
 from harness.sampling import read_model, sample_states, stacked
 from harness.timing import loop_overhead, time_rounds
@@ -259,13 +260,9 @@ def _reset_peak_rss() -> None:
 def peak_rss_mb() -> float:
     """This process's peak resident memory, MB: since the last :func:`_reset_peak_rss` (VmHWM), or over
     its life where /proc has none."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
+    peak = status_mb("VmHWM")
+    if peak is not None:
+        return peak
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / (2**20 if sys.platform == "darwin" else 1024)  # B / KB
 
 

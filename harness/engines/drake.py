@@ -41,6 +41,7 @@ import re
 import numpy as np
 from lxml import etree
 
+from harness.memory import status_mb
 from reference.integrators import record
 from reference.spatial import fused_inertia, inertia_parts, motion_transform, spatial_inertia
 
@@ -66,15 +67,6 @@ class _Collect(logging.Handler):
 
     def emit(self, record):
         self.messages.append(record.getMessage())
-
-
-def _resident_mb() -> float | None:
-    """This process's resident memory now, MB (VmRSS; None where /proc has none)."""
-    try:
-        with open("/proc/self/status") as f:
-            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:"))
-    except (OSError, StopIteration):
-        return None
 
 
 def drake_inertia(mass: float, com, inertia_com) -> SpatialInertia:
@@ -132,7 +124,7 @@ class DrakeEngine(Engine):
         elif not floating_base:
             plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(root))
         plant.mutable_gravity_field().set_gravity_vector(GRAVITY)
-        before = _resident_mb()
+        before = status_mb("VmRSS")
         plant.Finalize()
         self.context = plant.CreateDefaultContext()
         self._say_system_jacobian(before)
@@ -158,7 +150,7 @@ class DrakeEngine(Engine):
         bodies, nv = self.plant.num_bodies() - 1, self.plant.num_velocities()  # not the world; at most one tree
         if 6 * bodies * nv * 8 <= LARGE_BYTES:
             return
-        after = _resident_mb()
+        after = status_mb("VmRSS")
         took = "" if before is None or after is None else f"; Finalize and the context took {after - before:.0f} MB here"
         self.memory = (f"Drake's MultibodyPlant declares a 'system Jacobian' cache entry of up to 6 × {bodies} × {nv} "
                        f"doubles ({6 * bodies * nv * 8 / 2**20:.0f} MB) whatever is asked, held by the plant and "
