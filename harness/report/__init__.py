@@ -438,7 +438,10 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
                                             "intervals)" if budget < TIMING_BUDGET else "") +
                      f": {wide} of {len(paired)} intervals are wider than ±3 %. A call through the adapter is timed "
                      "in the first 9 rounds only: it is the engine's call plus the conversions, and the engines are "
-                     "compared on their native calls.")
+                     "compared on their native calls. The intervals are this run's: another run repeats these ratios "
+                     f"at the same speed of the machine, which {BASELINE}'s own times above show (a VM's CPU can change "
+                     "speed, and the engines do not slow alike); `harness diff` lists a robot whose "
+                     f"{BASELINE} moved by more than 10 % with that factor.")
     return parts
 
 
