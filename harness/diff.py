@@ -42,9 +42,10 @@ TIMING_BASELINE = "pinocchio"
 # 95-97 % of their ratios within ±10 % (benchmarks/repeatability.py), while one run's own interval is
 # ±3 %, so intervals alone listed 357 of the default report's ratios between two runs of the same code
 TIMING_SHIFT = 0.10
-# ... and only at one speed of the machine. This VM's CPU runs in speed states minutes apart (Pinocchio's
-# crba on talos_reduced 5.2, 7.4 or 9.0 µs in processes a minute apart, the same code, load alike), and the
-# engines do not slow alike: over 36 benchmarks.repeatability-style pairs of timing processes per robot, the
+# ... and only at one speed of the machine. This VM's CPU runs in speed states (Pinocchio's crba on
+# talos_reduced 5.2, 7.4 or 9.0 µs in timing processes seconds apart, the same code; busy loops on the other
+# core moved it by under 4 %: the host, not this machine's load), and the engines do not slow alike: over
+# the 528 pairs of 33 such timing processes per robot (every engine, the worker's rounds), the
 # native calls' ratios kept within ±10 % 88-90 % of the time when Pinocchio's own times moved less than 5 %,
 # 37-57 % when they moved more than 40 % (panda, talos_reduced, 2026-12-20). So where the baseline's own
 # calls moved by more than TIMING_SHIFT on a robot, its ratios are listed with that, and are not regressions.
