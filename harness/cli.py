@@ -788,7 +788,8 @@ def _run_options(p, samples=100, modes="aligned,as_loaded"):
 
 
 def _command_parser(sub, fn, **kw):
-    p = sub.add_parser(fn.__name__.removeprefix("cmd_"), help=fn.__doc__, description=fn.__doc__, **kw)
+    # argparse %-formats a help string (not a description): a docstring's "±25 %)" broke `harness --help`
+    p = sub.add_parser(fn.__name__.removeprefix("cmd_"), help=fn.__doc__.replace("%", "%%"), description=fn.__doc__, **kw)
     p.set_defaults(fn=fn)
     return p
 

@@ -152,6 +152,13 @@ def test_help_states_every_default(command):
     assert "Traceback" not in help_text and "%(" not in help_text
 
 
+def test_top_level_help_lists_every_command():
+    """``harness --help`` (every command's help line, %-formatted by argparse: a docstring's "25 %)" once
+    raised ValueError there)."""
+    text = parser().format_help()
+    assert all(name in text for name in _subcommands())
+
+
 def test_help_says_what_bench_and_compare_print():
     subs = _subcommands()
     assert "forward_dynamics" in subs["bench"].description
