@@ -176,8 +176,12 @@ def fit_order(dts, errors) -> tuple[float | None, int]:
 
 
 def curves(rows: pd.DataFrame) -> dict[tuple[str, str, str], pd.DataFrame]:
-    """``{(robot, engine, integrator): its measured rows by increasing dt}``, in the rows' order."""
-    ok = rows[rows["status"] == "ok"]
+    """``{(robot, engine, integrator): its measured rows by increasing dt}``, in the rows' order; without
+    ``rows.attrs`` (pandas deep-copies them into every frame and column taken from one: with the reference
+    solutions in them, 1.5 of the 5 CPU s the report's main process spent writing the simulation section)."""
+    ok = rows.copy(deep=False)
+    ok.attrs = {}
+    ok = ok[ok["status"] == "ok"]
     return {key: pts.sort_values("dt_ms", kind="stable")
             for key, pts in ok.groupby(["robot", "engine", "integrator"], sort=False)}
 
