@@ -27,7 +27,7 @@ from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
 from harness.envs import parse_spec
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
-from harness.report import figures, page
+from harness.report import page
 from harness.report.files import atomic, write_text
 from harness.worker import BATCH, TIMING_BUDGET
 from harness.results import TaskResult
@@ -222,6 +222,8 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     for f in fails:
         if f["quantity"] == "*":
             refused.setdefault((f["mode"], f["robot"]), []).append(f["engine"])
+    from harness.report import figures  # matplotlib: 0.5 s to import, paid where a figure is drawn
+
     pictures = [("Timings", figures.timing_png(timings, meta["timed"], _timing_index(timings, "aligned"),
                                                refused))] if timings else []
     pictures += [(s.title, f) for s in sections for f in s.figures]
@@ -557,6 +559,8 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out``, from what
     :func:`harness.simulate.run_simulation` returns; the report's section on them, the PNGs as its figures."""
     import base64
+
+    from harness.report import figures
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
