@@ -30,6 +30,7 @@ import time
 import traceback
 import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -296,9 +297,13 @@ def run_to(stem: str) -> None:
     run(json.loads(Path(f"{stem}.task.json").read_text()), arrays).write(stem, arrays)
 
 
-def serve() -> int:
+def serve() -> NoReturn:
     """Run the tasks whose stems arrive one per line on stdin; answer each on the original stdout
-    once its result is written. The engines' own output (C++ banners, warnings) goes to stderr."""
+    once its result is written. The engines' own output (C++ banners, warnings) goes to stderr.
+    Its input closed, the process ends at once (``os._exit``, its output flushed): every result is
+    written and every engine closed by then, and the interpreter's teardown took 0.3-0.6 s a worker
+    (measured on panda, one worker per engine), which the runner waited for before the diagnosis
+    (2.8 s for a default report's 8 workers) and after the timings."""
     reply = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)
     sys.stdout = sys.stderr
@@ -306,13 +311,15 @@ def serve() -> int:
         stem = line.strip()
         run_to(stem)
         reply.write(f"done {stem}\n")
-    return 0
+    reply.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     if argv[0] == "--serve":
-        return serve()
+        serve()
     run_to(argv[0].removesuffix(".task.json"))
     return 0
 
