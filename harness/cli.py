@@ -362,7 +362,8 @@ def _catalog_robots(names: list[str]):
 
 def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, tuple[float, float]]:
     """The data of one part of the report's physics sections (identities: its robots; simulate: one
-    robot and the time steps; loops: one loop) and the wall and CPU seconds it took, in a process of its own."""
+    robot and the time steps, its figure drawn into ``--out``; loops: one loop) and the wall and CPU
+    seconds it took, in a process of its own."""
     from threadpoolctl import threadpool_limits
 
     t0, c0 = time.perf_counter(), time.process_time()
@@ -374,6 +375,7 @@ def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFram
         robot, dts = part
         with _engines_logged(args, _simulate_steps([robot], chosen), f"simulate {robot}") as progress:
             data = simulate.run_simulation([robot], engines=chosen, dts=dts, progress=progress)
+        report.draw_simulation(data, Path(args.out))  # beside the other parts, not after them in the main process
     else:
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
         with _engines_logged(args, _loop_steps(closing), f"loops {part}") as progress:
@@ -416,7 +418,7 @@ def _section(name: str, parts: list, out: Path) -> report.Section:
     if name == "simulate":  # in the order of the robots, whichever ran first
         order = list(simulate.DEFAULT_ROBOTS)
         return report.write_simulation(simulate.combine(sorted(parts, key=lambda f: order.index(
-            f.attrs["config"]["robots"][0]))), out)
+            f.attrs["config"]["robots"][0]))), out, drawn=True)
     return report.write_loops(loops.combine(parts), out)
 
 

@@ -10,7 +10,7 @@ import types
 import pandas as pd
 import pytest
 
-from harness import cli, loops, simulate
+from harness import cli, loops, report, simulate
 from harness.diagnosis import diagnose_engine
 
 from . import fault_engines as fe
@@ -85,8 +85,6 @@ def test_a_timed_robot_that_is_not_run_is_a_usage_error(capsys, tmp_path):
 
 
 def test_the_report_names_the_robots_it_did_not_time_and_its_budget():
-    from harness import report
-
     cfg = types.SimpleNamespace(timing=True, modes=["aligned"], timed=["panda"], samples=2, seed=0, timing_budget=1.5)
     timed = report._timed(cfg, ["panda", "ur5"])
     assert timed == ["panda"]
@@ -109,6 +107,8 @@ def test_the_report_names_the_robots_it_did_not_time_and_its_budget():
 def test_the_simulation_section_lists_its_robots_in_their_order_whichever_part_ended_first(tmp_path):
     robots = list(simulate.DEFAULT_ROBOTS)[:2]
     parts = [simulate.run_simulation([r], engines=["pinocchio"], dts=[8e-3], duration=0.016) for r in reversed(robots)]
+    for part in parts:  # as each part's process draws its robot's figure
+        report.draw_simulation(part, tmp_path)
     cli._section("simulate", parts, tmp_path)
     assert list(pd.read_csv(tmp_path / "simulation.csv")["robot"].unique()) == robots
     assert list(json.loads((tmp_path / "simulation.json").read_text())["robots"]) == robots

@@ -553,14 +553,26 @@ def simulation_summary(rows: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
-def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
+def draw_simulation(rows: pd.DataFrame, out: Path) -> list[Path]:
+    """One ``simulation_<robot>.png`` per simulated robot of ``rows`` (what
+    :func:`harness.simulate.run_simulation` returns, for some robots or all) in ``out``: a robot's
+    figure is drawn from its rows alone, so the runs of single robots give the same files as one run
+    of all of them."""
+    from harness.report import figures
+
+    pngs = [Path(out) / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+    for robot, path in zip(rows.attrs["robots"], pngs):
+        figures.simulation_png(robot, rows, path)
+    return pngs
+
+
+def write_simulation(rows: pd.DataFrame, out: Path, drawn: bool = False) -> Section:
     """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
     ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
-    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out``, from what
-    :func:`harness.simulate.run_simulation` returns; the report's section on them, the PNGs as its figures."""
+    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out`` (``drawn``:
+    :func:`draw_simulation` has put them there already), from what :func:`harness.simulate.run_simulation`
+    returns; the report's section on them, the PNGs as its figures."""
     import base64
-
-    from harness.report import figures
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -572,9 +584,7 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
         simulation_summary(rows)
     write_text(out / "simulation.md", text + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
-    for robot, path in zip(rows.attrs["robots"], pngs):
-        figures.simulation_png(robot, rows, path)
+    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]] if drawn else draw_simulation(rows, out)
     return Section("Simulation: speed versus accuracy (simulation.csv)", text,
                    tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
 
