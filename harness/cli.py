@@ -360,14 +360,16 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, tuple[float, float]]:
+def _physics_part(args, name: str, part) -> tuple[pd.DataFrame, tuple[float, float]]:
     """The data of one part of the report's physics sections (identities: its robots; simulate: one
     robot and the time steps, its figure drawn into ``--out``; loops: one loop) and the wall and CPU
-    seconds it took, in a process of its own."""
+    seconds it took, in a process of its own, with the engines of this environment (not pinned versions):
+    found here, where the experiments import every adapter anyway, not before the processes start."""
     from threadpoolctl import threadpool_limits
 
     t0, c0 = time.perf_counter(), time.process_time()
     threadpool_limits(1)  # the BLAS numpy loaded before _one_thread set the environment
+    chosen = [e for e in _compared(args.engines) if "==" not in e]
     if name == "identities":
         with _engines_logged(args, len(part) * len(chosen), name) as progress:
             data = identities.run_identities(list(part), chosen, progress=progress)
@@ -423,7 +425,7 @@ def _section(name: str, parts: list, out: Path) -> report.Section:
 
 
 @contextmanager
-def _physics_started(args, chosen: list[str]):
+def _physics_started(args):
     """Start the report's physics sections that ``--skip`` leaves in, in parts (each simulated robot,
     each loop, the identities), two processes at a time, while the caller goes on with the accuracy
     tasks and their diagnosis; yields ``wait()``: ``(sections in the report's order, {name: seconds of
@@ -439,7 +441,7 @@ def _physics_started(args, chosen: list[str]):
     quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
     pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"),
                                initializer=_one_thread)
-    futures = [(name, pool.submit(_physics_part, quiet, name, part, chosen)) for name, part in parts]
+    futures = [(name, pool.submit(_physics_part, quiet, name, part)) for name, part in parts]
 
     def wait():
         sections, seconds = [], {}
@@ -474,9 +476,6 @@ def cmd_report(args) -> int:
 
     from harness import verdicts
 
-    # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
-    # they compute while the accuracy tasks and the diagnosis do, and end before the timings start
-    chosen = [e for e in _compared(args.engines) if "==" not in e]
     not_run = [n for n in args.timed if n not in args.robots] if isinstance(args.timed, list) else []
     if not_run:
         print(f"harness report: --timed {not_run[0]}: not among the robots run (--robots); see harness report --help",
@@ -496,7 +495,9 @@ def cmd_report(args) -> int:
         phases["waited for the sections"] = (time.perf_counter() - t1, 0.0)
         phases.update(seconds)
 
-    with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
+    # identities, simulation and loops compute while the accuracy tasks and the diagnosis do, and end
+    # before the timings start
+    with _physics_started(args) as wait, threadpool_limits(1):  # the diagnosis beside the sections
         cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
                                            before_timing=before_timing, phases=phases)
     report.write_report(args.out, cfg, results, rows, seconds, _command(), done["sections"], done["judged"],
