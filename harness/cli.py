@@ -300,7 +300,9 @@ def _cpu_seconds(who) -> float:
 
 def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
     """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
-    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both."""
+    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both, and of comparing the results
+    (this process's CPU), which is done before the timings too: it needs none of them, and after them
+    it was work the report waited for (1.2-1.8 s for the default report)."""
     from harness.runner import RunConfig, compare, run_tasks
 
     _cluster_ready(args)
@@ -313,10 +315,13 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
                     timing_budget=getattr(args, "timing_budget", None) or
                     (MANY_ROBOTS_TIMING_BUDGET if len(robots) > TIMED_AT_MOST else None))
     t0, c0 = time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN)
-    marks = {}
+    marks, rows = {}, []
 
     def between(results):
         marks["accuracy tasks"] = (time.perf_counter() - t0, _cpu_seconds(resource.RUSAGE_CHILDREN) - c0)
+        t1, c1 = time.perf_counter(), time.process_time()
+        rows.extend(compare(results, cfg.quantities))
+        marks["comparing"] = (time.perf_counter() - t1, time.process_time() - c1)
         if before_timing is not None:
             before_timing(results)
         marks["timing from"] = (time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN))
@@ -326,9 +331,8 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
     progress.close()
     if phases is not None:  # the workers' CPU: they have ended (and been waited for) at the end of each phase
         since, cpu = marks["timing from"]
-        phases.update({"accuracy tasks": marks["accuracy tasks"],
+        phases.update({"accuracy tasks": marks["accuracy tasks"], "comparing": marks["comparing"],
                        "timing": (time.perf_counter() - since, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu)})
-    rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
 
 

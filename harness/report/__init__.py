@@ -380,7 +380,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     return "\n\n".join(parts + [notes]) + "\n"
 
 
-RUN_PHASES = ("accuracy tasks", "diagnosis", "waited for the sections", "timing")  # one after the other
+RUN_PHASES = ("accuracy tasks", "comparing", "diagnosis", "waited for the sections", "timing")  # one after the other
 
 
 def _phases_line(phases: dict) -> str:
