@@ -495,6 +495,8 @@ def cmd_report(args) -> int:
         done["judged"] = verdicts.judge(results, Path(args.cache))
         phases["diagnosis"] = (time.perf_counter() - t0, time.process_time() - c0)
         t1 = time.perf_counter()
+        # matplotlib (0.5 s) loaded while the sections still compute, not after the timings, whose figure it draws
+        from harness.report import figures  # noqa: F401
         done["sections"], seconds = wait()
         phases["waited for the sections"] = (time.perf_counter() - t1, 0.0)
         phases.update(seconds)
