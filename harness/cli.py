@@ -300,7 +300,9 @@ def _cpu_seconds(who) -> float:
 
 def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
     """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
-    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both."""
+    (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both, and of comparing the results
+    (this process's CPU), which is done before the timings too: it needs none of them, and after them
+    it was work the report waited for (1.2-1.8 s for the default report)."""
     from harness.runner import RunConfig, compare, run_tasks
 
     _cluster_ready(args)
@@ -313,10 +315,13 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
                     timing_budget=getattr(args, "timing_budget", None) or
                     (MANY_ROBOTS_TIMING_BUDGET if len(robots) > TIMED_AT_MOST else None))
     t0, c0 = time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN)
-    marks = {}
+    marks, rows = {}, []
 
     def between(results):
         marks["accuracy tasks"] = (time.perf_counter() - t0, _cpu_seconds(resource.RUSAGE_CHILDREN) - c0)
+        t1, c1 = time.perf_counter(), time.process_time()
+        rows.extend(compare(results, cfg.quantities))
+        marks["comparing"] = (time.perf_counter() - t1, time.process_time() - c1)
         if before_timing is not None:
             before_timing(results)
         marks["timing from"] = (time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN))
@@ -326,9 +331,8 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
     progress.close()
     if phases is not None:  # the workers' CPU: they have ended (and been waited for) at the end of each phase
         since, cpu = marks["timing from"]
-        phases.update({"accuracy tasks": marks["accuracy tasks"],
+        phases.update({"accuracy tasks": marks["accuracy tasks"], "comparing": marks["comparing"],
                        "timing": (time.perf_counter() - since, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu)})
-    rows = compare(results, cfg.quantities)
     return cfg, results, rows, time.perf_counter() - t0
 
 
@@ -360,13 +364,16 @@ def _catalog_robots(names: list[str]):
     return [catalog.get(n) for n in names]
 
 
-def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFrame, tuple[float, float]]:
+def _physics_part(args, name: str, part) -> tuple[pd.DataFrame, tuple[float, float]]:
     """The data of one part of the report's physics sections (identities: its robots; simulate: one
-    robot and the time steps; loops: one loop) and the wall and CPU seconds it took, in a process of its own."""
+    robot and the time steps, its figure drawn into ``--out``; loops: one loop) and the wall and CPU
+    seconds it took, in a process of its own, with the engines of this environment (not pinned versions):
+    found here, where the experiments import every adapter anyway, not before the processes start."""
     from threadpoolctl import threadpool_limits
 
     t0, c0 = time.perf_counter(), time.process_time()
     threadpool_limits(1)  # the BLAS numpy loaded before _one_thread set the environment
+    chosen = [e for e in _compared(args.engines) if "==" not in e]
     if name == "identities":
         with _engines_logged(args, len(part) * len(chosen), name) as progress:
             data = identities.run_identities(list(part), chosen, progress=progress)
@@ -374,6 +381,7 @@ def _physics_part(args, name: str, part, chosen: list[str]) -> tuple[pd.DataFram
         robot, dts = part
         with _engines_logged(args, _simulate_steps([robot], chosen), f"simulate {robot}") as progress:
             data = simulate.run_simulation([robot], engines=chosen, dts=dts, progress=progress)
+        report.draw_simulation(data, Path(args.out))  # beside the other parts, not after them in the main process
     else:
         closing = [e for e in chosen if e in loops.ENGINES]  # the engines with a loop-closure adapter method
         with _engines_logged(args, _loop_steps(closing), f"loops {part}") as progress:
@@ -416,12 +424,12 @@ def _section(name: str, parts: list, out: Path) -> report.Section:
     if name == "simulate":  # in the order of the robots, whichever ran first
         order = list(simulate.DEFAULT_ROBOTS)
         return report.write_simulation(simulate.combine(sorted(parts, key=lambda f: order.index(
-            f.attrs["config"]["robots"][0]))), out)
+            f.attrs["config"]["robots"][0]))), out, drawn=True)
     return report.write_loops(loops.combine(parts), out)
 
 
 @contextmanager
-def _physics_started(args, chosen: list[str]):
+def _physics_started(args):
     """Start the report's physics sections that ``--skip`` leaves in, in parts (each simulated robot,
     each loop, the identities), two processes at a time, while the caller goes on with the accuracy
     tasks and their diagnosis; yields ``wait()``: ``(sections in the report's order, {name: seconds of
@@ -437,7 +445,7 @@ def _physics_started(args, chosen: list[str]):
     quiet = argparse.Namespace(**{**vars(args), "quiet": True})  # one progress bar: the tasks'
     pool = ProcessPoolExecutor(max_workers=min(2, len(parts)), mp_context=get_context("spawn"),
                                initializer=_one_thread)
-    futures = [(name, pool.submit(_physics_part, quiet, name, part, chosen)) for name, part in parts]
+    futures = [(name, pool.submit(_physics_part, quiet, name, part)) for name, part in parts]
 
     def wait():
         sections, seconds = [], {}
@@ -472,9 +480,6 @@ def cmd_report(args) -> int:
 
     from harness import verdicts
 
-    # identities, simulation and loops run in processes of this environment: its engines, not pinned ones;
-    # they compute while the accuracy tasks and the diagnosis do, and end before the timings start
-    chosen = [e for e in _compared(args.engines) if "==" not in e]
     not_run = [n for n in args.timed if n not in args.robots] if isinstance(args.timed, list) else []
     if not_run:
         print(f"harness report: --timed {not_run[0]}: not among the robots run (--robots); see harness report --help",
@@ -490,11 +495,15 @@ def cmd_report(args) -> int:
         done["judged"] = verdicts.judge(results, Path(args.cache))
         phases["diagnosis"] = (time.perf_counter() - t0, time.process_time() - c0)
         t1 = time.perf_counter()
+        # matplotlib (0.5 s) loaded while the sections still compute, not after the timings, whose figure it draws
+        from harness.report import figures  # noqa: F401
         done["sections"], seconds = wait()
         phases["waited for the sections"] = (time.perf_counter() - t1, 0.0)
         phases.update(seconds)
 
-    with _physics_started(args, chosen) as wait, threadpool_limits(1):  # the diagnosis beside the sections
+    # identities, simulation and loops compute while the accuracy tasks and the diagnosis do, and end
+    # before the timings start
+    with _physics_started(args) as wait, threadpool_limits(1):  # the diagnosis beside the sections
         cfg, results, rows, seconds = _run(args, _catalog_robots(args.robots), timing=not args.no_timing,
                                            before_timing=before_timing, phases=phases)
     report.write_report(args.out, cfg, results, rows, seconds, _command(), done["sections"], done["judged"],

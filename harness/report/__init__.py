@@ -27,7 +27,7 @@ from harness import identities, loops, simulate, verdicts
 from harness.engines import engine_class
 from harness.envs import parse_spec
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
-from harness.report import figures, page
+from harness.report import page
 from harness.report.files import atomic, write_text
 from harness.worker import BATCH, TIMING_BUDGET
 from harness.results import TaskResult
@@ -222,6 +222,8 @@ def write_report(out_dir, cfg, results: list[TaskResult], rows: list[dict], seco
     for f in fails:
         if f["quantity"] == "*":
             refused.setdefault((f["mode"], f["robot"]), []).append(f["engine"])
+    from harness.report import figures  # matplotlib: 0.5 s to import, paid where a figure is drawn
+
     pictures = [("Timings", figures.timing_png(timings, meta["timed"], _timing_index(timings, "aligned"),
                                                refused))] if timings else []
     pictures += [(s.title, f) for s in sections for f in s.figures]
@@ -378,7 +380,7 @@ def _markdown(meta, cfg, worst, rows, fails, timings, robots, sections: list[Sec
     return "\n\n".join(parts + [notes]) + "\n"
 
 
-RUN_PHASES = ("accuracy tasks", "diagnosis", "waited for the sections", "timing")  # one after the other
+RUN_PHASES = ("accuracy tasks", "comparing", "diagnosis", "waited for the sections", "timing")  # one after the other
 
 
 def _phases_line(phases: dict) -> str:
@@ -554,11 +556,25 @@ def simulation_summary(rows: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
-def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
+def draw_simulation(rows: pd.DataFrame, out: Path) -> list[Path]:
+    """One ``simulation_<robot>.png`` per simulated robot of ``rows`` (what
+    :func:`harness.simulate.run_simulation` returns, for some robots or all) in ``out``: a robot's
+    figure is drawn from its rows alone, so the runs of single robots give the same files as one run
+    of all of them."""
+    from harness.report import figures
+
+    pngs = [Path(out) / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+    for robot, path in zip(rows.attrs["robots"], pngs):
+        figures.simulation_png(robot, rows, path)
+    return pngs
+
+
+def write_simulation(rows: pd.DataFrame, out: Path, drawn: bool = False) -> Section:
     """``simulation.csv`` (one row per robot × engine × integrator × dt, failures with their reason),
     ``simulation.json`` (everything: config, initial states, rows, fitted orders), ``simulation.md``
-    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out``, from what
-    :func:`harness.simulate.run_simulation` returns; the report's section on them, the PNGs as its figures."""
+    (:func:`simulation_summary`) and one ``simulation_<robot>.png`` per robot in ``out`` (``drawn``:
+    :func:`draw_simulation` has put them there already), from what :func:`harness.simulate.run_simulation`
+    returns; the report's section on them, the PNGs as its figures."""
     import base64
 
     out = Path(out)
@@ -571,9 +587,7 @@ def write_simulation(rows: pd.DataFrame, out: Path) -> Section:
     text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
         simulation_summary(rows)
     write_text(out / "simulation.md", text + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
-    for robot, path in zip(rows.attrs["robots"], pngs):
-        figures.simulation_png(robot, rows, path)
+    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]] if drawn else draw_simulation(rows, out)
     return Section("Simulation: speed versus accuracy (simulation.csv)", text,
                    tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
 
