@@ -21,6 +21,7 @@ carries the worker's peak resident memory during it (``peak_rss_mb``, from ``/pr
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import resource
@@ -160,11 +161,18 @@ def run_timing(task: dict) -> TaskResult:
             s = {k: (v / BATCH if k in ("median", "q1", "q3", "min", "ratio", "ratio_lo", "ratio_hi") else v)
                  for k, v in s.items()}
         out[name][PATH_FIELD[path]][q] = s
-    overhead = loop_overhead([(s,) for s in states])
+    overhead = _loop_overhead()
     for name in loaded:
         out[name]["timings"]["_loop_overhead"] = overhead
     result.timings = out
     return result
+
+
+@functools.cache
+def _loop_overhead() -> dict:
+    """The timing loop's own overhead, measured once per timing process (a function that does nothing,
+    given one argument as the timed calls are: it is the same loop for every robot; 40 ms a robot before)."""
+    return loop_overhead([(None,)] * TIMING_STATES)
 
 
 def _baseline(key: tuple, calls: dict) -> tuple | None:
