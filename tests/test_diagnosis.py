@@ -503,3 +503,15 @@ def test_a_wrong_tensor_on_a_link_without_collision_geometry_is_not_called_the_e
                      "sensor": "inertia_zeroed"}, \
         [f.message for f in d.findings]
     assert d.verdict == "explained" and not d.expected
+
+
+def test_an_inertia_where_the_urdf_states_none_is_sized_by_the_engines_own():
+    """A link whose URDF tensor is zero, its mass at its origin (talos_reduced's sensor frames), given a
+    tensor by the engine: its change is 1 relative (against the engine's own size), not 1e-3 / 1e-300."""
+    from harness.diagnosis.parameters import _differences
+
+    zero = (0.1, np.zeros(3), np.zeros((3, 3)))
+    given = (0.1, np.zeros(3), 1e-3 * np.eye(3))
+    assert _differences(zero, given, 1.0, 1e-12)["inertia"] == pytest.approx(1.0)
+    urdf = (1.0, np.zeros(3), 2e-3 * np.eye(3))  # a stated tensor stays the scale: half of it changed
+    assert _differences(urdf, (1.0, np.zeros(3), 1e-3 * np.eye(3)), 1.0, 1e-12)["inertia"] == pytest.approx(0.5)

@@ -198,6 +198,9 @@ def _differences(ref: tuple, eng: tuple, mass_scale: float, precision: float) ->
     if max(m_r, m_e) > 0 and np.abs(c_e - c_r).max() > precision * max(1.0, np.abs(c_r).max()):
         out["com"] = float(np.abs(c_e - c_r).max())
     scale = np.abs(I_r).max() + m_r * float(np.dot(c_r, c_r))
+    if scale == 0:  # the URDF states no rotational inertia here (talos' massless sensor frames): the engine's
+        # own is the scale, not 1e-300 ("differs by 4.33e+295 relative" on talos_reduced's wrist_left_ft_link)
+        scale = np.abs(I_e).max() + m_e * float(np.dot(c_e, c_e))
     dI = float(np.abs(I_e - I_r).max() / max(scale, 1e-300))
     if max(m_r, m_e) > 0 and dI > max(precision, 1e-11):
         out["inertia"] = dI
