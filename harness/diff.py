@@ -43,12 +43,13 @@ TIMING_BASELINE = "pinocchio"
 # ±3 %, so intervals alone listed 357 of the default report's ratios between two runs of the same code
 TIMING_SHIFT = 0.10
 # ... and only at one speed of the machine. This VM's CPU runs in speed states (Pinocchio's crba on
-# talos_reduced 5.2, 7.4 or 9.0 µs in timing processes seconds apart, the same code; busy loops on the other
-# core moved it by under 4 %: the host, not this machine's load), and the engines do not slow alike: over
-# the 528 pairs of 33 such timing processes per robot (every engine; the worker's rounds and variants of
-# its sub-blocks), the native calls' ratios kept within ±10 % 88-90 % of the time when Pinocchio's own times moved less than 5 %,
-# 37-57 % when they moved more than 40 % (panda, talos_reduced, 2026-12-20). So where the baseline's own
-# calls moved by more than TIMING_SHIFT on a robot, its ratios are listed with that, and are not regressions.
+# talos_reduced 5.2, 7.4 or 9.0 µs in timing processes seconds apart, the same code; busy loops on the
+# other core moved it by under 4 %: the host, not this machine's load), and the engines do not slow alike:
+# over the 528 pairs of 33 such timing processes per robot (every engine; the worker's rounds and variants
+# of its sub-blocks), the native calls' ratios kept within ±10 % 88-90 % of the time when Pinocchio's own
+# times moved less than 5 %, 37-57 % when they moved more than 40 % (panda, talos_reduced, 2026-12-20;
+# benchmarks/speed_states.py). So where the baseline's own calls moved by more than TIMING_SHIFT on a
+# robot, its ratios are listed with that, and are not regressions.
 KINDS = ("coverage", "verdict", "error", "finding", "refusal", "version", "timing")
 
 
