@@ -1,9 +1,9 @@
 """Does the machine's speed move the timing ratios? Many timing processes of one robot, compared pairwise.
 
-``python -m benchmarks.speed_states [--robot talos_reduced] [--processes 8] [--busy]``: each process is the
-report's timing of one robot (:func:`harness.worker.run_timing`: every engine, interleaved rounds, its
-budget), one after another (``--busy``: with a busy loop on another core the whole time). Printed: each
-process's Pinocchio crba time (the machine's speed as Pinocchio sees it), and for every pair of processes
+``python -m benchmarks.speed_states [--robot talos_reduced] [--processes 8] [--busy]``: each process is a
+``harness report`` of one robot as :mod:`benchmarks.repeatability` runs it (aligned, no physics sections,
+its own empty cache: every engine timed in new processes), one after another (``--busy``: with a busy
+loop on another core the whole time). Printed: each process's Pinocchio crba time (the machine's speed as Pinocchio sees it), and for every pair of processes
 how much Pinocchio's own times moved (the median over its quantities, :func:`harness.diff.baseline_speeds`)
 against the share of the engines' native ratios that stayed within ±10 %, the pairs grouped by that move.
 
@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -28,37 +26,23 @@ from pathlib import Path
 
 import pandas as pd
 
+from benchmarks.repeatability import WITHIN, compare, run_report
 from harness.diff import baseline_speeds
 
-ONE = """
-import json, sys
-from harness import worker
-from models.catalog import get
-robot = get(sys.argv[1])
-result = worker.run_timing({"kind": "timing", "robot": robot.name, "urdf": str(robot.path), "mode": "aligned",
-                            "floating_base": robot.floating_base, "engine": "timing", "seed": 0,
-                            "engines": ["reference", "pinocchio", "mujoco", "pybullet", "dart", "drake", "idyntree"]})
-paths = {"timings": "adapter", "timings_native": "native", "timings_batch": "batch"}
-rows = [{"robot": robot.name, "mode": "aligned", "engine": e, "path": paths[path],
-         "quantity": q, "median_us": s["median"] * 1e6, "ratio": s.get("ratio")}
-        for e, fields in result.timings.items() for path, qs in fields.items() for q, s in qs.items()
-        if not q.startswith("_") and "median" in s]
-json.dump(rows, open(sys.argv[2], "w"))
-"""
-BUSY = "import time\nx = 0\nwhile True:\n    x += 1\n"
+BUSY = "x = 0\nwhile True:\n    x += 1\n"
 BINS = [0, 0.05, 0.1, 0.2, 0.4, 10]
 
 
 def timed(robot: str, out: Path, busy: bool) -> pd.DataFrame:
+    """One report's timings.csv (:func:`benchmarks.repeatability.run_report`), a busy loop beside it if asked."""
     loop = subprocess.Popen([sys.executable, "-c", BUSY]) if busy else None
     try:
-        subprocess.run([sys.executable, "-c", ONE, robot, str(out)], check=True, stderr=subprocess.DEVNULL,
-                       env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+        run_report(robot, out)
     finally:
         if loop:
             loop.kill()
             loop.wait()
-    return pd.DataFrame(json.loads(out.read_text()))
+    return pd.read_csv(out / "report" / "timings.csv")
 
 
 def main(argv=None) -> int:
@@ -68,17 +52,15 @@ def main(argv=None) -> int:
     parser.add_argument("--busy", action="store_true", help="a busy loop on another core during every process")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
-        runs = [timed(args.robot, Path(folder) / f"{i}.json", args.busy) for i in range(args.processes)]
+        runs = [timed(args.robot, Path(folder) / f"run{i}", args.busy) for i in range(args.processes)]
     for i, t in enumerate(runs):
         crba = t[(t.engine == "pinocchio") & (t.path == "native") & (t.quantity == "mass_matrix")]["median_us"]
         print(f"process {i + 1}: Pinocchio's crba {float(crba.iloc[0]):.2f} µs")
     rows = []
     for a, b in itertools.combinations(runs, 2):
         (speed, _), = baseline_speeds(a, b).values()
-        both = a.merge(b, on=["engine", "path", "quantity"], suffixes=("_1", "_2"))
-        both = both.dropna(subset=["ratio_1", "ratio_2"])
-        native = both[both["path"] != "adapter"]
-        within = ((native.ratio_2 / native.ratio_1 - 1).abs() <= 0.1).mean()
+        both = compare(a, b)
+        within = (both.loc[both["path"] != "adapter", "change"].abs() <= WITHIN).mean()
         rows.append({"moved": abs(speed - 1), "within_10pct": float(within)})
     pairs = pd.DataFrame(rows)
     pairs["Pinocchio moved"] = pd.cut(pairs["moved"], BINS, include_lowest=True)
