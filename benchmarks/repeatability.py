@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.diff import TIMING_SHIFT, baseline_speeds
+from harness.diff import baseline_speeds, speed_moved
 
 KEYS = ["robot", "engine", "path", "quantity"]
 WITHIN = 0.10
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         change = both["change"].abs()
         native = both["path"] != "adapter"
         speeds = {robot: f for (robot, _), (f, _) in baseline_speeds(frames[0], later).items()}
-        same = both["robot"].map(lambda r: max(speeds.get(r, 1.0), 1 / speeds.get(r, 1.0)) <= 1 + TIMING_SHIFT)
+        same = ~both["robot"].map(lambda r: speed_moved(speeds.get(r, 1.0)))
         rows.append({"runs": f"1 vs {i}", "ratios": len(both), "within_10pct": float((change <= WITHIN).mean()),
                      "median_change": float(change.median()), "p90_change": float(change.quantile(0.9)),
                      "native_within_10pct": float((change[native] <= WITHIN).mean()),

@@ -208,6 +208,12 @@ def baseline_speeds(old: pd.DataFrame, new: pd.DataFrame) -> dict[tuple, tuple[f
     return {key: (float(pd.Series(f).median()), len(f)) for key, f in per.items()}
 
 
+def speed_moved(f: float) -> bool:
+    """Whether a :func:`baseline_speeds` factor says the baseline's own calls moved by more than
+    :data:`TIMING_SHIFT`, either way: the two reports timed at different speeds of the machine."""
+    return max(f, 1 / f) > 1 + TIMING_SHIFT
+
+
 def _ratio_intervals(report: Report) -> dict[tuple, tuple[float, float, float]]:
     """``{(robot, mode, quantity, engine, path): (ratio, lo, hi)}``: each timing's ratio to
     :data:`TIMING_BASELINE` and its interval (the run's own, or quartile over quartile)."""
@@ -322,7 +328,7 @@ def diff(old: Report, new: Report, factor: float = 10.0, fail_on_slower: bool = 
 
     moved = {}  # (robot, mode): the baseline's own speed factor, where it moved by more than TIMING_SHIFT
     for (robot, mode), (f, n) in sorted(baseline_speeds(old.timings, new.timings).items()):
-        if both((robot, mode, None, TIMING_BASELINE)) and max(f, 1 / f) > 1 + TIMING_SHIFT:
+        if both((robot, mode, None, TIMING_BASELINE)) and speed_moved(f):
             moved[robot, mode] = f
             add(Change("timing", robot, mode, None, f"{TIMING_BASELINE} (native)", None, f, False,
                        f"{TIMING_BASELINE}'s own calls took ×{f:.2f} the old report's (median of {n} quantities): "
