@@ -556,6 +556,10 @@ def simulation_summary(rows: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+def _simulation_pngs(rows: pd.DataFrame, out: Path) -> list[Path]:
+    return [Path(out) / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+
+
 def draw_simulation(rows: pd.DataFrame, out: Path) -> list[Path]:
     """One ``simulation_<robot>.png`` per simulated robot of ``rows`` (what
     :func:`harness.simulate.run_simulation` returns, for some robots or all) in ``out``: a robot's
@@ -563,7 +567,7 @@ def draw_simulation(rows: pd.DataFrame, out: Path) -> list[Path]:
     of all of them."""
     from harness.report import figures
 
-    pngs = [Path(out) / f"simulation_{robot}.png" for robot in rows.attrs["robots"]]
+    pngs = _simulation_pngs(rows, out)
     for robot, path in zip(rows.attrs["robots"], pngs):
         figures.simulation_png(robot, rows, path)
     return pngs
@@ -587,7 +591,7 @@ def write_simulation(rows: pd.DataFrame, out: Path, drawn: bool = False) -> Sect
     text = verdicts.simulation_code(rows.attrs["orders"], int((rows["status"] == "failed").sum()))[1] + "\n\n" + \
         simulation_summary(rows)
     write_text(out / "simulation.md", text + "\n")
-    pngs = [out / f"simulation_{robot}.png" for robot in rows.attrs["robots"]] if drawn else draw_simulation(rows, out)
+    pngs = _simulation_pngs(rows, out) if drawn else draw_simulation(rows, out)
     return Section("Simulation: speed versus accuracy (simulation.csv)", text,
                    tuple(base64.b64encode(p.read_bytes()).decode() for p in pngs))
 
