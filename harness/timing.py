@@ -115,8 +115,16 @@ def median_ci(x, z: float = 1.96) -> tuple[float, float, float]:
     return float(np.median(x)), float(x[lo]), float(x[hi])
 
 
+# the rounds every call gets, and the cap. Over 21 rounds the median's interval is a few percent wide for a call
+# whose per-round ratios spread by ±5-8 %; a cap of 41 gave such calls 20 more rounds for a third of the interval.
+# Measured (the 12 default robots, every engine, alternating timing processes, load 1.6-2.9 beside other jobs):
+# 41 → 21 rounds took the timings from 30.0 and 29.4 to 23.6 and 22.1 CPU s, and of the native calls' ratios at one
+# speed of the machine 94-98 % repeated within ±10 % between any two of the runs (41 with 41: 95.8 %)
+MIN_ROUNDS, MAX_ROUNDS = 9, 21
+
+
 def time_rounds(calls: dict, baseline: dict, groups: dict, *, brief=frozenset(), block_seconds: float = 0.0002,
-                sub_blocks: int = 5, target: float = 0.03, min_rounds: int = 9, max_rounds: int = 41,
+                sub_blocks: int = 5, target: float = 0.03, min_rounds: int = MIN_ROUNDS, max_rounds: int = MAX_ROUNDS,
                 budget_seconds: float = 20.0, seed: int = 0) -> dict:
     """Interleaved timing of ``calls`` (``{key: (fn, args)}``).
 

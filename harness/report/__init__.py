@@ -29,6 +29,7 @@ from harness.envs import parse_spec
 from harness.quantities import ADAPTER_TOLERANCES, QUANTITIES
 from harness.report import page
 from harness.report.files import atomic, write_text
+from harness.timing import MAX_ROUNDS, MIN_ROUNDS
 from harness.worker import BATCH, TIMING_BUDGET
 from harness.results import TaskResult
 
@@ -434,12 +435,12 @@ def _timing_sections(timings: list[dict], robots: list[str], mode: str, budget: 
                    > 0.03 * t["ratio_to_" + BASELINE] for t in paired)
         parts.append(f"Engines timed interleaved in rounds on this machine, one robot at a time (each ratio: the "
                      f"median of per-round ratios [its 95 % interval]), {min(rounds):.0f}–{max(rounds):.0f} rounds; "
-                     "after 9 rounds an engine's call leaves them once its interval is within ±3 %, and they end "
-                     f"when none is left, else at 41 rounds or {budget:g} CPU s of rounds per robot" +
+                     f"after {MIN_ROUNDS} rounds an engine's call leaves them once its interval is within ±3 %, and they "
+                     f"end when none is left, else at {MAX_ROUNDS} rounds or {budget:g} CPU s of rounds per robot" +
                      (f" (less than the {TIMING_BUDGET:g} s by default: fewer rounds, wider "
                                             "intervals)" if budget < TIMING_BUDGET else "") +
                      f": {wide} of {len(paired)} intervals are wider than ±3 %. A call through the adapter is timed "
-                     "in the first 9 rounds only: it is the engine's call plus the conversions, and the engines are "
+                     f"in the first {MIN_ROUNDS} rounds only: it is the engine's call plus the conversions, and the engines are "
                      "compared on their native calls. The intervals are this run's: another run repeats these ratios "
                      f"at the same speed of the machine, which {BASELINE}'s own times above show (a VM's CPU can change "
                      "speed, and the engines do not slow alike); `harness diff` lists a robot whose "
