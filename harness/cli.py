@@ -21,7 +21,6 @@ import difflib
 import math
 import os
 import re
-import resource
 import shlex
 import shutil
 import sys
@@ -36,6 +35,7 @@ from tqdm import tqdm
 
 from harness import engines, identities, loops, report, simulate
 from harness.engines.base import MODES, native_output
+from harness.executor import children_cpu_seconds
 from harness.quantities import QUANTITIES
 from harness.report.files import OutputError
 from harness.worker import TIMING_BUDGET
@@ -292,12 +292,6 @@ def _cluster_ready(args) -> None:
     raise SystemExit(2)
 
 
-def _cpu_seconds(who) -> float:
-    """CPU seconds (user + system) of this process (``resource.RUSAGE_SELF``) or of its ended children."""
-    usage = resource.getrusage(who)
-    return usage.ru_utime + usage.ru_stime
-
-
 def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=None):
     """Run the tasks; ``before_timing(results)`` between the accuracy tasks and the timings; ``phases``
     (a dict) gets ``(wall seconds, CPU seconds of the workers)`` of both, and of comparing the results
@@ -314,17 +308,17 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
                     scheduler=args.scheduler, timed=_timed_robots(getattr(args, "timed", "all"), robots),
                     timing_budget=getattr(args, "timing_budget", None) or
                     (MANY_ROBOTS_TIMING_BUDGET if len(robots) > TIMED_AT_MOST else None))
-    t0, c0 = time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN)
+    t0, c0 = time.perf_counter(), children_cpu_seconds()
     marks, rows = {}, []
 
     def between(results):
-        marks["accuracy tasks"] = (time.perf_counter() - t0, _cpu_seconds(resource.RUSAGE_CHILDREN) - c0)
+        marks["accuracy tasks"] = (time.perf_counter() - t0, children_cpu_seconds() - c0)
         t1, c1 = time.perf_counter(), time.process_time()
         rows.extend(compare(results, cfg.quantities))
         marks["comparing"] = (time.perf_counter() - t1, time.process_time() - c1)
         if before_timing is not None:
             before_timing(results)
-        marks["timing from"] = (time.perf_counter(), _cpu_seconds(resource.RUSAGE_CHILDREN))
+        marks["timing from"] = (time.perf_counter(), children_cpu_seconds())
 
     progress = Progress(args, len(robots) * len(cfg.engines) * len(cfg.modes), "tasks")
     results = run_tasks(cfg, progress=progress, before_timing=between)
@@ -332,7 +326,7 @@ def _run(args, robots, quantities=None, timing=True, before_timing=None, phases=
     if phases is not None:  # the workers' CPU: they have ended (and been waited for) at the end of each phase
         since, cpu = marks["timing from"]
         phases.update({"accuracy tasks": marks["accuracy tasks"], "comparing": marks["comparing"],
-                       "timing": (time.perf_counter() - since, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu)})
+                       "timing": (time.perf_counter() - since, children_cpu_seconds() - cpu)})
     return cfg, results, rows, time.perf_counter() - t0
 
 

@@ -3,7 +3,9 @@
 
 Locally, one worker process per engine (``python -m harness.worker --serve``, started by the
 interpreter ``interpreter(task)`` gives: the hook for engine versions in environments of their own)
-is fed task after task, so its imports and start are paid once. A worker that crashes or outlives
+is fed task after task, so its imports and start are paid once. In this process's own environment the
+workers are forked from one :class:`ForkServer` that has imported the worker and evaluated the reference
+once (1.3 CPU s a worker otherwise: 9 workers in a default report). A worker that crashes or outlives
 the timeout is killed with its process group and costs only the task it was running; the next task
 of its engine gets a new worker. Every worker runs in a process group of its own; SIGTERM or Ctrl-C
 during a run ends all of them, prints one line and exits 143 or 130 (:class:`Interrupted`).
@@ -11,10 +13,13 @@ during a run ends all of them, prints one line and exits 143 or 130 (:class:`Int
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import resource
 import select
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -87,6 +92,112 @@ class _Worker:
         self.proc.wait()
 
 
+class ForkServer:
+    """``python -m harness.worker --zygote`` (:func:`harness.worker.zygote`): workers forked ready to run.
+
+    One at a time in this process (:meth:`shared`, for one interpreter and environment; another replaces
+    it), kept between runs (a report's accuracy tasks and then its timings) and ended at exit. Measured
+    on a default report: each of its 9 workers started with the worker imported and the reference's
+    compiled loops loaded, instead of paying 1.3 CPU s for them (the server pays them once)."""
+
+    _current: ForkServer | None = None
+
+    @classmethod
+    def cpu_seconds(cls) -> float:
+        """CPU seconds of the running server and of the workers it forked that have ended (once a server
+        is closed and waited for, the operating system counts them among this process's children)."""
+        return cls._current.own_cpu + cls._current.workers_cpu if cls._current is not None else 0.0
+
+    @classmethod
+    def shared(cls, python: str, env: dict, log_dir: Path) -> ForkServer | None:
+        """The running server for ``(python, env)``, started if need be; None where there is no fork (or
+        no ``os.pidfd_open`` to wait for a worker that is not this process's child)."""
+        if not hasattr(os, "fork") or not hasattr(os, "pidfd_open"):
+            return None
+        key = (python, tuple(sorted(env.items())))
+        current = cls._current
+        if current is None or current.key != key or current.proc.poll() is not None:
+            if current is not None:
+                current.close()
+            cls._current = current = cls(key, python, env, log_dir)
+        return current
+
+    def __init__(self, key, python: str, env: dict, log_dir: Path):
+        self.key, self.own_cpu, self.workers_cpu = key, 0.0, 0.0
+        self.sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.log = log_dir / f"fork-server-{os.getpid()}-{time.monotonic_ns()}.stderr.log"
+        with theirs, open(self.log, "wb") as err:
+            self.proc = subprocess.Popen([python, "-m", "harness.worker", "--zygote", str(theirs.fileno())],
+                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, env=env,
+                                         pass_fds=[theirs.fileno()], start_new_session=True)
+        atexit.register(self.close)
+
+    def fork(self, log: Path) -> _Forked:
+        """A worker (``serve()``) whose stderr goes to ``log``, with pipes to its stdin and stdout."""
+        to_r, to_w = os.pipe()
+        from_r, from_w = os.pipe()
+        with open(log, "wb") as err:
+            socket.send_fds(self.sock, [b"fork"], [to_r, from_w, err.fileno()])
+        os.close(to_r)
+        os.close(from_w)
+        pid, = self._answer()
+        return _Forked(self, int(pid), os.fdopen(to_w, "w"), os.fdopen(from_r, "r"))
+
+    def exit_code(self, pid: int) -> int:
+        """The exit code of a worker that has ended (its zombie reaped by the server, its parent)."""
+        self.sock.send(f"wait {pid}".encode())
+        code, cpu = self._answer()
+        self.workers_cpu += float(cpu)
+        return int(code)
+
+    def _answer(self) -> list[str]:
+        """The server's answer, less its own CPU seconds (kept in ``own_cpu``)."""
+        answer = self.sock.recv(256)
+        if not answer:
+            raise RuntimeError(f"the fork server ended (exit code {self.proc.wait()}); its log: {self.log}")
+        *fields, own = answer.decode().split()
+        self.own_cpu = float(own)
+        return fields
+
+    def close(self) -> None:
+        """Its socket closed, the server ends; its log is kept only if it failed."""
+        self.sock.close()
+        try:
+            code = self.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait()
+        if code == 0 and self.log.is_file():
+            self.log.unlink()
+        atexit.unregister(self.close)
+        if ForkServer._current is self:
+            ForkServer._current = None
+
+
+class _Forked:
+    """A worker forked by a :class:`ForkServer`, with the part of ``subprocess.Popen``'s interface the
+    executor uses (``pid``, ``stdin``, ``stdout``, ``wait``, ``returncode``)."""
+
+    def __init__(self, server: ForkServer, pid: int, stdin, stdout):
+        self.server, self.pid, self.stdin, self.stdout = server, pid, stdin, stdout
+        self.returncode: int | None = None
+        self._ended = os.pidfd_open(pid)  # readable once the worker has ended (it is not this process's child)
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None:
+            if not select.select([self._ended], [], [], timeout)[0]:
+                raise subprocess.TimeoutExpired(f"worker {self.pid}", timeout)
+            self.returncode = self.server.exit_code(self.pid)
+            os.close(self._ended)
+        return self.returncode
+
+
+def children_cpu_seconds() -> float:
+    """CPU seconds (user + system) of this process's ended children and of the workers forked for it."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime + ForkServer.cpu_seconds()
+
+
 def crash_reason(code: int, last_line: str) -> str:
     """Why a worker process ended without a result: its exit status and its last line on stderr."""
     how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
@@ -113,12 +224,16 @@ class LocalExecutor:
 
     def _spawn(self, job: Job) -> _Worker:
         log = Path(self.log_dir) / f"worker-{job.key}-{os.getpid()}-{time.monotonic_ns()}.stderr.log"
+        python, env = self.interpreter(job.task), dict(os.environ, **WORKER_ENV)
+        server = ForkServer.shared(python, env, Path(self.log_dir)) if python == sys.executable else None
+        if server is not None:
+            return _Worker(job.key, server.fork(log), log)
         # stderr to a file, not a pipe: an engine that writes a lot (DART warns per link) would fill a
         # pipe nobody reads, and block
         with open(log, "wb") as err:
-            proc = subprocess.Popen([self.interpreter(job.task), "-m", "harness.worker", "--serve"],
+            proc = subprocess.Popen([python, "-m", "harness.worker", "--serve"],
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, text=True,
-                                    env=dict(os.environ, **WORKER_ENV), start_new_session=True)
+                                    env=env, start_new_session=True)
         return _Worker(job.key, proc, log)
 
     def _loop(self, jobs: list[Job], done, workers: list[_Worker]) -> None:

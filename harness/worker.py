@@ -25,7 +25,9 @@ import functools
 import json
 import os
 import resource
+import socket
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -321,10 +323,75 @@ def serve() -> NoReturn:
     os._exit(0)
 
 
+# what the fork server evaluates once before forking workers: a two-link chain, on a fixed and on a free base
+WARM_URDF = """<robot name="warm">
+  <link name="base"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+  <link name="tip"><inertial><origin xyz="0 0 0.1"/><mass value="1"/>
+    <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="tip"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def _warm() -> None:
+    """Every reference quantity evaluated once, state by state and as a batch, on :data:`WARM_URDF` on a
+    fixed and on a free base (so the reference's compiled loops are loaded from numba's cache, the URDF
+    reader's imports done): what a worker otherwise paid before its first task, 1.3 CPU s (import of
+    this module 0.5 s, the reference's first task 0.8 s: numba's cached loops, yourdfpy → trimesh, scipy)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "warm.urdf"
+        path.write_text(WARM_URDF)
+        for floating in (False, True):
+            run_task({"robot": "warm", "urdf": str(path), "floating_base": floating, "engine": "reference",
+                      "mode": "aligned", "samples": 2, "seed": 0, "quantities": list(QUANTITIES)})
+
+
+def zygote(fd: int) -> NoReturn:
+    """The fork server (``python -m harness.worker --zygote FD``, :class:`harness.executor.ForkServer`):
+    :func:`_warm`, then one request at a time on the Unix socket ``FD`` (SOCK_SEQPACKET): ``fork`` with
+    three file descriptors (the worker's stdin, stdout and stderr) forks a :func:`serve` worker in a session
+    of its own and answers its pid; ``wait PID`` answers that worker's exit code (asked once it has ended:
+    a signal's as its negative number, as ``subprocess`` gives it) and its CPU seconds. Each answer ends
+    with this process's own CPU seconds so far (the workers are not the caller's children: it counts
+    their CPU from these). Its socket closed, it ends.
+    This process is single-threaded when it forks (the engines are imported in the workers, after)."""
+    _warm()
+    sock = socket.socket(fileno=fd)
+    while True:
+        message, fds, _, _ = socket.recv_fds(sock, 256, 3)
+        if not message:
+            os._exit(0)
+        command, *args = message.decode().split()
+        if command == "wait":
+            _, status, usage = os.wait4(int(args[0]), 0)
+            sock.send(f"{os.waitstatus_to_exitcode(status)} {usage.ru_utime + usage.ru_stime} {_own_cpu()}".encode())
+            continue
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            sock.close()
+            os.setsid()
+            for target, f in enumerate(fds):
+                os.dup2(f, target)
+                os.close(f)
+            serve()
+        for f in fds:
+            os.close(f)
+        sock.send(f"{pid} {_own_cpu()}".encode())
+
+
+def _own_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     if argv[0] == "--serve":
         serve()
+    if argv[0] == "--zygote":
+        zygote(int(argv[1]))
     run_to(argv[0].removesuffix(".task.json"))
     return 0
 

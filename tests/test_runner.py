@@ -54,6 +54,16 @@ def children(pid: int) -> set[int]:
     return out
 
 
+def descendants(pid: int) -> set[int]:
+    """The live processes below ``pid``: its children, theirs, ... (the workers forked by the fork server)."""
+    out, todo = set(), [pid]
+    while todo:
+        found = children(todo.pop())
+        todo += found - out
+        out |= found
+    return out
+
+
 def alive(pid: int) -> bool:
     try:
         return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
@@ -79,6 +89,30 @@ def test_one_worker_per_engine_serves_task_after_task(tmp_path, tree_urdf, monke
     results = run_tasks(config(tmp_path, robots, ["reference", "pinocchio"]))
     assert len(results) == 12 and not any(r.failure for r in results)
     assert sorted(k for k, _ in spawned) == ["pinocchio", "reference"]
+
+
+def test_workers_are_forked_from_one_server_that_counts_their_cpu(tmp_path, tree_urdf, monkeypatch):
+    """In this environment every worker is forked by one fork server (so the worker's imports and the
+    reference's compiled loops are loaded once, in the server): each worker's parent is the server, not
+    this process, and the CPU the workers spent is still counted (the report's phases show it)."""
+    from harness import executor
+
+    parents = []
+    real = executor.LocalExecutor._spawn
+
+    def spy(self, job):
+        worker = real(self, job)
+        parents.append(int(Path(f"/proc/{worker.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()[1]))
+        return worker
+
+    monkeypatch.setattr(executor.LocalExecutor, "_spawn", spy)
+    before = executor.children_cpu_seconds()
+    results = run_tasks(config(tmp_path, [robot(tree_urdf)], ["reference", "pinocchio"], modes=["aligned"]))
+    assert not any(r.failure for r in results)
+    server = executor.ForkServer._current
+    assert server is not None and parents == [server.proc.pid] * 2
+    assert server.workers_cpu > 0 and server.own_cpu > 0
+    assert executor.children_cpu_seconds() - before >= server.workers_cpu
 
 
 def test_the_reference_runs_once_for_both_modes(tmp_path, monkeypatch):
@@ -156,12 +190,12 @@ def test_sigterm_or_ctrl_c_ends_every_worker_one_line_exit_143_or_130(tmp_path, 
                              "hanging,reference", "--cache", str(tmp_path / "c"), "--quiet", "--samples", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     deadline, workers = time.monotonic() + 60, set()
-    while time.monotonic() < deadline and not workers:  # the hanging engine's worker has started
+    while time.monotonic() < deadline and len(workers) < 3:  # the fork server and both engines' workers
         time.sleep(0.2)
-        workers = children(proc.pid)
-    assert workers, "no worker started"
+        workers = descendants(proc.pid)
+    assert len(workers) == 3, f"not every worker started: {workers}"
     time.sleep(1.0)
-    workers |= children(proc.pid)
+    workers |= descendants(proc.pid)
     proc.send_signal(signum)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == code
