@@ -114,7 +114,7 @@ class ForkServer:
         no ``os.pidfd_open`` to wait for a worker that is not this process's child)."""
         if not hasattr(os, "fork") or not hasattr(os, "pidfd_open"):
             return None
-        key = (python, tuple(sorted(env.items())))
+        key = (python, tuple(sorted(env.items())), os.getcwd())  # a task's paths may be relative
         current = cls._current
         if current is None or current.key != key or current.proc.poll() is not None:
             if current is not None:
@@ -154,7 +154,7 @@ class ForkServer:
         """The server's answer, less its own CPU seconds (kept in ``own_cpu``)."""
         answer = self.sock.recv(256)
         if not answer:
-            raise RuntimeError(f"the fork server ended (exit code {self.proc.wait()}); its log: {self.log}")
+            raise RuntimeError(f"it ended with exit code {self.proc.wait()}")
         *fields, own = answer.decode().split()
         self.own_cpu = float(own)
         return fields
@@ -227,7 +227,12 @@ class LocalExecutor:
         python, env = self.interpreter(job.task), dict(os.environ, **WORKER_ENV)
         server = ForkServer.shared(python, env, Path(self.log_dir)) if python == sys.executable else None
         if server is not None:
-            return _Worker(job.key, server.fork(log), log)
+            try:
+                return _Worker(job.key, server.fork(log), log)
+            except (OSError, RuntimeError) as exc:  # the server is gone: this worker starts on its own
+                print(f"harness: the fork server failed ({exc}; its log: {server.log}); this worker starts on "
+                      "its own", file=sys.stderr)
+                server.close()
         # stderr to a file, not a pipe: an engine that writes a lot (DART warns per link) would fill a
         # pipe nobody reads, and block
         with open(log, "wb") as err:

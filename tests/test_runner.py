@@ -115,6 +115,19 @@ def test_workers_are_forked_from_one_server_that_counts_their_cpu(tmp_path, tree
     assert executor.children_cpu_seconds() - before >= server.workers_cpu
 
 
+def test_a_worker_starts_on_its_own_when_the_fork_server_fails(tmp_path, tree_urdf, monkeypatch, capfd):
+    from harness import executor
+
+    def broken(self, log):
+        self.proc.kill()
+        return self._answer()
+
+    monkeypatch.setattr(executor.ForkServer, "fork", broken)
+    results = run_tasks(config(tmp_path, [robot(tree_urdf)], ["reference"], modes=["aligned"]))
+    assert not any(r.failure for r in results) and results[0].arrays
+    assert "harness: the fork server failed (it ended with exit code -9; its log: " in capfd.readouterr().err
+
+
 def test_the_reference_runs_once_for_both_modes(tmp_path, monkeypatch):
     """The reference has one URDF reader and no import modes: its quantities on panda are bitwise the
     same loaded aligned or as loaded, so the runner runs its task once and gives the result to both
