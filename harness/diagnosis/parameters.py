@@ -78,12 +78,25 @@ def fused_links(model, body: int) -> list[str]:
 
 
 def link_inertia_in_body(model, link: str, info: dict) -> np.ndarray:
-    """The 6×6 spatial inertia of one URDF link about its body's origin, body axes."""
-    _, T_bl = model.links[link]
-    R, c = info["origin"][:3, :3], info["origin"][:3, 3]
-    I_link = spatial_inertia(info["mass"], c, R @ info["inertia"] @ R.T)
+    """The 6×6 spatial inertia of one URDF link about its body's origin, body axes (read-only: it is
+    kept, by the bytes of what it is computed from, for the next call that asks it, see :func:`_link_inertia`)."""
+    as_bytes = lambda x: np.ascontiguousarray(x, dtype=float).tobytes()  # noqa: E731
+    return _link_inertia(as_bytes(model.links[link][1]), float(info["mass"]), as_bytes(info["origin"]),
+                         as_bytes(info["inertia"]))
+
+
+@functools.lru_cache(maxsize=4096)
+def _link_inertia(T_bl: bytes, mass: float, origin: bytes, inertia: bytes) -> np.ndarray:
+    """:func:`link_inertia_in_body` from its inputs' bytes (the 4×4 link pose in its body, the mass, the
+    4×4 inertial frame and the 3×3 tensor), computed once: a default report's diagnosis asked 16172
+    of them, mostly the same few links' again (the other links of a body, each time one is set)."""
+    T_bl, origin, inertia = (np.frombuffer(x).reshape(n, n) for x, n in ((T_bl, 4), (origin, 4), (inertia, 3)))
+    R, c = origin[:3, :3], origin[:3, 3]
+    I_link = spatial_inertia(mass, c, R @ inertia @ R.T)
     X = motion_transform(T_bl[:3, :3], T_bl[:3, 3])
-    return X.T @ I_link @ X
+    out = X.T @ I_link @ X
+    out.setflags(write=False)  # shared by every caller
+    return out
 
 
 # ------------------------------------------------------------------------ bodies as (m, c, I_C) and π
