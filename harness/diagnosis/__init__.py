@@ -50,8 +50,7 @@ def _gravity_finding(model, g) -> Finding:
                    reference_value=g0, apply=lambda c: c.with_(model=replace(c.model, gravity=np.asarray(g))))
 
 
-def _fold(model, findings) -> Cause:
-    cause = Cause(model)
+def _fold(cause: Cause, findings) -> Cause:
     for f in findings:
         cause = f.apply(cause)
     return cause
@@ -167,11 +166,13 @@ def _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes
             add(f)
     # the proof: every finding applied to the reference, run again; each finding's size is what
     # removing it alone changes
-    full = _fold(model, findings)
-    final = predict(full, states, names, leaf)
+    prefixes = [Cause(model)]  # the first i findings applied, for each i: each "without" starts from one
+    for f in findings:
+        prefixes.append(f.apply(prefixes[-1]))
+    final = predict(prefixes[-1], states, names, leaf)
     residual = quantity_errors(final, eng, M_ref)
     for i, f in enumerate(findings):
-        without = predict(_fold(model, findings[:i] + findings[i + 1:]), states, names, leaf)
+        without = predict(_fold(prefixes[i], findings[i + 1:]), states, names, leaf)
         f.size = max(float(errors(k, without[k], final[k], M_ref)[1].max()) for k in names)
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
