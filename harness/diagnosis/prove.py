@@ -92,7 +92,7 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
         T[:, :3, :3] = Rt
     need = set(names)
     out: dict[str, np.ndarray] = {}
-    M = b = g = None
+    M = b = g = poses = None
     if need & {"mass_matrix", "inverse_dynamics", "forward_dynamics", "kinetic_energy"} or (T is not None and "bias" in need):
         M = rd.crba(m, qe)
     if need & {"gravity", "bias", "inverse_dynamics", "forward_dynamics"}:
@@ -147,14 +147,18 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
         elif name == "center_of_mass":
             out[name] = rd.center_of_mass(m, qe)
         elif name in ("link_position", "link_orientation"):
-            poses = rd.link_poses(m, qe)
-            Tl = np.stack([poses[k] for k in m.link_names], axis=1)
-            out[name] = Tl[..., :3, 3] if name == "link_position" else Tl[..., :3, :3]
+            if poses is None:  # both from one forward kinematics
+                poses = rd.link_poses(m, qe)
+                poses = np.stack([poses[k] for k in m.link_names], axis=1)
+            out[name] = poses[..., :3, 3] if name == "link_position" else poses[..., :3, :3]
         elif name == "jacobian":
             J = np.stack([rd.jacobian(m, qe, link, frame="world") for link in leaf_links], axis=1)
             if T is not None:
                 J = J @ T[:, None]
-            out[name] = J[..., P]
+            # in sample-major memory (np.stack of the reference's batch-last arrays puts the links fastest, then
+            # the samples: the per-sample maxima of its comparison walked it in runs of one link count, 2.3 ms
+            # for talos_reduced's (100, 5, 6, 38) against 0.3 ms: 1.7 s of a default report's diagnosis)
+            out[name] = np.ascontiguousarray(J[..., P])
         else:
             raise ValueError(f"unknown quantity {name!r}")
     return out
