@@ -64,20 +64,35 @@ def _code() -> bytes:
 
 
 def _digest(h, x) -> None:
-    """Feed ``x`` (arrays, dicts, lists, scalars, strings) into the hash ``h``, arrays by their bytes."""
+    """Feed ``x`` (arrays, dicts, lists, scalars, strings) into the hash ``h``, arrays by their bytes; a
+    (nested) list of numbers as the array it makes, whole (element by element, the imported parameters'
+    lists were 58k calls, 1.1 s of a default report's 125 diagnoses)."""
     if isinstance(x, dict):
         for k in sorted(x, key=str):
             h.update(str(k).encode())
             _digest(h, x[k])
     elif isinstance(x, (list, tuple)):
         h.update(b"[%d" % len(x))
+        numbers = _numeric(x)
+        if numbers is not None:
+            _digest(h, numbers)
+            return
         for v in x:
             _digest(h, v)
     elif isinstance(x, np.ndarray) or isinstance(x, (float, int, np.floating, np.integer)):
         a = np.ascontiguousarray(x)
-        h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
+        h.update(b"%s%r" % (a.dtype.str.encode(), a.shape) + a.tobytes())  # str(a.dtype): 11 µs a number
     else:
         h.update(repr(x).encode())
+
+
+def _numeric(x: list | tuple) -> np.ndarray | None:
+    """The array of a (nested) list of numbers (booleans, integers or floats, rectangular), else None."""
+    try:
+        a = np.asarray(x)
+    except ValueError:  # ragged
+        return None
+    return a if a.dtype.kind in "biuf" else None
 
 
 def _cache_path(cache_dir, model, urdf_path, engine, states, ref, eng, body_parameters, notes, known) -> Path:
