@@ -186,9 +186,11 @@ def _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes
         prefixes.append(f.apply(prefixes[-1]))
     final = predict(prefixes[-1], states, names, leaf)
     residual = quantity_errors(final, eng, M_ref)
+    size = lambda k, y: float(errors(k, y, final[k], M_ref)[1].max())  # noqa: E731
+    unchanged = functools.cache(lambda k: size(k, final[k]))  # a quantity the finding does not touch: final's own
     for i, f in enumerate(findings):
-        without = predict(_fold(prefixes[i], findings[i + 1:]), states, names, leaf)
-        f.size = max(float(errors(k, without[k], final[k], M_ref)[1].max()) for k in names)
+        without = predict(_fold(prefixes[i], findings[i + 1:]), states, names, leaf, like=(prefixes[-1], final))
+        f.size = max(unchanged(k) if without[k] is final[k] else size(k, without[k]) for k in names)
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
     said = f" (the adapter's notes: {'; '.join(notes)})" if notes else ""

@@ -18,6 +18,8 @@ from harness.quantities import QUANTITIES, errors
 from reference.kinematics import body_frames
 from reference.spatial import cross
 
+from .findings import KINEMATICS
+
 
 @dataclass(frozen=True)
 class Cause:
@@ -72,9 +74,23 @@ def _base_frame(model, q, v):
     return np.moveaxis(R[0], -1, 0), v[:, 3:6]  # body_frames is batch-last: (n, 3, 3, B)
 
 
-def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarray]:
-    """The quantities ``names`` an engine with ``cause`` would return at ``states`` (worker layout)."""
+def same_kinematics(a: Cause, b: Cause) -> bool:
+    """The two causes' link poses and Jacobians are one computation: the same joints and links (the
+    objects: a changed origin or axis is a new list of joints, a changed inertia or gravity shares them),
+    joint order and free-flyer velocity frame."""
+    return (a.model.joints is b.model.joints and a.model.links is b.model.links and a.perm == b.perm
+            and a.world_velocity == b.world_velocity)
+
+
+def predict(cause: Cause, states: dict, names, leaf_links, like=None) -> dict[str, np.ndarray]:
+    """The quantities ``names`` an engine with ``cause`` would return at ``states`` (worker layout).
+    ``like``: ``(cause, its predict at these states and leaf links)``, whose link poses and Jacobians
+    are taken as they are when the kinematics are the same (:func:`same_kinematics`: they would be
+    computed again bit for bit; the proof's 456 causes without one finding, in a default report, all
+    had their final cause's)."""
     m = cause.model
+    reused = {k: like[1][k] for k in KINEMATICS if k in names and k in like[1]} \
+        if like is not None and same_kinematics(cause, like[0]) else {}
     q, v, a, tau = (np.asarray(states[k], float) for k in ("q", "v", "a", "tau"))
     P = v_permutation(m, cause.perm)
     qe = _q_permuted(m, q, cause.perm)  # the state the engine in fact computes at (reference layout)
@@ -111,7 +127,9 @@ def predict(cause: Cause, states: dict, names, leaf_links) -> dict[str, np.ndarr
         return y[:, P]
 
     for name in names:
-        if name == "mass_matrix":
+        if name in reused:
+            out[name] = reused[name]
+        elif name == "mass_matrix":
             y = Ma if T is None else np.swapaxes(T, -1, -2) @ Ma @ T
             out[name] = y[:, P][:, :, P]
         elif name == "gravity":
