@@ -80,9 +80,12 @@ def fused_links(model, body: int) -> list[str]:
 def link_inertia_in_body(model, link: str, info: dict) -> np.ndarray:
     """The 6×6 spatial inertia of one URDF link about its body's origin, body axes (read-only: it is
     kept, by the bytes of what it is computed from, for the next call that asks it, see :func:`_link_inertia`)."""
-    as_bytes = lambda x: np.ascontiguousarray(x, dtype=float).tobytes()  # noqa: E731
-    return _link_inertia(as_bytes(model.links[link][1]), float(info["mass"]), as_bytes(info["origin"]),
-                         as_bytes(info["inertia"]))
+    return _link_inertia(_bytes(model.links[link][1]), float(info["mass"]), _bytes(info["origin"]),
+                         _bytes(info["inertia"]))
+
+
+def _bytes(x) -> bytes:
+    return np.ascontiguousarray(x, dtype=float).tobytes()
 
 
 @functools.lru_cache(maxsize=4096)
@@ -177,15 +180,31 @@ def _rest(model, links, b, link) -> np.ndarray:
 def level_parts(model, links, b, link, S) -> tuple:
     """``(mass, com, inertia)`` within the body spatial inertia ``S``: of the whole body (``link`` None:
     com in the body frame, inertia about it in body axes) or of one of its links, the others taken as the
-    URDF has them (com in the link frame, inertia in the link's inertial frame)."""
+    URDF has them (com in the link frame, inertia in the link's inertial frame); com and inertia
+    read-only (kept for the next call with the same inputs, see :func:`_parts`)."""
     if link is None:
+        return _parts(_bytes(S), None, None)
+    return _parts(_bytes(S - _rest(model, links, b, link)), _bytes(model.links[link][1]), _bytes(links[link]["origin"]))
+
+
+@functools.lru_cache(maxsize=4096)
+def _parts(S: bytes, T_bl: bytes | None, origin: bytes | None) -> tuple:
+    """:func:`level_parts` from the bytes of the spatial inertia it splits (the link's share: the body's
+    less the other links'), the link's 4×4 pose in the body and its 4×4 inertial frame (None, None: the
+    body's own), computed once: the default report's diagnosis asked 6914, a finding's cause applied in
+    each proof that keeps it (and the URDF's bodies, one robot's for every engine) the same again."""
+    S = np.frombuffer(S).reshape(6, 6)
+    if T_bl is None:
         m, c, I = inertia_parts(S)
-        return float(m), c, I
-    T_lb = np.linalg.inv(model.links[link][1])
-    X = motion_transform(T_lb[:3, :3], T_lb[:3, 3])  # body -> link coordinates
-    m, c, I = inertia_parts(X.T @ (S - _rest(model, links, b, link)) @ X)
-    R = links[link]["origin"][:3, :3]
-    return float(m), c, R.T @ I @ R
+    else:
+        T_lb = np.linalg.inv(np.frombuffer(T_bl).reshape(4, 4))
+        X = motion_transform(T_lb[:3, :3], T_lb[:3, 3])  # body -> link coordinates
+        m, c, I = inertia_parts(X.T @ S @ X)
+        R = np.frombuffer(origin).reshape(4, 4)[:3, :3]
+        I = R.T @ I @ R
+    for x in (c, I):
+        x.setflags(write=False)  # shared by every caller
+    return float(m), c, I
 
 
 def set_part(cause: Cause, links, b, link, mass=None, com=None, inertia=None) -> Cause:
