@@ -174,8 +174,8 @@ def predict(cause: Cause, states: dict, names, leaf_links, like=None) -> dict[st
             if T is not None:
                 J = J @ T[:, None]
             # in sample-major memory (np.stack of the reference's batch-last arrays puts the links fastest, then
-            # the samples: the per-sample maxima of its comparison walked it in runs of one link count, 2.3 ms
-            # for talos_reduced's (100, 5, 6, 38) against 0.3 ms: 1.7 s of a default report's diagnosis)
+            # the samples: the per-sample maxima of its comparison walked it in runs of one link count, 2.2 ms
+            # for talos_reduced's (100, 5, 6, 38) against 0.23 ms; a default report's diagnosis 1.68 -> 0.14 s)
             out[name] = np.ascontiguousarray(J[..., P])
         else:
             raise ValueError(f"unknown quantity {name!r}")
