@@ -515,3 +515,35 @@ def test_an_inertia_where_the_urdf_states_none_is_sized_by_the_engines_own():
     assert _differences(zero, given, 1.0, 1e-12)["inertia"] == pytest.approx(1.0)
     urdf = (1.0, np.zeros(3), 2e-3 * np.eye(3))  # a stated tensor stays the scale: half of it changed
     assert _differences(urdf, (1.0, np.zeros(3), 1e-3 * np.eye(3)), 1.0, 1e-12)["inertia"] == pytest.approx(0.5)
+
+
+def test_a_cause_with_the_same_kinematics_reuses_the_link_poses_and_jacobians_bit_for_bit():
+    """predict(like=...) takes the given prediction's kinematic quantities only where the kinematics are
+    the same objects (an inertia changed), and they are what computing them again gives, bit for bit;
+    a moved joint origin computes its own."""
+    from dataclasses import replace
+
+    from harness.diagnosis.findings import KINEMATICS
+    from harness.diagnosis.parameters import set_body_inertia
+    from harness.diagnosis.prove import Cause, predict, same_kinematics
+
+    _, model, _, states, _ = robot_setup("panda")
+    names, leaf = list(QUANTITIES), model.leaf_links
+    base = Cause(model)
+    like = (base, predict(base, states, names, leaf))
+    heavier = set_body_inertia(base, 3, model.body_inertia[3] * 1.01)
+    T = model.joints[2].T_parent_joint.copy()
+    T[0, 3] += 1e-3  # joint 2's origin 1 mm along x
+    moved = base.with_(model=replace(model, joints=[replace(j, T_parent_joint=T) if k == 2 else j
+                                                    for k, j in enumerate(model.joints)]))
+    assert same_kinematics(heavier, base) and not same_kinematics(moved, base)
+    reused, fresh = predict(heavier, states, names, leaf, like=like), predict(heavier, states, names, leaf)
+    assert list(reused) == list(fresh) == names
+    for k in names:
+        assert (reused[k] is like[1][k]) == (k in KINEMATICS)
+        assert np.array_equal(reused[k], fresh[k])  # bit for bit (no NaN here)
+    assert not np.array_equal(reused["mass_matrix"], like[1]["mass_matrix"])
+    own = predict(moved, states, names, leaf, like=like)
+    assert all(own[k] is not like[1][k] for k in KINEMATICS)
+    assert not np.array_equal(own["link_position"], like[1]["link_position"])  # a translation: the same rotations
+    assert not np.array_equal(own["jacobian"], like[1]["jacobian"])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import types
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -61,6 +62,25 @@ def test_a_stored_diagnosis_reads_back_as_computed_and_a_garbled_one_is_computed
     third = _diagnose(tmp_path)
     assert "unreadable" in capsys.readouterr().err and third.findings[0].apply is not None
     assert third.to_json() == first.to_json()
+
+
+def test_a_stored_diagnosis_is_named_by_every_number_of_the_imported_parameters():
+    """The cache key hashes a nested list of numbers as its array: one number of one body's tensor
+    changed, or the list's shape, is another key; the same inputs are the same key."""
+    from harness.diagnosis import _cache_path
+
+    robot, model, listed, states, ref = robot_setup("panda")
+    engine = seeded(fe.MassFault, "panda")
+    eng, body = arrays(engine, model, listed), engine.body_parameters()
+    link = next(iter(body))
+    key = lambda parameters: _cache_path("c", model, robot.path, engine.name, states, ref, eng, parameters,  # noqa: E731
+                                         engine.notes, {})
+    tensor = [list(map(float, row)) for row in body[link]["inertia"]]
+    nudged = [row[:] for row in tensor]
+    nudged[1][2] = np.nextafter(nudged[1][2], np.inf)
+    flat = [x for row in tensor for x in row]
+    keys = [key({**body, link: dict(body[link], inertia=t)}) for t in (tensor, tensor, nudged, flat)]
+    assert keys[0] == keys[1] and len(set(keys)) == 3
 
 
 def _robots(*names):
