@@ -50,8 +50,7 @@ def _gravity_finding(model, g) -> Finding:
                    reference_value=g0, apply=lambda c: c.with_(model=replace(c.model, gravity=np.asarray(g))))
 
 
-def _fold(model, findings) -> Cause:
-    cause = Cause(model)
+def _fold(cause: Cause, findings) -> Cause:
     for f in findings:
         cause = f.apply(cause)
     return cause
@@ -65,20 +64,35 @@ def _code() -> bytes:
 
 
 def _digest(h, x) -> None:
-    """Feed ``x`` (arrays, dicts, lists, scalars, strings) into the hash ``h``, arrays by their bytes."""
+    """Feed ``x`` (arrays, dicts, lists, scalars, strings) into the hash ``h``, arrays by their bytes; a
+    (nested) list of numbers as the array it makes, whole (element by element, the imported parameters'
+    lists were 58k calls, 1.1 s of a default report's 125 diagnoses)."""
     if isinstance(x, dict):
         for k in sorted(x, key=str):
             h.update(str(k).encode())
             _digest(h, x[k])
     elif isinstance(x, (list, tuple)):
         h.update(b"[%d" % len(x))
+        numbers = _numeric(x)
+        if numbers is not None:
+            _digest(h, numbers)
+            return
         for v in x:
             _digest(h, v)
     elif isinstance(x, np.ndarray) or isinstance(x, (float, int, np.floating, np.integer)):
         a = np.ascontiguousarray(x)
-        h.update(str((a.dtype, a.shape)).encode() + a.tobytes())
+        h.update(b"%s%r" % (a.dtype.str.encode(), a.shape) + a.tobytes())  # str(a.dtype): 11 µs a number
     else:
         h.update(repr(x).encode())
+
+
+def _numeric(x: list | tuple) -> np.ndarray | None:
+    """The array of a (nested) list of numbers (booleans, integers or floats, rectangular), else None."""
+    try:
+        a = np.asarray(x)
+    except ValueError:  # ragged
+        return None
+    return a if a.dtype.kind in "biuf" else None
 
 
 def _cache_path(cache_dir, model, urdf_path, engine, states, ref, eng, body_parameters, notes, known) -> Path:
@@ -167,12 +181,16 @@ def _diagnose(model, urdf_path, engine, states, ref, eng, body_parameters, notes
             add(f)
     # the proof: every finding applied to the reference, run again; each finding's size is what
     # removing it alone changes
-    full = _fold(model, findings)
-    final = predict(full, states, names, leaf)
+    prefixes = [Cause(model)]  # the first i findings applied, for each i: each "without" starts from one
+    for f in findings:
+        prefixes.append(f.apply(prefixes[-1]))
+    final = predict(prefixes[-1], states, names, leaf)
     residual = quantity_errors(final, eng, M_ref)
+    size = lambda k, y: float(errors(k, y, final[k], M_ref)[1].max())  # noqa: E731
+    unchanged = functools.cache(lambda k: size(k, final[k]))  # a quantity the finding does not touch: final's own
     for i, f in enumerate(findings):
-        without = predict(_fold(model, findings[:i] + findings[i + 1:]), states, names, leaf)
-        f.size = max(float(errors(k, without[k], final[k], M_ref)[1].max()) for k in names)
+        without = predict(_fold(prefixes[i], findings[i + 1:]), states, names, leaf, like=(prefixes[-1], final))
+        f.size = max(unchanged(k) if without[k] is final[k] else size(k, without[k]) for k in names)
         touched = [k for k in AFFECTS.get(f.kind, DYNAMICS) if k in names]
         f.explained = all(residual[k] <= tol[k] for k in touched)
     said = f" (the adapter's notes: {'; '.join(notes)})" if notes else ""
