@@ -40,6 +40,7 @@ def main() -> None:
         dynamics.rnea(model, q, v, v)
         kinematics.difference(model, q, kinematics.integrate(model, q, v))
     integrators.chart_rate(model, v[0], v[0])
+    integrators.stormer_verlet(integrators.reference_system(model), q[0], v[0], 1e-3)  # ∂L/∂q, its Jacobians
     print(f"reference loops compiled and cached in {time.perf_counter() - start:.1f} s")
 
 

@@ -183,7 +183,7 @@ def integrate(model: Model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     out = q.copy()
     out[:, model.scalar_q] += v[:, model.scalar_v]
     if model.free_joints:
-        _integrate_free_loop(np.asarray(model.free_joints), np.ascontiguousarray(q), np.ascontiguousarray(v), out)
+        _integrate_free_loop(model.free_index, np.ascontiguousarray(q), np.ascontiguousarray(v), out)
     return out
 
 
@@ -214,7 +214,7 @@ def difference(model: Model, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     out = np.zeros((q0.shape[0], model.nv))
     out[:, model.scalar_v] = q1[:, model.scalar_q] - q0[:, model.scalar_q]
     if model.free_joints:
-        _difference_free_loop(np.asarray(model.free_joints), np.ascontiguousarray(q0), np.ascontiguousarray(q1), out)
+        _difference_free_loop(model.free_index, np.ascontiguousarray(q0), np.ascontiguousarray(q1), out)
     return out
 
 

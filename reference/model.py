@@ -111,6 +111,7 @@ class Model:
         self.S_body = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
         # (q index, v index) of each free joint; q and v indices of the one-coordinate joints (q̇ = v)
         self.free_joints = [(j.q_index, j.v_index) for j in self.joints if j.type == "floating"]
+        self.free_index = np.array(self.free_joints, dtype=int).reshape(-1, 2)  # the same, for the loops
         self.scalar_q = np.array([j.q_index for j in self.joints if j.type != "floating"], dtype=int)
         self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)
         self.T_parent_joint = np.array([j.T_parent_joint for j in self.joints]).reshape(n, 4, 4)
