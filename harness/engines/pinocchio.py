@@ -113,7 +113,11 @@ class PinocchioEngine(Engine):
 
     # -- quantities
     def mass_matrix(self, q):
-        M = pin.crba(self.pm, self.pd, self._q(q))
+        return self._mass_matrix(self._q(q))
+
+    def _mass_matrix(self, pq):
+        """M at Pinocchio's configuration ``pq``: ``crba`` fills the upper triangle."""
+        M = pin.crba(self.pm, self.pd, pq)
         M = np.triu(M) + np.triu(M, 1).T
         return M[np.ix_(self.v_perm, self.v_perm)]
 
@@ -121,7 +125,10 @@ class PinocchioEngine(Engine):
         return self._tau(pin.nonLinearEffects(self.pm, self.pd, self._q(q), self._v(v)))
 
     def gravity(self, q):
-        return self._tau(pin.computeGeneralizedGravity(self.pm, self.pd, self._q(q)))
+        return self._gravity(self._q(q))
+
+    def _gravity(self, pq):
+        return self._tau(pin.computeGeneralizedGravity(self.pm, self.pd, pq))
 
     def inverse_dynamics(self, q, v, a):
         return self._tau(pin.rnea(self.pm, self.pd, self._q(q), self._v(v), self._v(a)))
@@ -253,8 +260,8 @@ class PinocchioEngine(Engine):
         """``(M(q), v ↦ ∂L/∂q(q, v))`` from Pinocchio: ``∂T/∂q = Cᵀ v`` on the joints, C from
         ``computeCoriolisMatrix`` (Ṁ = C + Cᵀ), zero on a free base (T does not change when the whole
         robot moves; there, on a group, Ṁ v - c is not ∂T/∂q), minus the gravity vector ∂P/∂q."""
-        pq = self._q(q)
-        M, gravity = self.mass_matrix(q), self.gravity(q)
+        pq = self._q(q)  # converted once for M, the gravity vector and C (it was three times)
+        M, gravity = self._mass_matrix(pq), self._gravity(pq)
         n_base = 6 if self.floating_base else 0
 
         def gradient(v):
