@@ -170,8 +170,8 @@ def lagrangian_gradient(model: Model, s: np.ndarray, D, v: np.ndarray) -> np.nda
     (:func:`_kinetic_gradient_loop`), their dot products. The two sums of products are numpy's
     ``einsum`` (:func:`~reference.spatial.rotate_bl`), whose summation order the Störmer–Verlet
     results depend on to the last bit (its implicit solve stops at 1e-12: an energy drift of 5e-10
-    moved by 4e-13 when a compiled loop summed in another order); the rest compiled, ~25 µs a call
-    on solo12 instead of ~90 µs as numpy operations.
+    moved by 4e-13 when a compiled loop summed in another order); the rest compiled: 17-31 µs a call
+    on panda and solo12 instead of 81-95 µs (measured at load 2-3 on 2 cores).
     """
     body_velocity = spatial_velocities(model, s, np.asarray(v, float)[:, None])  # (n, 6, B = 1)
     tree = model.tree
