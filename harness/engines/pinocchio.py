@@ -88,6 +88,11 @@ class PinocchioEngine(Engine):
             self.q_map.append((j.q_index, pj.idx_q, kind))
         if self.pm.nv != self.nv:
             raise self.error(f"Pinocchio has nv = {self.pm.nv}, the URDF {self.nv}")
+        # what _mass_matrix takes at each call: np.triu's masks (np.tri built them at every call: with np.ix_, a
+        # third of Pinocchio's Störmer–Verlet step on panda) and the grid of v_perm
+        self._below = np.tri(self.nv, self.nv, -1, dtype=bool)  # np.triu(M) zeroes these, np.triu(M, 1) also
+        self._on_or_below = np.tri(self.nv, self.nv, 0, dtype=bool)
+        self._perm_grid = np.ix_(self.v_perm, self.v_perm)
 
     # -- conversions at the boundary
     def _q(self, q):
@@ -116,10 +121,11 @@ class PinocchioEngine(Engine):
         return self._mass_matrix(self._q(q))
 
     def _mass_matrix(self, pq):
-        """M at Pinocchio's configuration ``pq``: ``crba`` fills the upper triangle."""
+        """M at Pinocchio's configuration ``pq``: ``crba`` fills the upper triangle, mirrored (``np.triu(M) +
+        np.triu(M, 1).T``, spelled as np.triu computes it with the masks made once)."""
         M = pin.crba(self.pm, self.pd, pq)
-        M = np.triu(M) + np.triu(M, 1).T
-        return M[np.ix_(self.v_perm, self.v_perm)]
+        M = np.where(self._below, 0.0, M) + np.where(self._on_or_below, 0.0, M).T
+        return M[self._perm_grid]
 
     def bias(self, q, v):
         return self._tau(pin.nonLinearEffects(self.pm, self.pd, self._q(q), self._v(v)))
