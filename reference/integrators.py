@@ -260,13 +260,15 @@ def rk4(system: System, q, v, h):
     return (q + xi if model is None else integrate(model, q, xi)), v + dv
 
 
-def spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A⁻¹ b`` for a symmetric positive-definite A by LAPACK's Cholesky solve ``dposv``, the routine
-    ``scipy.linalg.solve(A, b, assume_a="pos")`` calls (the same numbers) without its argument checks:
-    2 µs a call instead of 25-45 µs at nv = 9 and 18 (measured: panda, solo12)."""
+def spd_solve(A: np.ndarray, b: np.ndarray, overwrite_a: bool = False) -> np.ndarray:
+    """``A⁻¹ b`` for a symmetric positive-definite A by LAPACK's Cholesky solve ``dposv``, the routines
+    ``scipy.linalg.solve(A, b, assume_a="pos")`` and ``cho_solve(cho_factor(A))`` call (the same
+    numbers) without their argument checks: 2 µs a call instead of 25-45 µs (solve) and 12-20 µs
+    (cho_solve) at nv = 9 and 18 (measured: panda, solo12). ``overwrite_a``: A (Fortran order) becomes
+    its factor in place, no copy."""
     if not len(b):  # nv = 0: nothing to solve (LAPACK refuses empty arrays)
         return np.zeros(0)
-    _, x, info = lapack.dposv(A, b)
+    _, x, info = lapack.dposv(A, b, overwrite_a=overwrite_a)
     if info != 0:
         raise np.linalg.LinAlgError(f"the matrix is not positive definite (LAPACK dposv info {info})")
     return x

@@ -43,7 +43,6 @@ which brings such an inertia back.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
@@ -272,8 +271,7 @@ class IdyntreeEngine(Engine):
         rhs = np.asarray(tau, float) - b
         M = np.array(self._mass_matrix(), order="F")
         try:
-            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(M, overwrite_a=True, check_finite=False), rhs,
-                                          check_finite=False)
+            return schemes.spd_solve(M, rhs, overwrite_a=True)
         except np.linalg.LinAlgError as exc:  # e.g. a joint that moves no mass
             raise self.error(f"forward dynamics: iDynTree's mass matrix cannot be solved ({exc})") from exc
 
