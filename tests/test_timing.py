@@ -106,13 +106,18 @@ def test_timing_rows_keep_both_paths_with_ratios_within_each(timed_panda):
     key = {(r["engine"], r["path"], r["quantity"]): r for r in rows}
     assert {r["path"] for r in rows} == {"native", "adapter", "batch"}
     ratio = "ratio_to_" + BASELINE
-    for path in ("native", "adapter"):
+    mujoco = next(r for r in timed_panda if r.engine == "mujoco")
+    for path, field in (("native", "timings_native"), ("adapter", "timings")):
         for name in TIMED:
             base, other = key[BASELINE, path, name], key["mujoco", path, name]
             assert base[ratio] == 1.0
-            # the median of the per-round ratios, inside its interval, near the ratio of the medians
+            # the rounds' median of per-round ratios and its interval, as the worker measured them (the
+            # ratio of the two medians is another statistic: under load the two part by 50 % in 9 rounds)
+            measured = getattr(mujoco, field)[name]
+            assert (other[ratio], other["ratio_lo"], other["ratio_hi"]) == (
+                measured["ratio"], measured["ratio_lo"], measured["ratio_hi"])
             assert other["ratio_lo"] <= other[ratio] <= other["ratio_hi"]
-            assert other[ratio] == pytest.approx(other["median_us"] / base["median_us"], rel=0.5)
+            assert other["median_us"] == pytest.approx(measured["median"] * 1e6)
     batch_row = key["reference (batch 256)", "batch", "mass_matrix"]
     assert batch_row[ratio] == pytest.approx(2.0 / key[BASELINE, "native", "mass_matrix"]["median_us"])
 
