@@ -393,9 +393,12 @@ def _one_thread() -> None:
 
 
 def _physics_parts(skip) -> list[tuple[str, object]]:
-    """The parts of the physics sections ``--skip`` leaves in, the longest first (the reference's
-    Störmer–Verlet and RK4 steps of each simulated robot, the largest first; the identities; the KKT
-    steps of each loop), each with what its process needs to know (the defaults as this process has them)."""
+    """The parts of the physics sections ``--skip`` leaves in, the longest first, each with what its
+    process needs to know (the defaults as this process has them): the loops (the KKT steps of each, the
+    larger loop first), the identities, then each simulated robot (the reference's Störmer–Verlet and RK4
+    steps, the largest first). Measured, CPU s of each part in one process, in two orders: two_arms 4.2-6.3,
+    identities 4.1-5.0, solo12 3.8-3.9, four_bar 2.8-3.7, panda 2.3-3.9, double_pendulum 2.3-3.7; with two
+    processes the parts started last are short ones (simulating first, as before, ended with two_arms)."""
     import reference as rd
     from models import catalog
 
@@ -406,8 +409,8 @@ def _physics_parts(skip) -> list[tuple[str, object]]:
             return rd.load_urdf(robot.path, robot.floating_base).nv
 
     robots = sorted(simulate.DEFAULT_ROBOTS, key=size, reverse=True)
-    parts = [("simulate", (r, simulate.DEFAULT_DTS)) for r in robots] + [("identities", tuple(identities.DEFAULT_ROBOTS))]
-    parts += [("loops", loop.name) for loop in loops.LOOPS]
+    parts = [("loops", loop.name) for loop in sorted(loops.LOOPS, key=lambda loop: len(loop.q_guess), reverse=True)]
+    parts += [("identities", tuple(identities.DEFAULT_ROBOTS))] + [("simulate", (r, simulate.DEFAULT_DTS)) for r in robots]
     return [(name, part) for name, part in parts if name not in skip]
 
 
@@ -419,7 +422,8 @@ def _section(name: str, parts: list, out: Path) -> report.Section:
         order = list(simulate.DEFAULT_ROBOTS)
         return report.write_simulation(simulate.combine(sorted(parts, key=lambda f: order.index(
             f.attrs["config"]["robots"][0]))), out, drawn=True)
-    return report.write_loops(loops.combine(parts), out)
+    order = [loop.name for loop in loops.LOOPS]  # in the loops' order, whichever ran first
+    return report.write_loops(loops.combine(sorted(parts, key=lambda f: order.index(next(iter(f.attrs["start"]))))), out)
 
 
 @contextmanager
