@@ -22,14 +22,9 @@ log(dt) over the points with ``FIT_WINDOW[0] ≤ error ≤ FIT_WINDOW[1]``: abov
 lost track (not asymptotic), below it the error approaches the reference solution's own (~1e-11).
 
 The defaults (double_pendulum, panda, solo12; dt ∈ {1, 2, 4, 8} ms over 0.5 s; every installed
-engine) take 11-15 CPU s as ``harness simulate`` (measured on a 2-core machine at load 0.5-1.6,
-interleaved with the code before its Störmer–Verlet iteration and the iDynTree and Pinocchio
-conversions were made cheaper: 18-23 CPU s then, the same numbers to the last bit; 15-19 against
-21-29 at load 1.7-3.6 beside other jobs, before the last two of those changes), about as much wall
-time: ~2.5 s of it the three PNGs, ~2 s the imports, the rest the engines' stepping, most of it
-the reference's and Pinocchio's Störmer–Verlet (four or five iterations of its implicit equation
-a step, each a mass matrix and a ∂L/∂q) and their and iDynTree's RK4 (four forward dynamics a
-step). The finer 0.5 ms and 1 s would take ~3 times longer.
+engine) take ~40 s on a 2-core machine (measured: 41 s, 2 × Xeon cores, otherwise idle), well
+under a minute: the numpy reference's forward dynamics costs ~0.5-1 ms a call and its RK4 and
+Störmer–Verlet need 4 to 7 of them a step (the finer 0.5 ms and 1 s would take ~3 times longer).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dynamics, integrators, kinematics, spatial
+from . import dynamics, integrators, kinematics
 from .urdf import load_urdf
 
 _LINK = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.2" izz="0.3" ixy="0" ixz="0" iyz="0"/></inertial></link>'
@@ -40,8 +40,6 @@ def main() -> None:
         dynamics.rnea(model, q, v, v)
         kinematics.difference(model, q, kinematics.integrate(model, q, v))
     integrators.chart_rate(model, v[0], v[0])
-    integrators.stormer_verlet(integrators.reference_system(model), q[0], v[0], 1e-3)  # ∂L/∂q, its Jacobians
-    spatial.quat_to_matrix3((0.0, 0.0, 0.0, 1.0))  # called from Python too, by the iDynTree adapter
     print(f"reference loops compiled and cached in {time.perf_counter() - start:.1f} s")
 
 

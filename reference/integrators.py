@@ -42,13 +42,13 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
+import scipy.linalg
 from numba import njit
-from scipy.linalg import lapack
 
 from .dynamics import crba_passes, forward_dynamics, rnea_passes, spatial_velocities, tree_state
 from .kinematics import difference, integrate
 from .model import Model
-from .spatial import add3, cross3, quat_exp3, quat_multiply, quat_to_matrix, quat_to_matrix3, rotate_bl, vec3
+from .spatial import cross_motion_bl, quat_exp3, quat_multiply, quat_to_matrix, quat_to_matrix3, skew
 
 # Störmer–Verlet's implicit equation is solved until the update is below this fraction of the step's
 # ξ: its rounding floor is 1e-14 to 5e-14 (measured on double_pendulum, panda, solo12)
@@ -125,32 +125,18 @@ def difference_jacobians(model: Model, a: np.ndarray, b: np.ndarray, xi: np.ndar
 
     One-coordinate joints: ``-1`` and ``1``. A free joint, with ``ξ = b ⊖ a`` (``xi``, where the
     caller has it, else computed here):
-    ``∂/∂a = [[-1, ξ_p~], [0, -J_r⁻¹(ξ_ω)ᵀ]]`` and ``∂/∂b = [[Exp(ξ_ω), 0], [0, J_r⁻¹(ξ_ω)]]``
-    (:func:`_free_jacobians_loop`).
+    ``∂/∂a = [[-1, ξ_p~], [0, -J_r⁻¹(ξ_ω)ᵀ]]`` and ``∂/∂b = [[Exp(ξ_ω), 0], [0, J_r⁻¹(ξ_ω)]]``.
     """
     Ja, Jb = -np.eye(model.nv), np.eye(model.nv)
-    if model.free_joints:
-        xi = difference(model, a, b) if xi is None else xi
-        _free_jacobians_loop(model.free_index, xi, Ja, Jb)
-    return Ja, Jb
-
-
-@njit(cache=True, error_model="numpy")
-def _free_jacobians_loop(free, xi, Ja, Jb):
-    """The free joints' blocks of :func:`difference_jacobians` (``free``: their (q index, v index)
-    rows) written into ``Ja``, ``Jb``. Compiled: with numpy's ``skew`` and slices they took ~19 µs a
-    call on solo12, four calls in each Störmer–Verlet iteration."""
-    for f in range(free.shape[0]):
-        c = free[f, 1]
+    free = model.free_joints
+    if free and xi is None:
+        xi = difference(model, a, b)
+    for _, c in free:
+        lin, ang = slice(c, c + 3), slice(c + 3, c + 6)
         R, J_inv = _so3_chart(xi[c + 3], xi[c + 4], xi[c + 5])
-        p = (xi[c], xi[c + 1], xi[c + 2])
-        xi_p = ((0.0, -p[2], p[1]), (p[2], 0.0, -p[0]), (-p[1], p[0], 0.0))  # ξ_p~
-        for r in range(3):
-            for k in range(3):
-                Ja[c + r, c + 3 + k] = xi_p[r][k]
-                Ja[c + 3 + r, c + 3 + k] = -J_inv[k, r]
-                Jb[c + r, c + k] = R[r, k]
-                Jb[c + 3 + r, c + 3 + k] = J_inv[r, k]
+        Ja[lin, ang], Ja[ang, ang] = skew(xi[lin]), -J_inv.T
+        Jb[lin, lin], Jb[ang, ang] = R, J_inv
+    return Ja, Jb
 
 
 # ------------------------------------------------------------------ the reference's mechanics
@@ -164,53 +150,16 @@ def lagrangian_gradient(model: Model, s: np.ndarray, D, v: np.ndarray) -> np.nda
     momentum ``h_cᶜ = Σ D_i v_i`` against ``v_λ × s_c``, ``v_λ`` the velocity of the body the joint
     hangs from (the world for a root joint: a free base's ``∂T/∂q`` is zero, T is invariant under
     moving the whole robot). ``∂P/∂q`` is the convention's gravity vector.
-
-    The passes: body velocities (:func:`~reference.dynamics.spatial_velocities`), the rotational part
-    ``I_O ω`` of each momentum, the momenta summed over the subtrees and ``v_λ × s_c``
-    (:func:`_kinetic_gradient_loop`), their dot products. The two sums of products are numpy's
-    ``einsum`` (:func:`~reference.spatial.rotate_bl`), whose summation order the Störmer–Verlet
-    results depend on to the last bit (its implicit solve stops at 1e-12: an energy drift of 5e-10
-    moved by 4e-13 when a compiled loop summed in another order); the rest compiled: 17-31 µs a call
-    on panda and solo12 instead of 81-95 µs (measured at load 2-3 on 2 cores).
     """
-    body_velocity = spatial_velocities(model, s, np.asarray(v, float)[:, None])  # (n, 6, B = 1)
-    tree = model.tree
-    rotational = rotate_bl(D.I_O, body_velocity[:, :3])  # I_O ω of each body
-    momentum, carried = _kinetic_gradient_loop(tree.parent, tree.leaves_first, tree.dof_body, s, D.mass, D.h,
-                                               rotational, body_velocity)
-    dT = np.einsum("cxb,cxb->c", momentum, carried)
+    qd = np.asarray(v, float)[:, None]  # (nv, B = 1)
+    body_velocity = spatial_velocities(model, s, qd)  # (n, 6, 1)
+    subtree_momentum = model.tree.sum_over_subtrees(D.times(body_velocity))
+    body = model.tree.dof_body
+    parents = model.parents[body]
+    carrier = np.where((parents >= 0)[:, None, None], body_velocity[np.maximum(parents, 0)], 0.0)
+    dT = np.einsum("cxb,cxb->c", subtree_momentum[body], cross_motion_bl(carrier, s))
     zero = np.zeros((1, model.nv))
     return dT - rnea_passes(model, s, D, zero, zero, model.gravity)[0]
-
-
-@njit(cache=True, error_model="numpy")
-def _kinetic_gradient_loop(parent, leaves_first, dof_body, s, mass, h, rotational, xd):
-    """The factors of :func:`lagrangian_gradient`'s ``∂T/∂q_c = h_cᶜ · (v_λ(c) × s_c)`` at one state,
-    each ``(nv, 6, 1)``: each body's momentum ``D_i v_i = [I_O ω + h × v; m v - h × ω]`` (``rotational``:
-    ``I_O ω``), summed over the subtrees (``h_λ(i) += h_i`` in the order ``leaves_first``), taken at each
-    coordinate's body; and ``v_λ(c) × s_c = [ω × ω_s; v × ω_s + ω × v_s]`` (zero for a root joint)."""
-    n, nv = parent.size, dof_body.size
-    subtree = np.empty((n, 6))
-    for i in range(n):
-        w, v, h_i = vec3(xd, i, 0), vec3(xd, i, 0, 3), vec3(h, i, 0)
-        hv, hw = cross3(h_i, v), cross3(h_i, w)
-        for r in range(3):
-            subtree[i, r] = rotational[i, r, 0] + hv[r]
-            subtree[i, 3 + r] = mass[i] * v[r] - hw[r]
-    for i in leaves_first:
-        for x in range(6):
-            subtree[parent[i], x] += subtree[i, x]
-    momentum, carried = np.empty((nv, 6, 1)), np.empty((nv, 6, 1))
-    for c in range(nv):
-        i = dof_body[c]
-        k = parent[i]
-        w, v = (vec3(xd, k, 0), vec3(xd, k, 0, 3)) if k >= 0 else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        w_s, v_s = vec3(s, c, 0), vec3(s, c, 0, 3)
-        angular, linear = cross3(w, w_s), add3(cross3(v, w_s), cross3(w, v_s))
-        for r in range(3):
-            momentum[c, r, 0], momentum[c, 3 + r, 0] = subtree[i, r], subtree[i, 3 + r]
-            carried[c, r, 0], carried[c, 3 + r, 0] = angular[r], linear[r]
-    return momentum, carried
 
 
 def reference_mechanics(model: Model) -> Mechanics:
@@ -260,20 +209,6 @@ def rk4(system: System, q, v, h):
     return (q + xi if model is None else integrate(model, q, xi)), v + dv
 
 
-def spd_solve(A: np.ndarray, b: np.ndarray, overwrite_a: bool = False) -> np.ndarray:
-    """``A⁻¹ b`` for a symmetric positive-definite A by LAPACK's Cholesky solve ``dposv``, the routines
-    ``scipy.linalg.solve(A, b, assume_a="pos")`` and ``cho_solve(cho_factor(A))`` call (the same
-    numbers) without their argument checks: 2 µs a call instead of 25-45 µs (solve) and 12-20 µs
-    (cho_solve) at nv = 9 and 18 (measured: panda, solo12). ``overwrite_a``: A (Fortran order) becomes
-    its factor in place, no copy."""
-    if not len(b):  # nv = 0: nothing to solve (LAPACK refuses empty arrays)
-        return np.zeros(0)
-    _, x, info = lapack.dposv(A, b, overwrite_a=overwrite_a)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"the matrix is not positive definite (LAPACK dposv info {info})")
-    return x
-
-
 def stormer_verlet(system: System, q, v, h):
     """One step of the variational Störmer–Verlet scheme (module docstring), in and out in (q, v):
     ``p = M(q) v`` (the Legendre transform) before, ``v = M(q)⁻¹ p`` after.
@@ -297,7 +232,7 @@ def stormer_verlet(system: System, q, v, h):
         (Ja0, Jb0), (Ja1, Jb1) = difference_jacobians(model, q, q1), difference_jacobians(model, q1, q, back)
         mu0, mu1 = M0 @ V0, M1 @ V1
         residual = p0 + 0.5 * (Ja0.T @ mu0 - Jb1.T @ mu1) + h / 2 * (grad0(V0) + tau)
-        step = h * spd_solve(0.5 * (M0 + M1), residual)
+        step = h * scipy.linalg.solve(0.5 * (M0 + M1), residual, assume_a="pos")
         if np.abs(step).max(initial=0.0) <= SOLVE_RTOL * np.abs(xi).max(initial=0.0):  # nv = 0: at once
             break
         xi = xi + step
@@ -305,7 +240,7 @@ def stormer_verlet(system: System, q, v, h):
         raise RuntimeError(f"stormer_verlet: the implicit step did not converge in {SOLVE_MAX_ITER} "
                            f"iterations at dt = {h:g} s (the step is too large for this motion)")
     p1 = 0.5 * (Jb0.T @ mu0 - Ja1.T @ mu1) + h / 2 * (grad1(V1) + tau)
-    return q1, spd_solve(M1, p1)
+    return q1, scipy.linalg.solve(M1, p1, assume_a="pos")
 
 
 INTEGRATORS = {"explicit_euler": explicit_euler, "semi_implicit_euler": semi_implicit_euler, "rk4": rk4,

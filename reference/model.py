@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .spatial import inertia_parts, skew
-from .tree import Tree, as_index
+from .tree import Tree
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 REVOLUTE, PRISMATIC, FLOATING = 0, 1, 2  # Model.joint_kind: how each joint moves its body (for the loops)
@@ -111,12 +111,8 @@ class Model:
         self.S_body = np.concatenate([j.motion_subspace.T for j in self.joints]) if n else np.zeros((0, 6))
         # (q index, v index) of each free joint; q and v indices of the one-coordinate joints (q̇ = v)
         self.free_joints = [(j.q_index, j.v_index) for j in self.joints if j.type == "floating"]
-        self.free_index = np.array(self.free_joints, dtype=int).reshape(-1, 2)  # the same, for the loops
         self.scalar_q = np.array([j.q_index for j in self.joints if j.type != "floating"], dtype=int)
         self.scalar_v = np.array([j.v_index for j in self.joints if j.type != "floating"], dtype=int)
-        # the same as slices where they are one run (any model whose only free joint is at the root): views,
-        # not gathers, in integrate and difference (~2 µs of a 5-10 µs call)
-        self.scalar_q_run, self.scalar_v_run = as_index(self.scalar_q), as_index(self.scalar_v)
         self.T_parent_joint = np.array([j.T_parent_joint for j in self.joints]).reshape(n, 4, 4)
         self.axes = np.array([j.axis for j in self.joints]).reshape(n, 3)
         # R_parent_joint (1, a~, a~²) of every joint, (n, 9, 3): Rodrigues' formula for a revolute one

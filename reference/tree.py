@@ -57,10 +57,6 @@ class Tree:
         #: the bodies by depth, root level first (each level's parents are in the level before)
         self.levels: list[Level] = [self._level(np.flatnonzero(self.depth == d))
                                     for d in range(int(self.depth.max()) + 1 if n else 0)]
-        #: the bodies below the root level, deepest level first and by index within a level: the order in
-        #: which :meth:`sum_over_subtrees` adds each body to its parent (for a compiled sum that adds alike)
-        self.leaves_first = np.array([b for level in reversed(self.levels[1:]) for b in np.arange(n)[level.bodies]],
-                                     dtype=int)
         #: first velocity coordinate of each body's joint (its coordinates are contiguous)
         self.dof_start = np.concatenate([[0], np.cumsum(self.dofs)[:-1]]).astype(int) if n else np.zeros(0, int)
         #: the body each velocity coordinate moves

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 import reference as rd
 from harness import engines, report, simulate
 from models import synthetic
 from models.catalog import get
 from reference import integrators
-from reference.dynamics import spatial_velocities, tree_state
-from reference.spatial import cross_motion_bl
+from reference.dynamics import tree_state
 
 from .conftest import random_tree_model
 
@@ -65,36 +63,6 @@ def test_lagrangian_gradient_is_the_derivative_of_L(which, synth_dir, rng):
     s, D = tree_state(model, q[None])
     gradient = integrators.lagrangian_gradient(model, s, D, v)
     assert np.abs(gradient - fd).max() < 1e-7 * max(1, np.abs(fd).max())
-
-
-@pytest.mark.parametrize("which", ["solo12", "panda", "tree"])
-def test_lagrangian_gradient_adds_as_the_numpy_passes(which, synth_dir, rng):
-    """The compiled ∂T/∂q to the last bit of the same passes as numpy operations (subtree sums one tree
-    level at a time, einsum's products): Störmer–Verlet's results depend on the order of the sums
-    (its docstring: an energy drift of 5e-10 moved by 4e-13 when a loop summed in another order)."""
-    robot = None if which == "tree" else get(which)
-    model = random_tree_model(5, synth_dir) if robot is None else rd.load_urdf(robot.path, robot.floating_base)
-    for _ in range(20):
-        q, v = rd.random_configuration(model, rng), rd.random_velocity(model, rng)
-        s, D = tree_state(model, q[None])
-        body_velocity = spatial_velocities(model, s, v[:, None])
-        subtree_momentum = model.tree.sum_over_subtrees(D.times(body_velocity))
-        parents = model.parents[model.tree.dof_body]
-        carrier = np.where((parents >= 0)[:, None, None], body_velocity[np.maximum(parents, 0)], 0.0)
-        dT = np.einsum("cxb,cxb->c", subtree_momentum[model.tree.dof_body], cross_motion_bl(carrier, s))
-        assert np.array_equal(integrators.lagrangian_gradient(model, s, D, v), dT - rd.gravity(model, q))
-
-
-def test_spd_solve_is_scipys_cholesky_solve(rng):
-    """``spd_solve`` gives ``scipy.linalg.solve(assume_a="pos")``'s numbers to the last bit, refuses a
-    matrix that is not positive definite, and solves nothing at nv = 0."""
-    model = rd.load_urdf(get("solo12").path, floating_base=True)
-    M = rd.crba(model, rd.random_configuration(model, rng))
-    b = rd.random_velocity(model, rng)
-    assert np.array_equal(integrators.spd_solve(M, b), scipy.linalg.solve(M, b, assume_a="pos"))
-    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
-        integrators.spd_solve(-M, b)
-    assert integrators.spd_solve(np.zeros((0, 0)), np.zeros(0)).shape == (0,)
 
 
 @pytest.mark.parametrize("robot", ["panda", "solo12"])

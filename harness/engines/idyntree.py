@@ -43,10 +43,11 @@ which brings such an inertia back.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 import reference as rd
 from reference import integrators as schemes  # not to be confused with Engine.integrators
-from reference.spatial import fused_inertia, inertia_parts, motion_transform, quat_to_matrix3, skew, spatial_inertia
+from reference.spatial import fused_inertia, inertia_parts, motion_transform, quat_to_matrix, skew, spatial_inertia
 
 from .base import GRAVITY, CoordinateMap, Engine, free_flyer_split, native_output, urdf_rigid_bodies
 
@@ -172,12 +173,9 @@ class IdyntreeEngine(Engine):
             self.dof.append(self.idm.getJoint(k).getDOFsOffset())
         if self.idm.getNrOfDOFs() != len(self.dof):
             raise self.error(f"iDynTree has {self.idm.getNrOfDOFs()} DOFs, the URDF {len(self.dof)} joints")
-        # as index arrays: _state indexes with them at every call (a list is converted each time)
-        self.q_scalar, self.v_scalar, self.dof = (np.asarray(x, dtype=int)
-                                                  for x in (self.q_scalar, self.v_scalar, self.dof))
         # project v index -> iDynTree free-floating index (base first: [v; ω] of the base link): v_iDynTree = C v
         cols = np.empty(self.nv, dtype=int)
-        cols[self.v_scalar] = 6 + self.dof
+        cols[self.v_scalar] = 6 + np.asarray(self.dof, dtype=int)
         if self.free is not None:
             cols[self.free[1]:self.free[1] + 6] = np.arange(6)
         free = None if self.free is None else (self.free[1], 0)
@@ -195,14 +193,13 @@ class IdyntreeEngine(Engine):
         world_T_root, twist = np.eye(4), np.zeros(6)
         if self.free is not None:
             i, c = self.free
-            p, quat = free_flyer_split(q[i:i + 7])
-            world_T_root[:3, :3], world_T_root[:3, 3] = quat_to_matrix3(tuple(quat)), p  # compiled: 2 µs, not 12-22
-            twist = self.Ad @ np.array(v[c:c + 6])  # body-fixed [v; ω] of the root, moved to the base link
+            p, (x, y, z, w), v_base, omega = free_flyer_split(q[i:i + 7], v[c:c + 6])
+            world_T_root[:3, :3], world_T_root[:3, 3] = quat_to_matrix(np.array([x, y, z, w])), p
+            twist = self.Ad @ np.r_[v_base, omega]
         world_T_base = world_T_root @ self.root_T_base
         pose = idt.Transform()
         pose.fromHomogeneousTransform(idt.Matrix4x4(world_T_base))
-        gravity = np.zeros(6)
-        gravity[:3] = -world_T_base[:3, :3].T @ GRAVITY
+        gravity = np.r_[-world_T_base[:3, :3].T @ GRAVITY, np.zeros(3)]
         return (pose, idt.JointPosDoubleArray.FromPython(s), idt.Twist.FromPython(twist),
                 idt.JointDOFsDoubleArray.FromPython(ds), gravity)
 
@@ -244,16 +241,12 @@ class IdyntreeEngine(Engine):
     def _generalized(self, out):
         """The convention's generalized force from iDynTree's base wrench (base link) and joint torques
         (the base's: the dual of v_b = Ad v_r)."""
-        return self.C.force(np.concatenate([out.baseWrench().toNumPy(), out.jointTorques().toNumPy()]))
+        return self.C.force(np.r_[out.baseWrench().toNumPy(), out.jointTorques().toNumPy()])
 
     # -- quantities
-    def _mass_matrix(self):
-        """The convention's M at the position set (iDynTree's buffer freed on return)."""
-        return self.C.congruence(self._crba().toNumPy())
-
     def mass_matrix(self, q):
         self._set(q)
-        return self._mass_matrix()
+        return self.C.congruence(self._crba().toNumPy())  # iDynTree's buffer freed on return
 
     def bias(self, q, v):
         return self.inverse_dynamics(q, v, None)
@@ -265,13 +258,12 @@ class IdyntreeEngine(Engine):
         return self._generalized(self._rnea(*self._accelerations(a, self._set(q, v))))
 
     def forward_dynamics(self, q, v, tau):
-        """iDynTree's M v̇ = τ − b solved by Cholesky, M factorized in place (one copy of it: 200 MB at nv = 5000),
-        b and M at one setting of the state (setting it took 20-40 µs a call, about a fifth of the call)."""
-        b = self._generalized(self._rnea(*self._accelerations(None, self._set(q, v))))
-        rhs = np.asarray(tau, float) - b
-        M = np.array(self._mass_matrix(), order="F")
+        """iDynTree's M v̇ = τ − b solved by Cholesky, M factorized in place (one copy of it: 200 MB at nv = 5000)."""
+        rhs = np.asarray(tau, float) - self.bias(q, v)
+        M = np.array(self.mass_matrix(q), order="F")
         try:
-            return schemes.spd_solve(M, rhs, overwrite_a=True)
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(M, overwrite_a=True, check_finite=False), rhs,
+                                          check_finite=False)
         except np.linalg.LinAlgError as exc:  # e.g. a joint that moves no mass
             raise self.error(f"forward dynamics: iDynTree's mass matrix cannot be solved ({exc})") from exc
 

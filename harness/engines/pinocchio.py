@@ -88,11 +88,6 @@ class PinocchioEngine(Engine):
             self.q_map.append((j.q_index, pj.idx_q, kind))
         if self.pm.nv != self.nv:
             raise self.error(f"Pinocchio has nv = {self.pm.nv}, the URDF {self.nv}")
-        # what _mass_matrix takes at each call: np.triu's masks (np.tri built them at every call: with np.ix_, a
-        # third of Pinocchio's Störmer–Verlet step on panda) and the grid of v_perm
-        self._below = np.tri(self.nv, self.nv, -1, dtype=bool)  # np.triu(M) zeroes these, np.triu(M, 1) also
-        self._on_or_below = np.tri(self.nv, self.nv, 0, dtype=bool)
-        self._perm_grid = np.ix_(self.v_perm, self.v_perm)
 
     # -- conversions at the boundary
     def _q(self, q):
@@ -118,23 +113,15 @@ class PinocchioEngine(Engine):
 
     # -- quantities
     def mass_matrix(self, q):
-        return self._mass_matrix(self._q(q))
-
-    def _mass_matrix(self, pq):
-        """M at Pinocchio's configuration ``pq``: ``crba`` fills the upper triangle, mirrored (``np.triu(M) +
-        np.triu(M, 1).T``, spelled as np.triu computes it with the masks made once)."""
-        M = pin.crba(self.pm, self.pd, pq)
-        M = np.where(self._below, 0.0, M) + np.where(self._on_or_below, 0.0, M).T
-        return M[self._perm_grid]
+        M = pin.crba(self.pm, self.pd, self._q(q))
+        M = np.triu(M) + np.triu(M, 1).T
+        return M[np.ix_(self.v_perm, self.v_perm)]
 
     def bias(self, q, v):
         return self._tau(pin.nonLinearEffects(self.pm, self.pd, self._q(q), self._v(v)))
 
     def gravity(self, q):
-        return self._gravity(self._q(q))
-
-    def _gravity(self, pq):
-        return self._tau(pin.computeGeneralizedGravity(self.pm, self.pd, pq))
+        return self._tau(pin.computeGeneralizedGravity(self.pm, self.pd, self._q(q)))
 
     def inverse_dynamics(self, q, v, a):
         return self._tau(pin.rnea(self.pm, self.pd, self._q(q), self._v(v), self._v(a)))
@@ -266,8 +253,8 @@ class PinocchioEngine(Engine):
         """``(M(q), v ↦ ∂L/∂q(q, v))`` from Pinocchio: ``∂T/∂q = Cᵀ v`` on the joints, C from
         ``computeCoriolisMatrix`` (Ṁ = C + Cᵀ), zero on a free base (T does not change when the whole
         robot moves; there, on a group, Ṁ v - c is not ∂T/∂q), minus the gravity vector ∂P/∂q."""
-        pq = self._q(q)  # converted once for M, the gravity vector and C (it was three times)
-        M, gravity = self._mass_matrix(pq), self._gravity(pq)
+        pq = self._q(q)
+        M, gravity = self.mass_matrix(q), self.gravity(q)
         n_base = 6 if self.floating_base else 0
 
         def gradient(v):

@@ -85,10 +85,7 @@ def simulation_png(robot: str, rows, path: Path):
             keep = (xs > 0) & (ys > 0)
             ax.loglog(xs[keep], ys[keep], **style)
     for ax, (_, _, xlabel, ylabel, title) in zip(axes, panels):
-        ax.set(xlabel=xlabel, ylabel=ylabel)
-        # y given, matplotlib does not move the title above top tick labels (these axes have none: the same
-        # PNG, byte for byte), which measured every tick label's box at each draw: 2.8-3.5 -> 2.5 CPU s the 3 PNGs
-        ax.set_title(title, y=1.0)
+        ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
         ax.grid(True, which="both", alpha=0.3)
     config = rows.attrs["config"]
     dts_ms = [dt * 1e3 for dt in config["dts_s"]]
