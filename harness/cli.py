@@ -396,9 +396,10 @@ def _physics_parts(skip) -> list[tuple[str, object]]:
     """The parts of the physics sections ``--skip`` leaves in, the longest first, each with what its
     process needs to know (the defaults as this process has them): the loops (the KKT steps of each, the
     larger loop first), the identities, then each simulated robot (the reference's Störmer–Verlet and RK4
-    steps, the largest first). Measured, CPU s of each part in one process, in two orders: two_arms 4.2-6.3,
-    identities 4.1-5.0, solo12 3.8-3.9, four_bar 2.8-3.7, panda 2.3-3.9, double_pendulum 2.3-3.7; with two
-    processes the parts started last are short ones (simulating first, as before, ended with two_arms)."""
+    steps, the largest first). Measured, CPU s of each part in one process, in two orders (the first part also
+    pays the process's first imports): two_arms 7.3-7.8, solo12 5.4-7.3, identities 5.0-7.6, four_bar 3.9-5.3,
+    panda 4.1-5.2, double_pendulum 4.4-7.2: started first, the longest part no longer ends the sections (in the
+    order before, simulating first, two_arms started last)."""
     import reference as rd
     from models import catalog
 
