@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness import envs
+from harness.memory import cpu_seconds
 from harness.results import ArrayFile, write_atomic
 
 WORKER_ENV = {"PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -110,7 +111,7 @@ class ForkServer:
 
     @classmethod
     def shared(cls, python: str, env: dict, log_dir: Path) -> ForkServer | None:
-        """The running server for ``(python, env)``, started if need be; None where there is no fork (or
+        """The running server for ``(python, env)`` and this working directory, started if need be; None where there is no fork (or
         no ``os.pidfd_open`` to wait for a worker that is not this process's child)."""
         if not hasattr(os, "fork") or not hasattr(os, "pidfd_open"):
             return None
@@ -194,8 +195,7 @@ class _Forked:
 
 def children_cpu_seconds() -> float:
     """CPU seconds (user + system) of this process's ended children and of the workers forked for it."""
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime + ForkServer.cpu_seconds()
+    return cpu_seconds(resource.getrusage(resource.RUSAGE_CHILDREN)) + ForkServer.cpu_seconds()
 
 
 def crash_reason(code: int, last_line: str) -> str:

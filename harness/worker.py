@@ -41,7 +41,7 @@ import reference as rd
 from harness import engines, envs
 from harness.errors import one_line
 from harness.quantities import QUANTITIES
-from harness.memory import status_mb
+from harness.memory import cpu_seconds, status_mb
 from harness.results import ArrayFile, TaskResult
 from harness.sampling import read_model, sample_states, stacked
 from harness.timing import loop_overhead, time_rounds
@@ -323,24 +323,15 @@ def serve() -> NoReturn:
     os._exit(0)
 
 
-# what the fork server evaluates once before forking workers: a two-link chain, on a fixed and on a free base
-WARM_URDF = """<robot name="warm">
-  <link name="base"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
-  <link name="tip"><inertial><origin xyz="0 0 0.1"/><mass value="1"/>
-    <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
-  <joint name="j" type="revolute"><parent link="base"/><child link="tip"/><axis xyz="0 1 0"/>
-    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-</robot>"""
-
-
 def _warm() -> None:
-    """Every reference quantity evaluated once, state by state and as a batch, on :data:`WARM_URDF` on a
-    fixed and on a free base (so the reference's compiled loops are loaded from numba's cache, the URDF
+    """Every reference quantity evaluated once, state by state and as a batch, on a small random tree of
+    every joint type (:func:`models.synthetic.random_tree_urdf`) on a fixed and on a free base (so the reference's compiled loops are loaded from numba's cache, the URDF
     reader's imports done): what a worker otherwise paid before its first task, 1.3 CPU s (import of
     this module 0.5 s, the reference's first task 0.8 s: numba's cached loops, yourdfpy → trimesh, scipy)."""
+    from models import synthetic
+
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "warm.urdf"
-        path.write_text(WARM_URDF)
+        path = synthetic.write(synthetic.random_tree_urdf(np.random.default_rng(0), n_links=3), Path(tmp) / "warm.urdf")
         for floating in (False, True):
             run_task({"robot": "warm", "urdf": str(path), "floating_base": floating, "engine": "reference",
                       "mode": "aligned", "samples": 2, "seed": 0, "quantities": list(QUANTITIES)})
@@ -364,7 +355,7 @@ def zygote(fd: int) -> NoReturn:
         command, *args = message.decode().split()
         if command == "wait":
             _, status, usage = os.wait4(int(args[0]), 0)
-            sock.send(f"{os.waitstatus_to_exitcode(status)} {usage.ru_utime + usage.ru_stime} {_own_cpu()}".encode())
+            sock.send(f"{os.waitstatus_to_exitcode(status)} {cpu_seconds(usage)} {_own_cpu()}".encode())
             continue
         sys.stdout.flush()
         sys.stderr.flush()
@@ -382,8 +373,7 @@ def zygote(fd: int) -> NoReturn:
 
 
 def _own_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+    return cpu_seconds(resource.getrusage(resource.RUSAGE_SELF))
 
 
 def main(argv=None) -> int:
